@@ -1,0 +1,111 @@
+"""Bad input is refused with a clear message before anything compiles; the CLI exits 2."""
+
+import hashlib
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from zospi_jax import Config, ConfigError
+from zospi_jax.config import HyperParams
+
+BAD_CONFIGS = [
+    (dict(env="cartpole"), "env must be one of"),
+    (dict(algo="sac"), "algo must be one of"),
+    (dict(total_steps=0), "total_steps must be a positive"),
+    (dict(num_envs=-1), "num_envs must be a positive"),
+    (dict(batch_size=0), "batch_size must be a positive"),
+    (dict(n_local=0, n_global=0), "zero candidates"),
+    (dict(n_local=-3), "n_local must be >= 0"),
+    (dict(eps_uniform=1.5), "eps_uniform is a probability"),
+    (dict(eps_uniform=-0.1), "eps_uniform is a probability"),
+    (dict(gamma=1.0), "gamma must be in [0, 1)"),
+    (dict(tau=0.0), "tau must be in (0, 1]"),
+    (dict(actor_lr=-1e-3), "actor_lr must be a positive"),
+    (dict(local_std=float("nan")), "local_std must be a positive"),
+    (dict(batch_size=512, total_steps=256), "batch_size (512) must not exceed the replay capacity"),
+    (dict(batch_size=512, buffer_size=100), "must not exceed the replay capacity"),
+    (dict(eval_every=4, num_envs=8), "eval_every (4) must be >= num_envs"),
+    (dict(actor_hidden=()), "actor_hidden and critic_hidden"),
+    (dict(critic_hidden=(64, 0)), "actor_hidden and critic_hidden"),
+    (dict(local_dist="cauchy"), "local_dist must be one of"),
+    (dict(zo_score="max"), "zo_score must be one of"),
+    (dict(backend="physx"), "backend must be one of"),
+    (dict(total_steps=1.5), "total_steps must be an integer"),
+    (dict(seed="zero"), "seed must be an integer"),
+    (dict(maze_size=1), "maze_size must be >= 2"),
+    (dict(expl_noise=-0.1), "expl_noise must be a finite number >= 0"),
+]
+
+
+@pytest.mark.parametrize("values,message", BAD_CONFIGS)
+def test_bad_config_raises_named_error(values, message):
+    with pytest.raises(ConfigError, match=None) as err:
+        Config(**values)
+    assert message in str(err.value)
+
+
+def test_unknown_keys_and_wrong_types_in_a_file(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text("total_steps: 1000\nlearning_rate: 0.1\n")
+    with pytest.raises(ConfigError, match="unknown config key.*'learning_rate'.*allowed keys"):
+        Config.from_file(path)
+    path.write_text("actor_hidden: [64, big]\n")
+    with pytest.raises(ConfigError, match="actor_hidden must be a list of integers"):
+        Config.from_file(path)
+    path.write_text("- just\n- a list\n")
+    with pytest.raises(ConfigError, match="must be a mapping"):
+        Config.from_file(path)
+    path.write_text("total_steps: [unclosed\n")
+    with pytest.raises(ConfigError, match="not valid YAML/JSON"):
+        Config.from_file(path)
+    with pytest.raises(ConfigError, match="does not exist"):
+        Config.from_file(tmp_path / "missing.yaml")
+
+
+def test_file_round_trip_and_hyperparams_are_traced_floats(tmp_path):
+    config = Config(algo="td3", actor_hidden=(32, 16), total_steps=4000)
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps(config.to_dict()))
+    assert Config.from_file(path) == config
+    hp = config.hyperparams()
+    assert set(HyperParams.field_names()) >= {"actor_lr", "critic_lr", "gamma", "tau", "local_std"}
+    assert all(getattr(hp, n).dtype.name == "float32" for n in HyperParams.field_names())
+
+
+def _tree_hash(root: Path) -> dict:
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+CLI_BAD = [
+    (["train", "--total-steps", "abc"], None),
+    (["train", "--no-such-flag", "1"], None),
+    (["train", "--algo", "sac"], None),
+    (["train", "--eps-uniform", "2"], "eps_uniform is a probability"),
+    (["train", "--config-file", "missing.yaml"], "does not exist"),
+    (["train", "--config-file", "bad.yaml"], "not valid YAML/JSON"),
+    (["train", "--config-file", "unknown.yaml"], "unknown config key"),
+    (["train", "--run-dir", "existing"], "already exists"),
+    (["frobnicate"], "unknown command"),
+]
+
+
+@pytest.mark.parametrize("args,message", CLI_BAD)
+def test_cli_bad_input_exits_2_without_traceback_or_changes(tmp_path, args, message):
+    (tmp_path / "bad.yaml").write_text("total_steps: [unclosed\n")
+    (tmp_path / "unknown.yaml").write_text("nonsense: 1\n")
+    existing = tmp_path / "existing"
+    existing.mkdir()
+    (existing / "metrics.csv").write_text("env_steps,eval_return\n1,2\n")
+    before = _tree_hash(tmp_path)
+    proc = subprocess.run([sys.executable, "-m", "zospi_jax.cli", *args], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    if message:
+        assert message in proc.stderr
+    assert _tree_hash(tmp_path) == before
+    assert not (tmp_path / "runs").exists()

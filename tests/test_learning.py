@@ -1,0 +1,104 @@
+"""Known-answer learning, the maze, determinism and the single trace of the jitted step.
+
+Thresholds were measured on the 2-core CPU (seeds as below) and set with a margin:
+* probe_two_peak (optimum a=0.8, a trap at a=-0.5): ZOSPI ends at 0.797-0.799 on seeds 0-2;
+  TD3 with seed 0 ends at -0.52 (stuck on the wide low peak), so the trap is real.
+* probe_constant (r=1, gamma=0.9, time limit 10): Q(s, a) = 9.98-9.99 after 8000 steps; a
+  time limit treated as termination would give about 4.1.
+* maze N=32, 16k steps, ZOSPI seed 0: eval return 537 (random policy: about 8; optimum 572).
+"""
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from zospi_jax import Config, train
+from zospi_jax.networks import apply_critics
+from zospi_jax.training import make_train, make_trainer
+
+PROBE = dict(num_envs=8, total_steps=4000, eval_every=1000, start_steps=1000, batch_size=64, updates_per_step=4,
+             eval_episodes=4, n_local=16, n_global=16, actor_hidden=(32, 32), critic_hidden=(64, 64))
+
+
+def _final_action(result):
+    return float(make_trainer(result.config).nets.actor.apply(result.state.actor_params, jnp.ones(1))[0])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_zospi_finds_the_global_peak_of_a_two_peaked_reward(seed):
+    result = train(Config(env="probe_two_peak", algo="zospi", seed=seed, **PROBE), progress=False)
+    assert abs(_final_action(result) - 0.8) < 0.05
+    assert result.metrics["eval_return"][-1] > 0.95
+
+
+def test_gradient_ascent_gets_stuck_on_the_two_peaked_reward():
+    result = train(Config(env="probe_two_peak", algo="td3", seed=0, **PROBE), progress=False)
+    assert abs(_final_action(result) + 0.5) < 0.1
+    assert result.metrics["eval_return"][-1] < 0.55
+
+
+def test_q_bootstraps_through_truncation():
+    config = Config(env="probe_constant", algo="td3", gamma=0.9, tau=0.05, **{**PROBE, "total_steps": 8000})
+    result = train(config, progress=False)
+    q = apply_critics(make_trainer(config).nets.critic, result.state.critic_params, jnp.ones(1), jnp.zeros(1))
+    np.testing.assert_allclose(np.asarray(q), 10.0, atol=0.5)
+
+
+MAZE = dict(total_steps=16_000, eval_every=4000, start_steps=4000, eval_episodes=32)
+
+
+@pytest.mark.slow
+def test_zospi_learns_the_maze():
+    result = train(Config(algo="zospi", **MAZE), progress=False)
+    random_return = result.metrics["eval_return"][0]  # before any update: the initial policy
+    assert random_return < 60
+    assert result.metrics["eval_return"][-1] > 400
+    assert result.summary["optimal_return"] > 540
+
+
+@pytest.mark.parametrize("algo", ["td3", "ddpg"])
+def test_td3_and_ddpg_learn_something_on_the_maze(algo):
+    result = train(Config(algo=algo, **MAZE), progress=False)
+    assert result.metrics["eval_return"][-1] > result.metrics["eval_return"][0] + 200
+    assert np.all(np.isfinite(result.metrics["critic_loss"]))
+
+
+SMALL = dict(total_steps=1200, eval_every=400, start_steps=400, eval_episodes=4, maze_size=8, batch_size=32,
+             n_local=4, n_global=4, actor_hidden=(16,), critic_hidden=(16,), updates_per_step=1)
+
+
+def test_same_seed_same_result_and_different_seed_differs():
+    a = train(Config(seed=3, **SMALL), progress=False)
+    b = train(Config(seed=3, **SMALL), progress=False)
+    c = train(Config(seed=4, **SMALL), progress=False)
+    chex.assert_trees_all_equal(a.state.actor_params, b.state.actor_params)
+    np.testing.assert_array_equal(a.metrics["eval_return"], b.metrics["eval_return"])
+    assert not np.array_equal(np.asarray(jax.tree.leaves(a.state.actor_params)[0]),
+                              np.asarray(jax.tree.leaves(c.state.actor_params)[0]))
+
+
+@pytest.mark.parametrize("algo", ["zospi", "td3", "ddpg"])
+def test_training_chunk_traces_once(algo):
+    config = Config(algo=algo, **SMALL)
+    trainer = make_trainer(config)
+    hp = config.hyperparams()
+    chex.clear_trace_counter()
+    chunk = jax.jit(chex.assert_max_traces(trainer.train_chunk, n=1))
+    state = trainer.init(jax.random.PRNGKey(0), hp)
+    for _ in range(3):
+        state, metrics = chunk(state, hp)
+    assert int(state.env_steps) == 1200 and int(state.update_steps) > 0
+
+
+def test_fully_jitted_train_equals_the_python_loop_and_vmaps_over_seeds():
+    config = Config(**SMALL)
+    hp = config.hyperparams()
+    loop = train(config, progress=False)
+    state, metrics = jax.jit(make_train(config))(jax.random.PRNGKey(config.seed), hp)
+    np.testing.assert_allclose(np.asarray(metrics.eval_return), loop.metrics["eval_return"], rtol=1e-4, atol=1e-3)
+    keys = jax.random.split(jax.random.PRNGKey(0), 2)
+    batched_hp = jax.tree.map(lambda x: jnp.stack([x, 2 * x]), hp)
+    _, pop_metrics = jax.jit(jax.vmap(make_train(config)))(keys, batched_hp)
+    assert pop_metrics.eval_return.shape == (2, config.num_chunks)

@@ -1,0 +1,96 @@
+"""The ``zospi`` command. ``zospi train --help`` lists every config field.
+
+    zospi train                                  # ZOSPI on the maze, CPU, ~1-2 minutes
+    zospi train --algo td3 --total-steps 100000  # any Config field as a flag
+    zospi train --config-file my.yaml --seed 3   # a YAML/JSON file, flags override it
+
+Bad input (an unknown flag or key, a wrong type, an out-of-range value, a missing or
+malformed file) prints one ``zospi: error: ...`` line and exits with status 2, before
+anything compiles and without touching any existing run folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from datetime import datetime
+from pathlib import Path
+
+USAGE = """usage: zospi COMMAND [options]
+
+commands:
+  train    train one agent (zospi train --help for every option)
+"""
+
+RUN_OPTIONS = """run options (besides the config fields below):
+  --config-file FILE   YAML or JSON mapping of config fields; flags override it
+  --run-dir DIR        the run folder (default: RUNS_ROOT/<env>-<algo>-<timestamp>); must not exist
+  --runs-root DIR      where default run folders go (default: runs)
+  --no-progress        no progress bar
+"""
+
+
+def _error(message: str) -> int:
+    print(f"zospi: error: {message}", file=sys.stderr)
+    return 2
+
+
+def _new_run_dir(root: Path, env: str, algo: str) -> Path:
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    candidate = root / f"{env}-{algo}-{stamp}"
+    n = 1
+    while candidate.exists():
+        n += 1
+        candidate = root / f"{env}-{algo}-{stamp}-{n}"
+    return candidate
+
+
+def _train(argv: list[str]) -> int:
+    import tyro
+
+    from zospi_jax.config import Config, ConfigError
+
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--config-file")
+    pre.add_argument("--run-dir")
+    pre.add_argument("--runs-root", default="runs")
+    pre.add_argument("--no-progress", action="store_true")
+    opts, rest = pre.parse_known_args(argv)
+    try:
+        base = Config.from_file(opts.config_file) if opts.config_file else Config()
+        config = tyro.cli(Config, args=rest, default=base, prog="zospi train",
+                          description=f"Train one agent.\n\n{RUN_OPTIONS}")
+    except ConfigError as err:
+        return _error(str(err))
+    run_dir = Path(opts.run_dir) if opts.run_dir else _new_run_dir(Path(opts.runs_root), config.env, config.algo)
+    if run_dir.exists():
+        return _error(f"run folder {str(run_dir)!r} already exists; choose another --run-dir")
+
+    from zospi_jax.runner import train
+
+    print(f"zospi: training {config.algo} on {config.env} for {config.total_steps} steps -> {run_dir}",
+          file=sys.stderr)
+    result = train(config, run_dir=run_dir, progress=not opts.no_progress)
+    s = result.summary
+    line = f"final eval return {s['final_eval_return']:.1f} after {s['env_steps']} steps in {s['wall_time_s']:.0f} s"
+    if "optimal_return" in s:
+        line += (f" (optimal {s['optimal_return']:.1f}; greedy rollout reaches the nearest region"
+                 f" from {100 * s['nearest_region_fraction']:.0f}% of starts)")
+    print(line)
+    print(f"run folder: {run_dir}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(USAGE, end="")
+        return 0 if argv else 2
+    command, rest = argv[0], argv[1:]
+    if command == "train":
+        return _train(rest)
+    return _error(f"unknown command {command!r}; commands: train")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,304 @@
+"""Run configuration: one frozen dataclass drives the CLI, ``train(config)`` and sweeps.
+
+Every field is documented where it is declared (tyro turns these docstrings into ``--help``).
+Fields split in two kinds (after rejax's ``algorithm.py``):
+
+* static fields fix shapes or control flow (sizes, counts, widths, algorithm, env): they are
+  part of the compiled program, and changing one recompiles;
+* traced fields (``HyperParams.FIELDS``: learning rates, gamma, tau, noise scales,
+  ``local_std``) are float leaves of a pytree passed into the jitted functions, so that
+  ``jax.vmap`` can sweep them inside one compiled call.
+
+All values are checked by ``validate`` before anything compiles; a bad one raises
+``ConfigError`` naming the field and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import flax.struct
+import jax.numpy as jnp
+
+from envs import BRAX_BACKENDS, ENV_NAMES
+
+ALGOS = ("zospi", "td3", "ddpg")
+LOCAL_DISTS = ("gaussian", "uniform")
+ZO_SCORES = ("first", "min", "mean")
+
+
+class ConfigError(ValueError):
+    """A configuration value is invalid; the message names the field and what is allowed."""
+
+
+@dataclass(frozen=True)
+class Config:
+    """Everything a run needs. Defaults: ZOSPI on the Four-Solution-Maze, sized for a CPU."""
+
+    # --- what to run ------------------------------------------------------------------------
+    env: str = "four_solution_maze"
+    """Environment: four_solution_maze, probe_two_peak, probe_quadratic, probe_constant, or a
+    brax task (hopper, walker2d, halfcheetah, ant, humanoid)."""
+    algo: Literal["zospi", "td3", "ddpg"] = "zospi"
+    """Policy-improvement rule: zospi (zeroth-order regression onto the best sampled action),
+    td3 (deterministic policy gradient, twin critics, delayed updates) or ddpg."""
+    seed: int = 0
+    """Random seed; the same seed gives the same run."""
+
+    # --- budget and cadence -----------------------------------------------------------------
+    total_steps: int = 48_000
+    """Environment interactions in total (summed over the parallel envs)."""
+    num_envs: int = 8
+    """Environments stepped in parallel (one vectorised step = num_envs interactions)."""
+    eval_every: int = 4_000
+    """Interactions between evaluations; one jitted chunk of training runs between two."""
+    eval_episodes: int = 64
+    """Greedy evaluation episodes (run in parallel) per evaluation."""
+
+    # --- replay and updates -----------------------------------------------------------------
+    buffer_size: int = 0
+    """Replay capacity in transitions; 0 means min(total_steps, 1_000_000)."""
+    batch_size: int = 128
+    """Transitions per gradient update."""
+    updates_per_step: int = 4
+    """Gradient updates per vectorised env step (per num_envs interactions)."""
+    start_steps: int = 4_000
+    """Interactions with uniform random actions before learning starts."""
+
+    # --- networks and optimiser ---------------------------------------------------------------
+    actor_hidden: tuple[int, ...] = (64, 64)
+    """Hidden layer widths of the actor MLP."""
+    critic_hidden: tuple[int, ...] = (64, 64)
+    """Hidden layer widths of each critic MLP."""
+    actor_lr: float = 1e-3
+    """Actor Adam learning rate (traced)."""
+    critic_lr: float = 1e-3
+    """Critic Adam learning rate (traced)."""
+    gamma: float = 0.99
+    """Discount factor (traced)."""
+    tau: float = 0.005
+    """Polyak factor of the target networks (traced)."""
+
+    # --- exploration and TD3 details ----------------------------------------------------------
+    expl_noise: float = 0.1
+    """Std of Gaussian exploration noise, as a fraction of the action half-range (traced)."""
+    eps_uniform: float = 0.0
+    """Probability of a uniform random behaviour action per step (authors' code: 0.1; traced)."""
+    target_noise: float = 0.2
+    """Std of target policy smoothing noise, fraction of the half-range (td3, zospi; traced)."""
+    target_noise_clip: float = 0.5
+    """Clip of the target smoothing noise, fraction of the half-range (traced)."""
+    policy_delay: int = 2
+    """td3: actor and target updates every policy_delay critic updates; zospi: target updates
+    only (the authors' code steps the actor every update); ddpg ignores it."""
+
+    # --- the zeroth-order step (algo=zospi) --------------------------------------------------
+    n_local: int = 50
+    """Candidate actions sampled around pi(s)."""
+    n_global: int = 50
+    """Candidate actions sampled uniformly over the action box."""
+    local_dist: Literal["gaussian", "uniform"] = "gaussian"
+    """Local sampling: gaussian with std local_std (paper) or uniform of half-width local_std
+    (authors' code)."""
+    local_std: float = 0.3
+    """Scale of the local samples, as a fraction of the action half-range (traced)."""
+    zo_score: Literal["first", "min", "mean"] = "first"
+    """Which critic value ranks the candidates: the first critic, min or mean over critics."""
+
+    # --- environment options -------------------------------------------------------------------
+    maze_size: int = 32
+    """Side N of the Four-Solution-Maze (episodes last 2N steps)."""
+    maze_step_penalty: float = 0.1
+    """Reward on maze steps outside every region is -maze_step_penalty."""
+    backend: str = "mjx"
+    """Physics backend of brax tasks: mjx, generalized, positional or spring."""
+
+    def __post_init__(self):
+        validate(self)
+
+    # --- derived ---------------------------------------------------------------------------
+    @property
+    def replay_capacity(self) -> int:
+        return self.buffer_size or min(self.total_steps, 1_000_000)
+
+    @property
+    def iterations_per_chunk(self) -> int:
+        """Vectorised env steps per jitted chunk."""
+        return self.eval_every // self.num_envs
+
+    @property
+    def num_chunks(self) -> int:
+        return math.ceil(self.total_steps / (self.iterations_per_chunk * self.num_envs))
+
+    @property
+    def num_candidates(self) -> int:
+        return 1 + self.n_local + self.n_global
+
+    def hyperparams(self) -> "HyperParams":
+        return HyperParams.from_config(self)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: _jsonable(getattr(self, f.name)) for f in dataclasses.fields(self)}
+
+    def replace(self, **changes) -> "Config":
+        _check_keys(changes)
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> "Config":
+        """Builds a config from plain values (a parsed YAML/JSON file), checking every key
+        and type."""
+        if not isinstance(values, dict):
+            raise ConfigError(f"a config must be a mapping of field names to values, got {type(values).__name__}")
+        _check_keys(values)
+        hints = typing.get_type_hints(cls)
+        return cls(**{k: _coerce(k, v, hints[k]) for k, v in values.items()})
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> "Config":
+        """Reads a YAML or JSON config file (a mapping of field names to values)."""
+        import yaml
+
+        path = Path(path)
+        if not path.is_file():
+            raise ConfigError(f"config file {str(path)!r} does not exist")
+        try:
+            text = path.read_text()
+            values = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, yaml.YAMLError) as err:
+            first = str(err).splitlines()[0] if str(err) else type(err).__name__
+            raise ConfigError(f"config file {str(path)!r} is not valid YAML/JSON: {first}") from None
+        return cls.from_dict(values if values is not None else {})
+
+
+@flax.struct.dataclass
+class HyperParams:
+    """The traced (sweepable) floats: a pytree of scalar arrays passed into jitted code."""
+
+    actor_lr: jnp.ndarray
+    critic_lr: jnp.ndarray
+    gamma: jnp.ndarray
+    tau: jnp.ndarray
+    expl_noise: jnp.ndarray
+    eps_uniform: jnp.ndarray
+    target_noise: jnp.ndarray
+    target_noise_clip: jnp.ndarray
+    local_std: jnp.ndarray
+
+    @classmethod
+    def from_config(cls, config: Config) -> "HyperParams":
+        return cls(**{n: jnp.asarray(getattr(config, n), jnp.float32) for n in cls.field_names()})
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+
+# --- validation ----------------------------------------------------------------------------
+def _fields() -> dict[str, dataclasses.Field]:
+    return {f.name: f for f in dataclasses.fields(Config)}
+
+
+def _check_keys(values: dict) -> None:
+    unknown = sorted(set(values) - set(_fields()))
+    if unknown:
+        raise ConfigError(
+            f"unknown config key(s) {', '.join(map(repr, unknown))}; "
+            f"allowed keys: {', '.join(_fields())}"
+        )
+
+
+def _jsonable(value):
+    return list(value) if isinstance(value, tuple) else value
+
+
+def _coerce(name: str, value: Any, hint: Any) -> Any:
+    """Checks a plain value against a field's annotation; ints are accepted for floats."""
+    origin = typing.get_origin(hint)
+    if origin is Literal:
+        allowed = typing.get_args(hint)
+        if value not in allowed:
+            raise ConfigError(f"{name} must be one of {', '.join(map(str, allowed))}; got {value!r}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)) or not all(
+            isinstance(v, int) and not isinstance(v, bool) for v in value
+        ):
+            raise ConfigError(f"{name} must be a list of integers, got {value!r}")
+        return tuple(value)
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name} must be true or false, got {value!r}")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{name} must be an integer, got {value!r}")
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{name} must be a number, got {value!r}")
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{name} must be a string, got {value!r}")
+        return value
+    return value
+
+
+def validate(config: Config) -> None:
+    """Raises ``ConfigError`` for the first invalid value (types, ranges, consistency)."""
+    hints = typing.get_type_hints(Config)
+    for f in dataclasses.fields(config):
+        _coerce(f.name, getattr(config, f.name), hints[f.name])
+
+    c = config
+    if c.env not in ENV_NAMES:
+        raise ConfigError(f"env must be one of {', '.join(ENV_NAMES)}; got {c.env!r}")
+    if c.algo not in ALGOS:
+        raise ConfigError(f"algo must be one of {', '.join(ALGOS)}; got {c.algo!r}")
+    if c.backend not in BRAX_BACKENDS:
+        raise ConfigError(f"backend must be one of {', '.join(BRAX_BACKENDS)}; got {c.backend!r}")
+    positive = ("total_steps", "num_envs", "eval_every", "eval_episodes", "batch_size",
+                "updates_per_step", "policy_delay", "maze_size")
+    for name in positive:
+        if getattr(c, name) <= 0:
+            raise ConfigError(f"{name} must be a positive integer, got {getattr(c, name)}")
+    for name in ("buffer_size", "start_steps", "n_local", "n_global", "seed"):
+        if getattr(c, name) < 0:
+            raise ConfigError(f"{name} must be >= 0, got {getattr(c, name)}")
+    if c.algo == "zospi" and c.n_local + c.n_global == 0:
+        raise ConfigError("n_local + n_global must be >= 1 for algo=zospi (zero candidates to search)")
+    if not c.actor_hidden or not c.critic_hidden or min(c.actor_hidden + c.critic_hidden) <= 0:
+        raise ConfigError("actor_hidden and critic_hidden must be non-empty lists of positive widths")
+    if c.maze_size < 2:
+        raise ConfigError(f"maze_size must be >= 2, got {c.maze_size}")
+    if c.eval_every < c.num_envs:
+        raise ConfigError(
+            f"eval_every ({c.eval_every}) must be >= num_envs ({c.num_envs}): a chunk is at least one vectorised step"
+        )
+    if c.batch_size > c.replay_capacity:
+        raise ConfigError(
+            f"batch_size ({c.batch_size}) must not exceed the replay capacity ({c.replay_capacity}; "
+            "buffer_size, or total_steps when buffer_size is 0)"
+        )
+    if c.replay_capacity < c.num_envs:
+        raise ConfigError(f"replay capacity ({c.replay_capacity}) must hold at least num_envs ({c.num_envs}) transitions")
+    for name in ("eps_uniform",):
+        if not 0.0 <= getattr(c, name) <= 1.0:
+            raise ConfigError(f"{name} is a probability and must be in [0, 1], got {getattr(c, name)}")
+    if not 0.0 <= c.gamma < 1.0:
+        raise ConfigError(f"gamma must be in [0, 1), got {c.gamma}")
+    if not 0.0 < c.tau <= 1.0:
+        raise ConfigError(f"tau must be in (0, 1], got {c.tau}")
+    for name in ("actor_lr", "critic_lr", "local_std"):
+        if not (math.isfinite(getattr(c, name)) and getattr(c, name) > 0.0):
+            raise ConfigError(f"{name} must be a positive finite number, got {getattr(c, name)}")
+    for name in ("expl_noise", "target_noise", "target_noise_clip", "maze_step_penalty"):
+        if not (math.isfinite(getattr(c, name)) and getattr(c, name) >= 0.0):
+            raise ConfigError(f"{name} must be a finite number >= 0, got {getattr(c, name)}")

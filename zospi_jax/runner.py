@@ -1,0 +1,168 @@
+"""``train(config)``: the thin Python loop around the jitted chunks, with progress and files.
+
+The loop only moves between chunks: it shows progress, appends one metrics row per
+evaluation (flushed at once, so a killed run keeps what it logged) and, at the end, writes
+the plots, the final parameters and a summary. All training happens inside
+``training.make_trainer(config).train_chunk``, compiled once per run.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import platform
+import sys
+import time
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from zospi_jax.config import Config
+from zospi_jax.evaluation import maze_nearest_region_fraction, maze_policy_grid
+from zospi_jax.training import ChunkMetrics, TrainState, make_trainer
+
+METRIC_FIELDS = tuple(f.name for f in dataclasses.fields(ChunkMetrics))
+
+
+@dataclass
+class TrainResult:
+    """What ``train`` returns."""
+
+    state: TrainState
+    """The final training state (parameters, optimiser states, replay, env states, key)."""
+    metrics: dict[str, np.ndarray]
+    """One array per ``ChunkMetrics`` field, one entry per evaluation, plus ``wall_time``."""
+    summary: dict[str, Any]
+    """Final figures: last evaluation return, wall time, maze optimum and nearest-region score."""
+    config: Config
+    run_dir: Path | None
+
+
+def versions() -> dict[str, str]:
+    """Versions of the libraries that decide results, recorded with every run."""
+    out = {"python": platform.python_version()}
+    for name in ("jax", "jaxlib", "flax", "optax", "brax", "mujoco", "mujoco-mjx", "flashbax", "orbax-checkpoint"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    out["device"] = str(jax.devices()[0].device_kind)
+    return out
+
+
+class MetricsLog:
+    """Appends one CSV row per evaluation and flushes it immediately."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._file = path.open("a", newline="")
+        self._writer = csv.DictWriter(self._file, fieldnames=[*METRIC_FIELDS, "wall_time"])
+        if path.stat().st_size == 0:
+            self._writer.writeheader()
+
+    def append(self, row: dict[str, float]) -> None:
+        self._writer.writerow(row)
+        self._file.flush()
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def _progress(total: int, enabled: bool):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, unit="step", unit_scale=True, disable=not enabled,
+                dynamic_ncols=True, file=sys.stderr, smoothing=0.3)
+
+
+def train(config: Config, *, run_dir: str | Path | None = None, progress: bool = True) -> TrainResult:
+    """Trains ``config`` and returns the final state and the metrics history.
+
+    Args:
+        config: the run's settings (validated when it was built).
+        run_dir: if given, a folder (created if missing) that receives ``config.json``,
+            ``metrics.csv``, ``learning_curve.png``, on the maze ``policy.png``, the final
+            parameters under ``params/`` (orbax) and ``summary.json``.
+        progress: show a progress bar (steps, return, steps/s, time left) on stderr.
+
+    Returns:
+        A ``TrainResult``.
+    """
+    run_dir = Path(run_dir) if run_dir is not None else None
+    trainer = make_trainer(config)
+    hp = config.hyperparams()
+    train_chunk = jax.jit(trainer.train_chunk)
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(config.seed), hp)
+
+    log = None
+    if run_dir is not None:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "config.json").write_text(json.dumps(
+            {"config": config.to_dict(), "versions": versions()}, indent=2))
+        log = MetricsLog(run_dir / "metrics.csv")
+
+    history: dict[str, list[float]] = {k: [] for k in (*METRIC_FIELDS, "wall_time")}
+    start = time.perf_counter()
+    bar = _progress(config.num_chunks * config.iterations_per_chunk * config.num_envs, progress)
+    try:
+        for _ in range(config.num_chunks):
+            state, chunk_metrics = train_chunk(state, hp)
+            row = {k: float(v) for k, v in dataclasses.asdict(jax.device_get(chunk_metrics)).items()}
+            row["wall_time"] = time.perf_counter() - start
+            for k, v in row.items():
+                history[k].append(v)
+            if log is not None:
+                log.append(row)
+            bar.set_postfix(eval_return=f"{row['eval_return']:.1f}", train_return=f"{row['train_return']:.1f}",
+                            refresh=False)
+            bar.update(config.iterations_per_chunk * config.num_envs)
+    finally:
+        bar.close()
+        if log is not None:
+            log.close()
+
+    metrics = {k: np.asarray(v) for k, v in history.items()}
+    summary: dict[str, Any] = {
+        "env": config.env, "algo": config.algo, "seed": config.seed,
+        "env_steps": int(metrics["env_steps"][-1]),
+        "final_eval_return": float(metrics["eval_return"][-1]),
+        "best_eval_return": float(np.max(metrics["eval_return"])),
+        "wall_time_s": float(metrics["wall_time"][-1]),
+    }
+    if config.env == "four_solution_maze":
+        summary["optimal_return"] = trainer.env_info.raw.optimal_return()
+        summary["nearest_region_fraction"] = maze_nearest_region_fraction(trainer, state.actor_params)
+    if run_dir is not None:
+        _write_outputs(run_dir, trainer, state, metrics, summary, config)
+    return TrainResult(state=state, metrics=metrics, summary=summary, config=config, run_dir=run_dir)
+
+
+def save_params(path: Path, state: TrainState) -> None:
+    """Final actor and critic parameters (and their targets) with orbax."""
+    import orbax.checkpoint as ocp
+
+    params = {"actor": state.actor_params, "actor_target": state.actor_target,
+              "critic": state.critic_params, "critic_target": state.critic_target}
+    ocp.PyTreeCheckpointer().save(path.resolve(), jax.device_get(params), force=True)
+
+
+def _write_outputs(run_dir, trainer, state, metrics, summary, config) -> None:
+    from zospi_jax import plotting
+
+    title = f"{config.algo} on {config.env} (seed {config.seed})"
+    plotting.plot_learning_curve(metrics, run_dir / "learning_curve.png", title=title,
+                                 optimal_return=summary.get("optimal_return"))
+    if config.env == "four_solution_maze":
+        maze = trainer.env_info.raw
+        positions, actions, values = maze_policy_grid(trainer, state)
+        plotting.plot_maze_policy(
+            run_dir / "policy.png", positions, actions, values, np.asarray(maze.regions), maze.size,
+            f"{config.algo}, seed {config.seed}: nearest region from "
+            f"{100 * summary['nearest_region_fraction']:.0f}% of starts")
+    save_params(run_dir / "params", state)
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))

@@ -1,0 +1,284 @@
+"""The jitted training step: environments, replay and updates inside one ``lax.scan``.
+
+``make_trainer(config)`` returns pure functions:
+
+* ``init(key, hp) -> TrainState``
+* ``train_chunk(state, hp) -> (state, ChunkMetrics)``: ``config.iterations_per_chunk``
+  iterations of [step ``num_envs`` envs -> add to replay -> ``updates_per_step`` gradient
+  updates (``lax.cond``: none during warm-up)], then one greedy evaluation.
+* ``evaluate(actor_params, key) -> returns [eval_episodes]``
+
+``make_train(config)`` composes them into ``train(key, hp) -> (state, metrics)``, one
+function that ``jax.jit`` compiles whole and ``jax.vmap`` batches over seeds and over the
+traced hyper-parameters. ``zospi_jax.runner.train`` runs the same ``train_chunk`` from a thin
+Python loop to show progress and save files between chunks.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import optax
+
+from envs import EnvInfo, make_env
+from zospi_jax.algorithms import AlgorithmSpec, Networks, Transition, algorithm_spec, make_critic_loss
+from zospi_jax.config import Config, HyperParams
+from zospi_jax.networks import Actor, Critic, Params, init_critics
+from zospi_jax.replay import make_replay
+
+
+@flax.struct.dataclass
+class TrainState:
+    """Everything that changes during training, as one pytree."""
+
+    actor_params: Params
+    actor_target: Params
+    critic_params: Params
+    """Critic ensemble: every leaf has a leading axis of size num_critics."""
+    critic_target: Params
+    actor_opt: optax.OptState
+    critic_opt: optax.OptState
+    replay: Any
+    env_state: Any
+    """Batched brax ``State`` of the num_envs training environments."""
+    episode_return: jax.Array
+    """Running undiscounted return of each training env's current episode."""
+    key: jax.Array
+    env_steps: jax.Array
+    update_steps: jax.Array
+
+
+@flax.struct.dataclass
+class ChunkMetrics:
+    """What one chunk reports (scalars)."""
+
+    env_steps: jax.Array
+    eval_return: jax.Array
+    eval_return_std: jax.Array
+    train_return: jax.Array
+    """Mean return of the training episodes that ended in this chunk (nan if none did)."""
+    critic_loss: jax.Array
+    actor_loss: jax.Array
+    q_mean: jax.Array
+
+
+class Trainer(NamedTuple):
+    config: Config
+    env_info: EnvInfo
+    nets: Networks
+    spec: AlgorithmSpec
+    init: Any
+    train_chunk: Any
+    evaluate: Any
+
+
+def _adam_step(optimizer, params, opt_state, grads, lr):
+    updates, opt_state = optimizer.update(grads, opt_state, params)
+    return optax.apply_updates(params, jax.tree.map(lambda u: -lr * u, updates)), opt_state
+
+
+def _polyak(target, online, tau):
+    return jax.tree.map(lambda t, o: (1.0 - tau) * t + tau * o, target, online)
+
+
+def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
+    """Builds the pure training functions for ``config`` (see the module docstring)."""
+    env_info = env_info or make_env(
+        config.env, maze_size=config.maze_size, maze_step_penalty=config.maze_step_penalty,
+        backend=config.backend,
+    )
+    env = env_info.env
+    low, high = env_info.action_low, env_info.action_high
+    obs_size, action_size = env.observation_size, env.action_size
+    nets = Networks(
+        actor=Actor(config.actor_hidden, action_size, low, high),
+        critic=Critic(config.critic_hidden),
+        action_low=low,
+        action_high=high,
+    )
+    spec = algorithm_spec(config)
+    critic_loss_fn = make_critic_loss(nets, target_smoothing=spec.target_smoothing)
+    actor_loss_fn = spec.make_actor_loss(nets, config)
+    optimizer = optax.scale_by_adam()
+    replay = make_replay(config)
+    num_envs = config.num_envs
+
+    def init(key: jax.Array, hp: HyperParams) -> TrainState:
+        del hp
+        k_actor, k_critic, k_env, key = jax.random.split(key, 4)
+        dummy_obs = jnp.zeros((obs_size,))
+        dummy_action = jnp.zeros((action_size,))
+        actor_params = nets.actor.init(k_actor, dummy_obs)
+        critic_params = init_critics(nets.critic, k_critic, spec.num_critics, dummy_obs, dummy_action)
+        env_state = jax.vmap(env.reset)(jax.random.split(k_env, num_envs))
+        example = Transition(
+            obs=dummy_obs, action=dummy_action, reward=jnp.zeros(()),
+            next_obs=dummy_obs, terminated=jnp.zeros(()),
+        )
+        return TrainState(
+            actor_params=actor_params,
+            actor_target=actor_params,
+            critic_params=critic_params,
+            critic_target=critic_params,
+            actor_opt=optimizer.init(actor_params),
+            critic_opt=optimizer.init(critic_params),
+            replay=replay.init(example),
+            env_state=env_state,
+            episode_return=jnp.zeros((num_envs,)),
+            key=key,
+            env_steps=jnp.zeros((), jnp.int32),
+            update_steps=jnp.zeros((), jnp.int32),
+        )
+
+    def behaviour_action(key, actor_params, obs, hp, random_phase):
+        k_noise, k_uniform, k_choice = jax.random.split(key, 3)
+        greedy = nets.actor.apply(actor_params, obs)
+        noisy = greedy + hp.expl_noise * nets.half_range * jax.random.normal(k_noise, greedy.shape)
+        uniform = jax.random.uniform(k_uniform, greedy.shape, minval=low, maxval=high)
+        use_uniform = random_phase | jax.random.bernoulli(k_choice, hp.eps_uniform, (obs.shape[0], 1))
+        return jnp.where(use_uniform, uniform, jnp.clip(noisy, low, high))
+
+    def env_step(env_state, action, key):
+        """Steps every env; auto-resets the finished ones, keeping the true final obs."""
+        next_state = jax.vmap(env.step)(env_state, action)
+        done = next_state.done
+        terminated = done * (1.0 - next_state.info["truncation"])
+        transition = Transition(
+            obs=env_state.obs, action=action, reward=next_state.reward,
+            next_obs=next_state.obs, terminated=terminated,
+        )
+
+        def reset_finished():
+            fresh = jax.vmap(env.reset)(jax.random.split(key, num_envs))
+            fresh = jax.tree.map(lambda f, n: f.astype(n.dtype), fresh, next_state)
+
+            def pick(f, n):
+                mask = jnp.reshape(done > 0, done.shape + (1,) * (n.ndim - done.ndim))
+                return jnp.where(mask, f, n)
+
+            return jax.tree.map(pick, fresh, next_state)
+
+        # Under a cond the resets cost nothing on the (common) steps where no env finished.
+        env_state = jax.lax.cond(jnp.any(done > 0), reset_finished, lambda: next_state)
+        return env_state, transition, done
+
+    def update(carry, key, hp):
+        state = carry
+        k_sample, k_critic, k_actor = jax.random.split(key, 3)
+        batch = replay.sample(state.replay, k_sample).experience
+        (critic_loss, q_mean), critic_grads = jax.value_and_grad(critic_loss_fn, has_aux=True)(
+            state.critic_params, state.critic_target, state.actor_target, batch, k_critic, hp
+        )
+        critic_params, critic_opt = _adam_step(
+            optimizer, state.critic_params, state.critic_opt, critic_grads, hp.critic_lr
+        )
+
+        def actor_step(_):
+            (loss, _), grads = jax.value_and_grad(actor_loss_fn, has_aux=True)(
+                state.actor_params, critic_params, batch.obs, k_actor, hp
+            )
+            params, opt = _adam_step(optimizer, state.actor_params, state.actor_opt, grads, hp.actor_lr)
+            return params, opt, loss
+
+        def no_actor_step(_):
+            return state.actor_params, state.actor_opt, jnp.zeros(())
+
+        actor_params, actor_opt, actor_loss = jax.lax.cond(
+            state.update_steps % spec.actor_every == 0, actor_step, no_actor_step, None
+        )
+        do_target = state.update_steps % spec.target_every == 0
+        actor_target, critic_target = jax.lax.cond(
+            do_target,
+            lambda: (_polyak(state.actor_target, actor_params, hp.tau),
+                     _polyak(state.critic_target, critic_params, hp.tau)),
+            lambda: (state.actor_target, state.critic_target),
+        )
+        state = state.replace(
+            actor_params=actor_params, actor_target=actor_target,
+            critic_params=critic_params, critic_target=critic_target,
+            actor_opt=actor_opt, critic_opt=critic_opt,
+            update_steps=state.update_steps + 1,
+        )
+        return state, jnp.stack([critic_loss, actor_loss, q_mean])
+
+    def iteration(state: TrainState, hp: HyperParams):
+        key, k_act, k_reset, k_update = jax.random.split(state.key, 4)
+        obs = state.env_state.obs
+        random_phase = state.env_steps < config.start_steps
+        action = behaviour_action(k_act, state.actor_params, obs, hp, random_phase)
+        env_state, transition, done = env_step(state.env_state, action, k_reset)
+        episode_return = state.episode_return + transition.reward
+        finished = done > 0
+        finished_return_sum = jnp.sum(jnp.where(finished, episode_return, 0.0))
+        state = state.replace(
+            replay=replay.add(state.replay, transition),
+            env_state=env_state,
+            episode_return=jnp.where(finished, 0.0, episode_return),
+            key=key,
+            env_steps=state.env_steps + num_envs,
+        )
+
+        def learn(s):
+            s, losses = jax.lax.scan(
+                lambda c, k: update(c, k, hp), s, jax.random.split(k_update, config.updates_per_step)
+            )
+            return s, jnp.mean(losses, axis=0), jnp.ones(())
+
+        def warm_up(s):
+            return s, jnp.zeros((3,)), jnp.zeros(())
+
+        state, losses, learned = jax.lax.cond(state.env_steps > config.start_steps, learn, warm_up, state)
+        return state, (losses, learned, finished_return_sum, jnp.sum(finished))
+
+    def evaluate(actor_params: Params, key: jax.Array) -> jax.Array:
+        """Undiscounted returns of ``eval_episodes`` greedy episodes run in parallel."""
+        states = jax.vmap(env.reset)(jax.random.split(key, config.eval_episodes))
+
+        def body(carry, _):
+            s, ret, alive = carry
+            s = jax.vmap(env.step)(s, nets.actor.apply(actor_params, s.obs))
+            return (s, ret + alive * s.reward, alive * (1.0 - s.done)), None
+
+        init = (states, jnp.zeros(config.eval_episodes), jnp.ones(config.eval_episodes))
+        (_, returns, _), _ = jax.lax.scan(body, init, None, length=env_info.episode_length)
+        return returns
+
+    def train_chunk(state: TrainState, hp: HyperParams):
+        state, (losses, learned, ret_sum, ret_count) = jax.lax.scan(
+            lambda s, _: iteration(s, hp), state, None, length=config.iterations_per_chunk
+        )
+        key, k_eval = jax.random.split(state.key)
+        state = state.replace(key=key)
+        returns = evaluate(state.actor_params, k_eval)
+        mean_losses = jnp.sum(losses, axis=0) / jnp.maximum(jnp.sum(learned), 1.0)
+        count = jnp.sum(ret_count)
+        metrics = ChunkMetrics(
+            env_steps=state.env_steps,
+            eval_return=jnp.mean(returns),
+            eval_return_std=jnp.std(returns),
+            train_return=jnp.where(count > 0, jnp.sum(ret_sum) / jnp.maximum(count, 1), jnp.nan),
+            critic_loss=mean_losses[0],
+            actor_loss=mean_losses[1],
+            q_mean=mean_losses[2],
+        )
+        return state, metrics
+
+    return Trainer(config, env_info, nets, spec, init, train_chunk, evaluate)
+
+
+def make_train(config: Config):
+    """The whole run as one pure function ``train(key, hp) -> (TrainState, ChunkMetrics)``.
+
+    Metrics leaves are stacked over chunks ([num_chunks]). Jit it, or vmap it over keys and
+    ``HyperParams`` leaves to train a population in one compiled call.
+    """
+    trainer = make_trainer(config)
+
+    def train(key: jax.Array, hp: HyperParams):
+        state = trainer.init(key, hp)
+        return jax.lax.scan(lambda s, _: trainer.train_chunk(s, hp), state, None, length=config.num_chunks)
+
+    return train
