@@ -37,9 +37,10 @@ class EnvInfo:
 
 
 def make_env(
-    name: str, *, maze_size: int = 32, maze_step_penalty: float = 0.1, backend: str = "mjx"
+    name: str, *, maze_size: int = 32, maze_step_penalty: float = 0.1, backend: str = "mjx",
+    episode_length: int = 0,
 ) -> EnvInfo:
-    """Builds env ``name`` (one of ``ENV_NAMES``)."""
+    """Builds env ``name`` (one of ``ENV_NAMES``); ``episode_length`` > 0 overrides its time limit."""
     if name == MAZE:
         raw = FourSolutionMaze(size=maze_size, step_penalty=maze_step_penalty)
         length = raw.episode_length
@@ -56,6 +57,7 @@ def make_env(
         length = BRAX_EPISODE_LENGTH
     else:
         raise ValueError(f"unknown env {name!r}; choose one of {', '.join(ENV_NAMES)}")
+    length = episode_length or length
     return EnvInfo(
         env=EpisodeWrapper(raw, episode_length=length, action_repeat=1),
         raw=raw,

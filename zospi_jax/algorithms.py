@@ -99,8 +99,12 @@ def make_zospi_actor_loss(nets: Networks, config: Config) -> ActorLoss:
     def zospi_actor_loss(actor_params, critic_params, obs, key, hp):
         current = nets.actor.apply(actor_params, obs)
 
+        # Scoring is the hot spot (batch x candidates rows): evaluate only the members used.
+        scoring_params = (jax.tree.map(lambda p: p[:1], critic_params)
+                          if config.zo_score == "first" else critic_params)
+
         def score(o, a):
-            return reduce_scores(apply_critics(nets.critic, critic_params, o, a), config.zo_score)
+            return reduce_scores(apply_critics(nets.critic, scoring_params, o, a), config.zo_score)
 
         best, best_q = zeroth_order_targets(
             key, obs, jax.lax.stop_gradient(current), score,

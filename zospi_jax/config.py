@@ -117,7 +117,10 @@ class Config:
     maze_step_penalty: float = 0.1
     """Reward on maze steps outside every region is -maze_step_penalty."""
     backend: str = "mjx"
-    """Physics backend of brax tasks: mjx, generalized, positional or spring."""
+    """Physics backend of brax tasks: mjx (MuJoCo's own solver, as in the paper's MuJoCo tasks;
+    the default), generalized, positional or spring."""
+    episode_length: int = 0
+    """Time limit in steps (truncation); 0 means the env's own (maze: 2N, brax tasks: 1000)."""
 
     def __post_init__(self):
         validate(self)
@@ -269,7 +272,7 @@ def validate(config: Config) -> None:
     for name in positive:
         if getattr(c, name) <= 0:
             raise ConfigError(f"{name} must be a positive integer, got {getattr(c, name)}")
-    for name in ("buffer_size", "start_steps", "n_local", "n_global", "seed"):
+    for name in ("buffer_size", "start_steps", "n_local", "n_global", "seed", "episode_length"):
         if getattr(c, name) < 0:
             raise ConfigError(f"{name} must be >= 0, got {getattr(c, name)}")
     if c.algo == "zospi" and c.n_local + c.n_global == 0:

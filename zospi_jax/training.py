@@ -73,6 +73,9 @@ class Trainer(NamedTuple):
     init: Any
     train_chunk: Any
     evaluate: Any
+    update: Any
+    """One gradient update ``(state, key, hp) -> (state, [critic_loss, actor_loss, q_mean])``
+    on a batch sampled from ``state.replay`` (exposed for benchmarks)."""
 
 
 def _adam_step(optimizer, params, opt_state, grads, lr):
@@ -88,7 +91,7 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
     """Builds the pure training functions for ``config`` (see the module docstring)."""
     env_info = env_info or make_env(
         config.env, maze_size=config.maze_size, maze_step_penalty=config.maze_step_penalty,
-        backend=config.backend,
+        backend=config.backend, episode_length=config.episode_length,
     )
     env = env_info.env
     low, high = env_info.action_low, env_info.action_high
@@ -165,8 +168,7 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
         env_state = jax.lax.cond(jnp.any(done > 0), reset_finished, lambda: next_state)
         return env_state, transition, done
 
-    def update(carry, key, hp):
-        state = carry
+    def update(state, key, hp):
         k_sample, k_critic, k_actor = jax.random.split(key, 3)
         batch = replay.sample(state.replay, k_sample).experience
         (critic_loss, q_mean), critic_grads = jax.value_and_grad(critic_loss_fn, has_aux=True)(
@@ -266,7 +268,7 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
         )
         return state, metrics
 
-    return Trainer(config, env_info, nets, spec, init, train_chunk, evaluate)
+    return Trainer(config, env_info, nets, spec, init, train_chunk, evaluate, update)
 
 
 def make_train(config: Config):

@@ -1,0 +1,118 @@
+"""Jitted update throughput: updates/s of the ZOSPI update and of the TD3 update, side by side.
+
+One run measures every setting on the same device, so the ratios are meaningful:
+
+    python experiments/bench_updates.py                        # CPU default: batch 256, 101 candidates
+    python experiments/bench_updates.py --batch 25 256 1024 --candidates 11 101 1001 \
+        --population 1 64 --precision default highest --out bench_updates.json
+
+For each (precision, population, batch, candidates) it times ``repeats`` compiled calls of a
+``lax.scan`` over ``updates`` gradient updates (ZOSPI: critic step + zeroth-order actor step
+every update; TD3: critic step every update, actor and targets every 2nd), after a warm-up
+call, on a replay buffer filled with random maze transitions. The table (printed last) gives
+updates/s per agent and the ZOSPI/TD3 time ratio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from zospi_jax import Config  # noqa: E402
+from zospi_jax.algorithms import Transition  # noqa: E402
+from zospi_jax.replay import make_replay  # noqa: E402
+from zospi_jax.runner import versions  # noqa: E402
+from zospi_jax.training import make_trainer  # noqa: E402
+
+
+def filled_state(trainer, key, fill: int):
+    """A training state whose replay holds ``fill`` random transitions."""
+    config = trainer.config
+    state = trainer.init(key, config.hyperparams())
+    obs_size, action_size = trainer.env_info.env.observation_size, trainer.env_info.env.action_size
+    k1, k2, k3, k4 = jax.random.split(key, 4)
+    batch = Transition(
+        obs=jax.random.uniform(k1, (fill, obs_size), minval=-1, maxval=1),
+        action=jax.random.uniform(k2, (fill, action_size), minval=-1, maxval=1),
+        reward=jax.random.normal(k3, (fill,)),
+        next_obs=jax.random.uniform(k4, (fill, obs_size), minval=-1, maxval=1),
+        terminated=jnp.zeros((fill,)),
+    )
+    return state.replace(replay=make_replay(config).add(state.replay, batch))
+
+
+def time_updates(algo: str, batch: int, candidates: int, population: int, updates: int, repeats: int,
+                 hidden: int) -> float:
+    """Seconds per update per agent (population members run vmapped in one call)."""
+    n_global = (candidates - 1) // 2
+    config = Config(algo=algo, batch_size=batch, n_local=candidates - 1 - n_global, n_global=n_global,
+                    actor_hidden=(hidden, hidden), critic_hidden=(hidden, hidden), buffer_size=4096,
+                    total_steps=4096, num_envs=8, eval_every=4096)
+    trainer = make_trainer(config)
+    hp = config.hyperparams()
+    keys = jax.random.split(jax.random.PRNGKey(0), population)
+    states = jax.jit(jax.vmap(lambda k: filled_state(trainer, k, 4096)))(keys)
+
+    def many(state, key):
+        state, losses = jax.lax.scan(lambda s, k: trainer.update(s, k, hp), state, jax.random.split(key, updates))
+        return state, losses[-1]
+
+    run = jax.jit(jax.vmap(many))
+    states, out = run(states, keys)
+    jax.block_until_ready(out)
+    start = time.perf_counter()
+    for _ in range(repeats):
+        states, out = run(states, keys)
+    jax.block_until_ready(out)
+    return (time.perf_counter() - start) / (repeats * updates * population)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--batch", type=int, nargs="+", default=[256])
+    parser.add_argument("--candidates", type=int, nargs="+", default=[101],
+                        help="candidates per state (1 current + local + global)")
+    parser.add_argument("--population", type=int, nargs="+", default=[1])
+    parser.add_argument("--precision", nargs="+", default=["default"], choices=["default", "high", "highest"])
+    parser.add_argument("--hidden", type=int, default=256)
+    parser.add_argument("--updates", type=int, default=50, help="updates per compiled call")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--out", type=Path)
+    args = parser.parse_args(argv)
+
+    rows = []
+    for precision in args.precision:
+        with jax.default_matmul_precision(precision):
+            for population in args.population:
+                for batch in args.batch:
+                    td3 = time_updates("td3", batch, 2, population, args.updates, args.repeats, args.hidden)
+                    for candidates in args.candidates:
+                        zospi = time_updates("zospi", batch, candidates, population, args.updates, args.repeats,
+                                             args.hidden)
+                        row = dict(precision=precision, population=population, batch=batch, candidates=candidates,
+                                   zospi_updates_per_s=1.0 / zospi, td3_updates_per_s=1.0 / td3,
+                                   zospi_over_td3_time=zospi / td3)
+                        rows.append(row)
+                        print(json.dumps(row), flush=True)
+    info = versions()
+    if args.out:
+        args.out.write_text(json.dumps({"versions": info, "hidden": args.hidden, "rows": rows}, indent=2))
+    print(f"\ndevice: {info['device']}  jax {info['jax']}  networks {args.hidden}x{args.hidden}  "
+          f"(updates/s per agent; TD3 steps its actor every 2nd update, ZOSPI every update)")
+    print(f"{'precision':>9} {'pop':>4} {'batch':>5} {'cands':>5} {'ZOSPI upd/s':>12} {'TD3 upd/s':>10} {'ZOSPI/TD3 time':>15}")
+    for r in rows:
+        print(f"{r['precision']:>9} {r['population']:>4} {r['batch']:>5} {r['candidates']:>5} "
+              f"{r['zospi_updates_per_s']:>12.1f} {r['td3_updates_per_s']:>10.1f} {r['zospi_over_td3_time']:>15.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
