@@ -13,10 +13,10 @@ from brax.envs.base import Env
 from brax.envs.wrappers.training import EpisodeWrapper
 
 from envs.maze import FourSolutionMaze
-from envs.probes import ConstantReward, OneStepBandit
+from envs.probes import ConstantReward, NanReward, OneStepBandit
 
 MAZE = "four_solution_maze"
-PROBE_ENVS = ("probe_two_peak", "probe_quadratic", "probe_constant")
+PROBE_ENVS = ("probe_two_peak", "probe_quadratic", "probe_constant", "probe_nan")
 BRAX_ENVS = ("hopper", "walker2d", "halfcheetah", "ant", "humanoid")
 BRAX_BACKENDS = ("mjx", "generalized", "positional", "spring")
 ENV_NAMES = (MAZE, *PROBE_ENVS, *BRAX_ENVS)
@@ -32,6 +32,7 @@ class EnvInfo:
     raw: Env
     """The unwrapped env (for known answers such as the maze's optimal return)."""
     episode_length: int
+    """Steps of an evaluation episode (the training time limit too, except for probe_nan)."""
     action_low: float
     action_high: float
 
@@ -49,6 +50,8 @@ def make_env(
         raw, length = OneStepBandit("quadratic"), OneStepBandit.episode_length
     elif name == "probe_constant":
         raw, length = ConstantReward(), ConstantReward.episode_length
+    elif name == "probe_nan":
+        raw, length = NanReward(), NanReward.episode_length
     elif name in BRAX_ENVS:
         from brax import envs as brax_envs
 
@@ -57,7 +60,7 @@ def make_env(
     else:
         raise ValueError(f"unknown env {name!r}; choose one of {', '.join(ENV_NAMES)}")
     return EnvInfo(
-        env=EpisodeWrapper(raw, episode_length=length, action_repeat=1),
+        env=EpisodeWrapper(raw, episode_length=getattr(raw, "train_episode_length", length), action_repeat=1),
         raw=raw,
         episode_length=length,
         action_low=-1.0,

@@ -5,6 +5,8 @@
 * ``ConstantReward``: reward 1 forever, cut by a short time limit. Bootstrapping through the
   truncation gives Q = 1 / (1 - gamma); treating the time limit as termination would give the
   much smaller truncated sum.
+* ``NanReward``: reward 1, except NaN on the ``NAN_STEP``-th step of a training episode; it
+  exists to test the non-finite guard (``zospi_jax.guards``).
 """
 
 from __future__ import annotations
@@ -78,3 +80,26 @@ class ConstantReward(_ProbeBase):
 
     def step(self, state: State, action: jax.Array) -> State:
         return state.replace(reward=jnp.ones((), jnp.float32), done=jnp.zeros((), jnp.float32))
+
+
+class NanReward(_ProbeBase):
+    """Reward 1 per step and NaN on step ``NAN_STEP`` of an episode; the observation counts steps.
+
+    Training episodes (``train_episode_length``) are long enough that every training env
+    reaches step ``NAN_STEP`` at the same iteration, so with ``num_envs`` envs the NaN enters
+    at env step ``NAN_STEP * num_envs``. Evaluations last ``episode_length`` < ``NAN_STEP``
+    steps and never see it.
+    """
+
+    NAN_STEP = 50
+    episode_length = 10
+    train_episode_length = 1_000_000
+
+    def step(self, state: State, action: jax.Array) -> State:
+        t = state.obs[0] + 1.0
+        reward = jnp.where(t == self.NAN_STEP, jnp.nan, 1.0).astype(jnp.float32)
+        return state.replace(obs=jnp.reshape(t, (1,)).astype(jnp.float32), reward=reward,
+                             done=jnp.zeros((), jnp.float32))
+
+    def reset(self, rng: jax.Array) -> State:
+        return super().reset(rng).replace(obs=jnp.zeros((1,), jnp.float32))

@@ -3,15 +3,18 @@
     zospi train                                  # ZOSPI on the maze, CPU, ~1-2 minutes
     zospi train --algo td3 --total-steps 100000  # any Config field as a flag
     zospi train --config-file my.yaml --seed 3   # a YAML/JSON file, flags override it
+    zospi train --resume runs/RUN --total-steps 96000   # continue a stopped or finished run
 
 Bad input (an unknown flag or key, a wrong type, an out-of-range value, a missing or
-malformed file) prints one ``zospi: error: ...`` line and exits with status 2, before
-anything compiles and without touching any existing run folder.
+malformed file, an existing run folder, a checkpoint that cannot be resumed) prints one
+``zospi: error: ...`` line and exits with status 2, before anything compiles and without
+touching any existing run folder. A run stopped by the non-finite guard exits with status 1.
 """
 
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 from datetime import datetime
 from pathlib import Path
@@ -26,6 +29,9 @@ RUN_OPTIONS = """run options (besides the config fields below):
   --config-file FILE   YAML or JSON mapping of config fields; flags override it
   --run-dir DIR        the run folder (default: RUNS_ROOT/<env>-<algo>-<timestamp>); must not exist
   --runs-root DIR      where default run folders go (default: runs)
+  --resume RUN_DIR     continue RUN_DIR from its newest checkpoint; flags may change only
+                       total_steps, checkpoint_every and keep_checkpoints (docs/checkpoints.md)
+  --overwrite          delete an existing run folder given by --run-dir and start afresh
   --no-progress        no progress bar
 """
 
@@ -55,22 +61,51 @@ def _train(argv: list[str]) -> int:
     pre.add_argument("--run-dir")
     pre.add_argument("--runs-root", default="runs")
     pre.add_argument("--no-progress", action="store_true")
+    pre.add_argument("--resume")
+    pre.add_argument("--overwrite", action="store_true")
     opts, rest = pre.parse_known_args(argv)
+    if opts.resume and (opts.run_dir or opts.config_file or opts.overwrite):
+        return _error("--resume continues RUN_DIR with its saved config: it takes no --run-dir, "
+                      "--config-file or --overwrite (change total_steps, checkpoint_every or "
+                      "keep_checkpoints with flags)")
+
+    from zospi_jax.checkpointing import CheckpointError, run_config
+
     try:
-        base = Config.from_file(opts.config_file) if opts.config_file else Config()
+        if opts.resume:
+            base = run_config(Path(opts.resume))
+        else:
+            base = Config.from_file(opts.config_file) if opts.config_file else Config()
         config = tyro.cli(Config, args=rest, default=base, prog="zospi train",
                           description=f"Train one agent.\n\n{RUN_OPTIONS}")
-    except ConfigError as err:
+    except (ConfigError, CheckpointError) as err:
         return _error(str(err))
-    run_dir = Path(opts.run_dir) if opts.run_dir else _new_run_dir(Path(opts.runs_root), config.env, config.algo)
-    if run_dir.exists():
-        return _error(f"run folder {str(run_dir)!r} already exists; choose another --run-dir")
+    if opts.resume:
+        run_dir = Path(opts.resume)
+    else:
+        run_dir = Path(opts.run_dir) if opts.run_dir else _new_run_dir(Path(opts.runs_root), config.env, config.algo)
+        if run_dir.exists() and not opts.overwrite:
+            return _error(f"run folder {str(run_dir)!r} already exists; choose another --run-dir, "
+                          "or pass --resume or --overwrite")
+        if run_dir.exists():
+            if not run_dir.is_dir() or (any(run_dir.iterdir()) and not (run_dir / "config.json").is_file()):
+                return _error(f"--overwrite refuses to delete {str(run_dir)!r}: it is not a zospi run folder")
+            shutil.rmtree(run_dir)
 
+    from zospi_jax.guards import NonFiniteError
     from zospi_jax.runner import train
 
-    print(f"zospi: training {config.algo} on {config.env} for {config.total_steps} steps -> {run_dir}",
+    verb = "resuming" if opts.resume else "training"
+    print(f"zospi: {verb} {config.algo} on {config.env} for {config.total_steps} steps -> {run_dir}",
           file=sys.stderr)
-    result = train(config, run_dir=run_dir, progress=not opts.no_progress)
+    try:
+        result = train(config, run_dir=None if opts.resume else run_dir, progress=not opts.no_progress,
+                       resume_from=run_dir if opts.resume else None)
+    except CheckpointError as err:
+        return _error(str(err))
+    except NonFiniteError as err:
+        print(f"zospi: error: {err}", file=sys.stderr)
+        return 1
     s = result.summary
     line = f"final eval return {s['final_eval_return']:.1f} after {s['env_steps']} steps in {s['wall_time_s']:.0f} s"
     if "optimal_return" in s:

@@ -43,7 +43,8 @@ class Config:
 
     # --- what to run ------------------------------------------------------------------------
     env: str = "four_solution_maze"
-    """Environment: four_solution_maze, probe_two_peak, probe_quadratic, probe_constant, or a
+    """Environment: four_solution_maze, probe_two_peak, probe_quadratic, probe_constant, probe_nan
+    (NaN reward at a known step, to test the guards), or a
     brax task (hopper, walker2d, halfcheetah, ant, humanoid)."""
     algo: Literal["zospi", "td3", "ddpg"] = "zospi"
     """Policy-improvement rule: zospi (zeroth-order regression onto the best sampled action),
@@ -60,6 +61,12 @@ class Config:
     """Interactions between evaluations; one jitted chunk of training runs between two."""
     eval_episodes: int = 64
     """Greedy evaluation episodes (run in parallel) per evaluation."""
+    checkpoint_every: int = 16_000
+    """Interactions between full-state checkpoints of a run that has a run folder, rounded up
+    to the end of a chunk (checkpoints are taken between chunks); 0: only at the end. Safe to
+    change when resuming (docs/checkpoints.md)."""
+    keep_checkpoints: int = 2
+    """How many of the newest checkpoints RUN_DIR/checkpoints keeps."""
 
     # --- replay and updates -----------------------------------------------------------------
     buffer_size: int = 0
@@ -265,11 +272,11 @@ def validate(config: Config) -> None:
     if c.backend not in BRAX_BACKENDS:
         raise ConfigError(f"backend must be one of {', '.join(BRAX_BACKENDS)}; got {c.backend!r}")
     positive = ("total_steps", "num_envs", "eval_every", "eval_episodes", "batch_size",
-                "updates_per_step", "policy_delay", "maze_size")
+                "updates_per_step", "policy_delay", "maze_size", "keep_checkpoints")
     for name in positive:
         if getattr(c, name) <= 0:
             raise ConfigError(f"{name} must be a positive integer, got {getattr(c, name)}")
-    for name in ("buffer_size", "start_steps", "n_local", "n_global", "seed"):
+    for name in ("buffer_size", "start_steps", "n_local", "n_global", "seed", "checkpoint_every"):
         if getattr(c, name) < 0:
             raise ConfigError(f"{name} must be >= 0, got {getattr(c, name)}")
     if c.algo == "zospi" and c.n_local + c.n_global == 0:

@@ -1,8 +1,10 @@
 """``train(config)``: the thin Python loop around the jitted chunks, with progress and files.
 
 The loop only moves between chunks: it shows progress, appends one metrics row per
-evaluation (flushed at once, so a killed run keeps what it logged) and, at the end, writes
-the plots, the final parameters and a summary. All training happens inside
+evaluation (flushed at once, so a killed run keeps what it logged), stops the run if the
+state's non-finite flag is set (``guards``), writes full-state checkpoints every
+``checkpoint_every`` steps and at the end (``checkpointing``; ``resume_from`` continues from
+the newest) and, at the end, writes the plots, the final parameters and a summary. All training happens inside
 ``training.make_trainer(config).train_chunk``, compiled once per run.
 """
 
@@ -22,6 +24,7 @@ from typing import Any
 import jax
 import numpy as np
 
+from zospi_jax import checkpointing, guards
 from zospi_jax.config import Config
 from zospi_jax.evaluation import maze_nearest_region_fraction, maze_policy_grid
 from zospi_jax.training import ChunkMetrics, TrainState, make_trainer
@@ -80,37 +83,71 @@ def _progress(total: int, enabled: bool):
                 dynamic_ncols=True, file=sys.stderr, smoothing=0.3)
 
 
-def train(config: Config, *, run_dir: str | Path | None = None, progress: bool = True) -> TrainResult:
+def train(config: Config, *, run_dir: str | Path | None = None, progress: bool = True,
+          resume_from: str | Path | None = None) -> TrainResult:
     """Trains ``config`` and returns the final state and the metrics history.
 
     Args:
         config: the run's settings (validated when it was built).
-        run_dir: if given, a folder (created if missing) that receives ``config.json``,
-            ``metrics.csv``, ``learning_curve.png``, on the maze ``policy.png``, the final
-            parameters under ``params/`` (orbax) and ``summary.json``.
+        run_dir: if given, a new or empty folder (created if missing) that receives
+            ``config.json``, ``metrics.csv``, full-state checkpoints under ``checkpoints/``,
+            ``learning_curve.png``, on the maze ``policy.png``, the final parameters under
+            ``params/`` (orbax) and ``summary.json``.
         progress: show a progress bar (steps, return, steps/s, time left) on stderr.
+        resume_from: a run folder to continue from its newest complete checkpoint (from the
+            start if it has none yet); the run goes on in that folder. ``config`` may differ
+            from the run's only in ``checkpointing.SAFE_FIELDS``.
 
     Returns:
         A ``TrainResult``.
+
+    Raises:
+        checkpointing.CheckpointError: ``run_dir`` holds files of another run, or the resume is
+            refused (see ``checkpointing.resume_point``); nothing was written.
+        guards.NonFiniteError: a loss, Q value, reward or parameter went non-finite; the message
+            names it, the step and the last good checkpoint.
     """
+    if resume_from is not None:
+        if run_dir is not None and Path(run_dir).resolve() != Path(resume_from).resolve():
+            raise checkpointing.CheckpointError("a resumed run continues in its own folder: pass run_dir=None")
+        run_dir = resume_from
     run_dir = Path(run_dir) if run_dir is not None else None
     trainer = make_trainer(config)
     hp = config.hyperparams()
     train_chunk = jax.jit(trainer.train_chunk)
-    state = jax.jit(trainer.init)(jax.random.PRNGKey(config.seed), hp)
+    key = jax.random.PRNGKey(config.seed)
+    fields = (*METRIC_FIELDS, "wall_time")
+    point = None
+    if resume_from is not None:
+        point = checkpointing.resume_point(run_dir, config, jax.eval_shape(trainer.init, key, hp), versions(), fields)
+    elif run_dir is not None:
+        checkpointing.claim_new_run_dir(run_dir)
+    state = point.state if point is not None and point.state is not None else jax.jit(trainer.init)(key, hp)
+    history: dict[str, list[float]] = point.history if point is not None else {k: [] for k in fields}
 
-    log = None
+    log = store = None
     if run_dir is not None:
         run_dir.mkdir(parents=True, exist_ok=True)
-        (run_dir / "config.json").write_text(json.dumps(
-            {"config": config.to_dict(), "versions": versions()}, indent=2))
+        checkpointing.write_run_config(run_dir, config, versions(), point.resumes if point is not None else [])
+        if point is not None:
+            checkpointing.rewrite_metrics(run_dir / "metrics.csv", history)
         log = MetricsLog(run_dir / "metrics.csv")
+        store = checkpointing.Checkpointer(run_dir, config.keep_checkpoints)
+    last_checkpoint = point.checkpoint if point is not None else None
 
-    history: dict[str, list[float]] = {k: [] for k in (*METRIC_FIELDS, "wall_time")}
-    start = time.perf_counter()
-    bar = _progress(config.num_chunks * config.iterations_per_chunk * config.num_envs, progress)
+    def checkpoint():
+        meta = {"config": config.to_dict(), "versions": versions(), "metrics": history,
+                "wall_time": history["wall_time"][-1] if history["wall_time"] else 0.0,
+                "resumes": point.resumes if point is not None else []}
+        return store.save(state, meta)
+
+    chunk_steps = config.iterations_per_chunk * config.num_envs
+    steps = int(state.env_steps)
+    start = time.perf_counter() - (point.wall_time if point is not None else 0.0)
+    bar = _progress(config.num_chunks * chunk_steps, progress)
+    bar.update(steps)
     try:
-        for _ in range(config.num_chunks):
+        for _ in range(steps // chunk_steps, config.num_chunks):
             state, chunk_metrics = train_chunk(state, hp)
             row = {k: float(v) for k, v in dataclasses.asdict(jax.device_get(chunk_metrics)).items()}
             row["wall_time"] = time.perf_counter() - start
@@ -118,13 +155,25 @@ def train(config: Config, *, run_dir: str | Path | None = None, progress: bool =
                 history[k].append(v)
             if log is not None:
                 log.append(row)
+            if int(state.nonfinite):
+                where = (f"last good checkpoint: {last_checkpoint}" if last_checkpoint is not None
+                         else "no checkpoint was written before it")
+                raise guards.NonFiniteError(
+                    f"{guards.message(state.nonfinite, state.nonfinite_step)}; the run stopped ({where})")
+            previous, steps = steps, int(state.env_steps)
+            if store is not None and checkpointing.due(previous, steps, config.checkpoint_every):
+                last_checkpoint = checkpoint()
             bar.set_postfix(eval_return=f"{row['eval_return']:.1f}", train_return=f"{row['train_return']:.1f}",
                             refresh=False)
-            bar.update(config.iterations_per_chunk * config.num_envs)
+            bar.update(chunk_steps)
+        if store is not None and (last_checkpoint is None or last_checkpoint.name != str(steps)):
+            last_checkpoint = checkpoint()
     finally:
         bar.close()
         if log is not None:
             log.close()
+        if store is not None:
+            store.close()
 
     metrics = {k: np.asarray(v) for k, v in history.items()}
     summary: dict[str, Any] = {

@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import optax
 
 from envs import EnvInfo, make_env
+from zospi_jax import guards
 from zospi_jax.algorithms import AlgorithmSpec, Networks, Transition, algorithm_spec, make_critic_loss
 from zospi_jax.config import Config, HyperParams
 from zospi_jax.networks import Actor, Critic, Params, init_critics
@@ -49,6 +50,10 @@ class TrainState:
     key: jax.Array
     env_steps: jax.Array
     update_steps: jax.Array
+    nonfinite: jax.Array
+    """Bitmask of ``guards.QUANTITIES`` that went non-finite first; 0 while all are finite."""
+    nonfinite_step: jax.Array
+    """Env step at which ``nonfinite`` was first set; -1 while all are finite."""
 
 
 @flax.struct.dataclass
@@ -131,6 +136,8 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
             key=key,
             env_steps=jnp.zeros((), jnp.int32),
             update_steps=jnp.zeros((), jnp.int32),
+            nonfinite=jnp.zeros((), jnp.int32),
+            nonfinite_step=jnp.full((), -1, jnp.int32),
         )
 
     def behaviour_action(key, actor_params, obs, hp, random_phase):
@@ -231,6 +238,9 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
             return s, jnp.zeros((3,)), jnp.zeros(())
 
         state, losses, learned = jax.lax.cond(state.env_steps > config.start_steps, learn, warm_up, state)
+        mask = guards.nonfinite_mask(transition.reward, losses, state.actor_params, state.critic_params)
+        nonfinite, nonfinite_step = guards.fold(state.nonfinite, state.nonfinite_step, mask, state.env_steps)
+        state = state.replace(nonfinite=nonfinite, nonfinite_step=nonfinite_step)
         return state, (losses, learned, finished_return_sum, jnp.sum(finished))
 
     def evaluate(actor_params: Params, key: jax.Array) -> jax.Array:

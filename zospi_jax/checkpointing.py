@@ -1,0 +1,258 @@
+"""Full-state checkpoints and exact resume (docs/checkpoints.md).
+
+A checkpoint is one orbax step folder ``RUN_DIR/checkpoints/<env_steps>/`` with two items:
+
+* ``state``: the whole ``TrainState`` (parameters, targets, optimiser states, the replay
+  buffer's contents and pointers, the batched env states, the key, the counters and the
+  non-finite flag) saved with ``StandardSave`` as plain numpy arrays (tensorstore/OCDBT);
+* ``meta``: JSON with the format version, the resolved config, the library versions, the
+  metrics history so far, the elapsed wall time and the record of earlier resumes.
+
+Nothing here unpickles: the state is restored into a freshly built abstract ``TrainState``
+(``jax.eval_shape`` of ``init``), so only arrays of the expected shapes and dtypes come back,
+and the metadata is JSON. orbax writes each step into a temporary folder and renames it when
+complete (``AtomicRenameTemporaryPath``), so a checkpoint is either complete or absent; an
+interrupted write leaves a ``*.orbax-checkpoint-tmp-*`` folder that is never read and is
+removed when the run is next resumed.
+
+Every check in ``resume_point`` reads only: a refused resume leaves the run folder as it was.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import jax
+
+from zospi_jax.config import Config, ConfigError
+
+FORMAT_VERSION = 1
+"""Bumped whenever the saved layout changes; newer checkpoints are refused, not guessed at."""
+CHECKPOINTS = "checkpoints"
+SAFE_FIELDS = ("total_steps", "checkpoint_every", "keep_checkpoints")
+"""Config fields a resume may change. Every other field changes shapes, the program or the
+random stream (eval_every moves the chunk boundaries, and each chunk draws an evaluation
+key), so a run continued with a new value would not be the run that was started."""
+
+
+class CheckpointError(ValueError):
+    """A run folder or checkpoint cannot be used as asked; the message says why and where."""
+
+
+def _manager(directory: Path, **options):
+    import orbax.checkpoint as ocp
+
+    return ocp.CheckpointManager(
+        directory, options=ocp.CheckpointManagerOptions(enable_async_checkpointing=False, **options))
+
+
+class Checkpointer:
+    """Writes the checkpoints of one run and keeps the newest ``keep`` of them."""
+
+    def __init__(self, run_dir: Path, keep: int):
+        self.directory = Path(run_dir).resolve() / CHECKPOINTS
+        self._manager = _manager(self.directory, max_to_keep=keep, create=True, cleanup_tmp_directories=True)
+
+    def save(self, state, meta: dict[str, Any]) -> Path:
+        """Saves ``state`` and ``meta`` as step ``state.env_steps``; returns when it is on disk."""
+        import orbax.checkpoint as ocp
+
+        step = int(state.env_steps)
+        self._manager.save(step, force=True, args=ocp.args.Composite(
+            state=ocp.args.StandardSave(jax.device_get(state)),
+            meta=ocp.args.JsonSave({"format_version": FORMAT_VERSION, **meta}),
+        ))
+        self._manager.wait_until_finished()
+        return self.directory / str(step)
+
+    def close(self) -> None:
+        self._manager.close()
+
+
+def due(previous_steps: int, steps: int, every: int) -> bool:
+    """Whether a periodic checkpoint falls in (previous_steps, steps]: chunks end where they
+    end, so a checkpoint is taken at the first chunk end at or after each multiple of every."""
+    return every > 0 and steps // every > previous_steps // every
+
+
+def latest_step(run_dir: Path) -> int | None:
+    """The newest complete checkpoint of ``run_dir`` (None if there is none); reads only."""
+    directory = Path(run_dir).resolve() / CHECKPOINTS
+    if not directory.is_dir():
+        return None
+    return _manager(directory, read_only=True).latest_step()
+
+
+def load(run_dir: Path, abstract_state, step: int | None = None):
+    """Reads checkpoint ``step`` (default: the newest) into the structure of ``abstract_state``.
+
+    Returns:
+        ``(state, meta)``: a ``TrainState`` of numpy arrays and the metadata dict.
+
+    Raises:
+        CheckpointError: no checkpoint, unreadable or truncated files, a newer format version,
+            or arrays that do not fit ``abstract_state``.
+    """
+    import orbax.checkpoint as ocp
+
+    directory = Path(run_dir).resolve() / CHECKPOINTS
+    step = latest_step(run_dir) if step is None else step
+    if step is None:
+        raise CheckpointError(f"{str(directory)!r} holds no complete checkpoint")
+    path = directory / str(step)
+    manager = _manager(directory, read_only=True)
+    try:
+        meta = manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+    except Exception as err:  # orbax raises many types for damaged files; all mean "unreadable"
+        raise CheckpointError(f"checkpoint {str(path)!r} cannot be read ({_first_line(err)})") from None
+    if not isinstance(meta, dict) or not isinstance(meta.get("format_version"), int):
+        raise CheckpointError(f"checkpoint {str(path)!r} has no format version: not a zospi-jax checkpoint")
+    if meta["format_version"] > FORMAT_VERSION:
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} has format version {meta['format_version']}, newer than the "
+            f"{FORMAT_VERSION} this zospi-jax reads; resume it with the zospi-jax that wrote it")
+    try:
+        state = manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract_state)))["state"]
+    except Exception as err:  # see above
+        raise CheckpointError(f"checkpoint {str(path)!r} cannot be read ({_first_line(err)})") from None
+    return state, meta
+
+
+def _first_line(err: Exception) -> str:
+    text = str(err).strip()
+    return f"{type(err).__name__}: {text.splitlines()[0][:200]}" if text else type(err).__name__
+
+
+# --- run folders -----------------------------------------------------------------------------
+def run_config(run_dir: Path) -> Config:
+    """The resolved config saved in ``run_dir/config.json``; refuses anything that is not a run."""
+    run_dir = Path(run_dir)
+    if not run_dir.exists():
+        raise CheckpointError(f"run folder {str(run_dir)!r} does not exist")
+    if not run_dir.is_dir():
+        raise CheckpointError(f"{str(run_dir)!r} is not a folder")
+    path = run_dir / "config.json"
+    if not path.is_file():
+        raise CheckpointError(f"{str(run_dir)!r} is not a zospi run folder (no config.json)")
+    try:
+        saved = json.loads(path.read_text())
+        values = saved["config"]
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, TypeError, KeyError) as err:
+        raise CheckpointError(f"{str(path)!r} is not a zospi run config ({_first_line(err)})") from None
+    try:
+        return Config.from_dict(values)
+    except ConfigError as err:
+        raise CheckpointError(f"{str(path)!r}: {err}") from None
+
+
+def claim_new_run_dir(run_dir: Path) -> None:
+    """Refuses to start a new run in a folder that already holds files."""
+    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
+        raise CheckpointError(
+            f"run folder {str(run_dir)!r} already exists and is not empty; resume it "
+            "(resume_from / --resume), choose another folder, or pass --overwrite")
+
+
+def write_run_config(run_dir: Path, config: Config, versions: dict, resumes: list) -> None:
+    """Writes ``config.json`` (config, versions, resume record) atomically."""
+    _atomic_write(run_dir / "config.json", json.dumps(
+        {"config": config.to_dict(), "versions": versions, "resumes": resumes}, indent=2))
+
+
+def rewrite_metrics(path: Path, history: dict[str, list[float]]) -> None:
+    """Replaces ``metrics.csv`` by the checkpoint's rows: rows logged after the checkpoint, by
+    the run that was stopped, are dropped and come again, identical, from the resumed run."""
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(history))
+        writer.writeheader()
+        for values in zip(*history.values()):
+            writer.writerow(dict(zip(history, values)))
+    os.replace(tmp, path)
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+# --- resume --------------------------------------------------------------------------------------
+def config_changes(saved: Config, config: Config) -> tuple[list[str], dict[str, list]]:
+    """Splits the fields that differ into refused ones and allowed ones ``{field: [old, new]}``."""
+    changed = {f.name: [getattr(saved, f.name), getattr(config, f.name)] for f in dataclasses.fields(Config)
+               if getattr(saved, f.name) != getattr(config, f.name)}
+    refused = sorted(n for n in changed if n not in SAFE_FIELDS)
+    if saved.replay_capacity != config.replay_capacity and "buffer_size" not in refused:
+        # buffer_size=0 sizes the replay from total_steps, so total_steps then fixes a shape.
+        refused.append("total_steps (it sets the replay capacity while buffer_size is 0)")
+    allowed = {n: [_plain(v) for v in pair] for n, pair in changed.items() if n in SAFE_FIELDS}
+    return refused, allowed
+
+
+def _plain(value):
+    return list(value) if isinstance(value, tuple) else value
+
+
+@dataclass
+class ResumePoint:
+    """Where a resumed run starts: its state (None: no checkpoint yet, start from the
+    beginning), the metrics so far, the elapsed wall time and the resume record."""
+
+    state: Any
+    history: dict[str, list[float]]
+    wall_time: float
+    resumes: list[dict]
+    checkpoint: Path | None
+
+
+def resume_point(run_dir: Path, config: Config, abstract_state, versions: dict,
+                 metric_fields: tuple[str, ...]) -> ResumePoint:
+    """Checks that ``config`` may continue ``run_dir`` and loads its newest checkpoint.
+
+    Args:
+        run_dir: the run folder to continue.
+        config: the config to continue with; it may differ from the saved one only in
+            ``SAFE_FIELDS``.
+        abstract_state: ``jax.eval_shape`` of the trainer's ``init`` for ``config``.
+        versions: this process's library versions, recorded with the resume.
+        metric_fields: the metrics columns (a fresh history when there is no checkpoint).
+
+    Raises:
+        CheckpointError: the folder is not a run, a checkpoint cannot be read or is from a newer
+            format, the config differs in a refused field, or total_steps is below the
+            checkpoint's step.
+    """
+    saved = run_config(run_dir)
+    step = latest_step(run_dir)
+    if step is None:
+        _check_changes(run_dir, saved, config)
+        return ResumePoint(None, {k: [] for k in metric_fields}, 0.0, [], None)
+    state, meta = load(run_dir, abstract_state, step)
+    path = Path(run_dir).resolve() / CHECKPOINTS / str(step)
+    try:
+        saved = Config.from_dict(meta["config"])
+    except (ConfigError, KeyError, TypeError) as err:
+        raise CheckpointError(f"checkpoint {str(path)!r} holds no valid config ({err})") from None
+    allowed = _check_changes(run_dir, saved, config)
+    if config.total_steps < step:
+        raise CheckpointError(
+            f"total_steps ({config.total_steps}) is below the checkpoint's {step} env steps in {str(path)!r}")
+    versions_changed = {k: [v, versions.get(k)] for k, v in meta.get("versions", {}).items() if versions.get(k) != v}
+    record = {"at_env_steps": step, "changed": allowed, "versions_changed": versions_changed}
+    return ResumePoint(state, meta["metrics"], float(meta["wall_time"]), [*meta.get("resumes", []), record], path)
+
+
+def _check_changes(run_dir: Path, saved: Config, config: Config) -> dict[str, list]:
+    refused, allowed = config_changes(saved, config)
+    if refused:
+        raise CheckpointError(
+            f"cannot resume {str(run_dir)!r} with a different {', '.join(refused)}: these change shapes or "
+            f"results (only {', '.join(SAFE_FIELDS)} may change)")
+    return allowed
