@@ -37,6 +37,8 @@ BAD_CONFIGS = [
     (dict(seed="zero"), "seed must be an integer"),
     (dict(maze_size=1), "maze_size must be >= 2"),
     (dict(expl_noise=-0.1), "expl_noise must be a finite number >= 0"),
+    (dict(checkpoint_every=-1), "checkpoint_every must be >= 0"),
+    (dict(keep_checkpoints=0), "keep_checkpoints must be a positive integer"),
 ]
 
 
@@ -89,6 +91,8 @@ CLI_BAD = [
     (["train", "--config-file", "bad.yaml"], "not valid YAML/JSON"),
     (["train", "--config-file", "unknown.yaml"], "unknown config key"),
     (["train", "--run-dir", "existing"], "already exists"),
+    (["train", "--config-file", "bad.json"], "not valid YAML/JSON"),
+    (["train", "--resume", "existing"], "is not a zospi run folder"),
     (["frobnicate"], "unknown command"),
 ]
 
@@ -97,6 +101,7 @@ CLI_BAD = [
 def test_cli_bad_input_exits_2_without_traceback_or_changes(tmp_path, args, message):
     (tmp_path / "bad.yaml").write_text("total_steps: [unclosed\n")
     (tmp_path / "unknown.yaml").write_text("nonsense: 1\n")
+    (tmp_path / "bad.json").write_text('{"seed": 1,}')
     existing = tmp_path / "existing"
     existing.mkdir()
     (existing / "metrics.csv").write_text("env_steps,eval_return\n1,2\n")

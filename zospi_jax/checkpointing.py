@@ -24,6 +24,7 @@ import csv
 import dataclasses
 import json
 import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -43,6 +44,10 @@ key), so a run continued with a new value would not be the run that was started.
 
 class CheckpointError(ValueError):
     """A run folder or checkpoint cannot be used as asked; the message says why and where."""
+
+
+# The values read_only implies, spelled out so that orbax does not warn about each one.
+_READ_ONLY = dict(read_only=True, create=False, save_interval_steps=0)
 
 
 def _manager(directory: Path, **options):
@@ -86,7 +91,7 @@ def latest_step(run_dir: Path) -> int | None:
     directory = Path(run_dir).resolve() / CHECKPOINTS
     if not directory.is_dir():
         return None
-    return _manager(directory, read_only=True).latest_step()
+    return _manager(directory, **_READ_ONLY).latest_step()
 
 
 def load(run_dir: Path, abstract_state, step: int | None = None):
@@ -106,7 +111,8 @@ def load(run_dir: Path, abstract_state, step: int | None = None):
     if step is None:
         raise CheckpointError(f"{str(directory)!r} holds no complete checkpoint")
     path = directory / str(step)
-    manager = _manager(directory, read_only=True)
+    _silence_closed_loop_callbacks()
+    manager = _manager(directory, **_READ_ONLY)
     try:
         meta = manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
     except Exception as err:  # orbax raises many types for damaged files; all mean "unreadable"
@@ -122,6 +128,24 @@ def load(run_dir: Path, abstract_state, step: int | None = None):
     except Exception as err:  # see above
         raise CheckpointError(f"checkpoint {str(path)!r} cannot be read ({_first_line(err)})") from None
     return state, meta
+
+
+def _silence_closed_loop_callbacks() -> None:
+    """When a restore fails on damaged files, orbax closes its event loop while tensorstore
+    still holds callbacks into it; each then ends as an unraisable "Event loop is closed"
+    RuntimeError that Python prints as a traceback. The failure itself is reported as a
+    ``CheckpointError``, so exactly those are dropped; anything else goes to the old hook."""
+    previous = sys.unraisablehook
+    if getattr(previous, "_zospi_filter", False):
+        return
+
+    def hook(unraisable):
+        err = unraisable.exc_value
+        if not (isinstance(err, RuntimeError) and str(err) == "Event loop is closed"):
+            previous(unraisable)
+
+    hook._zospi_filter = True
+    sys.unraisablehook = hook
 
 
 def _first_line(err: Exception) -> str:
