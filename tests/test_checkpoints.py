@@ -194,7 +194,11 @@ def test_nan_reward_stops_the_run_naming_it_and_keeps_the_last_good_checkpoint(t
     # probe_nan's reward is NaN on step 50 of every env: env step 50 * num_envs = 200, inside
     # the second chunk (160, 320]; the checkpoint after the first chunk is the last good one.
     run_dir = tmp_path / "nan"
-    code = cli.main(["train", *_flags(**{**TINY, "env": "probe_nan"}), "--run-dir", str(run_dir), "--no-progress"])
+    run_dir.mkdir()
+    (run_dir / "config.json").write_text("{}")
+    (run_dir / "stale.txt").write_text("from an earlier run")  # --overwrite deletes a run folder
+    code = cli.main(["train", *_flags(**{**TINY, "env": "probe_nan"}), "--run-dir", str(run_dir), "--no-progress",
+                     "--overwrite"])
     err = capsys.readouterr().err
     assert code == 1
     assert f"zospi: error: non-finite reward at env step 200; the run stopped (last good checkpoint: " \
@@ -202,6 +206,7 @@ def test_nan_reward_stops_the_run_naming_it_and_keeps_the_last_good_checkpoint(t
     assert _steps(run_dir) == [160]
     _assert_latest_loads_and_is_finite(run_dir)
     assert len(_rows(run_dir)) == 2  # the bad chunk's row is logged too, for the record
+    assert not (run_dir / "stale.txt").exists()
 
 
 def test_guard_names_each_non_finite_quantity_and_keeps_the_first():

@@ -43,9 +43,9 @@ class Config:
 
     # --- what to run ------------------------------------------------------------------------
     env: str = "four_solution_maze"
-    """Environment: four_solution_maze, probe_two_peak, probe_quadratic, probe_constant, probe_nan
-    (NaN reward at a known step, to test the guards), or a
-    brax task (hopper, walker2d, halfcheetah, ant, humanoid)."""
+    """Environment: four_solution_maze, probe_two_peak, probe_quadratic, probe_constant,
+    probe_nan (NaN reward at a known step, to test the guards), or a brax task (hopper,
+    walker2d, halfcheetah, ant, humanoid)."""
     algo: Literal["zospi", "td3", "ddpg"] = "zospi"
     """Policy-improvement rule: zospi (zeroth-order regression onto the best sampled action),
     td3 (deterministic policy gradient, twin critics, delayed updates) or ddpg."""

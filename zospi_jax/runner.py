@@ -4,7 +4,8 @@ The loop only moves between chunks: it shows progress, appends one metrics row p
 evaluation (flushed at once, so a killed run keeps what it logged), stops the run if the
 state's non-finite flag is set (``guards``), writes full-state checkpoints every
 ``checkpoint_every`` steps and at the end (``checkpointing``; ``resume_from`` continues from
-the newest) and, at the end, writes the plots, the final parameters and a summary. All training happens inside
+the newest) and, at the end, writes the plots, the final parameters and a summary. All
+training happens inside
 ``training.make_trainer(config).train_chunk``, compiled once per run.
 """
 
