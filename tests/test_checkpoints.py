@@ -158,11 +158,12 @@ def test_sigkill_at_several_points_then_resume_equals_the_uninterrupted_run(refe
     popen = dict(cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     args = ["train", *_flags(**TINY), "--no-progress"]
 
-    # 1. Before any checkpoint: the folder is claimed, nothing is saved yet.
+    # 1. As soon as the folder is claimed: config.json is written before the first compile, so
+    # this is (all but surely) before any checkpoint; the resume below works either way.
     proc = subprocess.Popen([sys.executable, "-m", "zospi_jax.cli", *args, "--run-dir", "run"], **popen)
     _wait_for(lambda: (run_dir / "config.json").exists(), proc)
     _kill(proc)
-    assert _steps(run_dir) == []
+    assert _steps(run_dir) in ([], [160])
 
     # 2. During the write of checkpoint 320 (after 160 is complete): the step stays absent.
     marker = tmp_path / "hanging"
