@@ -316,3 +316,14 @@ def test_bad_resume_input_is_refused_cleanly_and_changes_nothing(reference, tmp_
     assert message in " ".join(err.split()), err
     assert err.count("zospi: error:") <= 1
     assert _tree_hash(tmp_path) == before
+
+
+def test_python_api_refuses_a_used_run_folder_and_a_second_folder_for_a_resume(reference, tmp_path):
+    used = tmp_path / "used"
+    used.mkdir()
+    (used / "metrics.csv").write_text("keep me")
+    with pytest.raises(checkpointing.CheckpointError, match="already exists and is not empty"):
+        train(Config(**TINY), run_dir=used, progress=False)
+    with pytest.raises(checkpointing.CheckpointError, match="continues in its own folder"):
+        train(Config(**TINY), run_dir=tmp_path / "elsewhere", resume_from=reference[0], progress=False)
+    assert (used / "metrics.csv").read_text() == "keep me" and not (tmp_path / "elsewhere").exists()
