@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# The GPU benchmark pass behind docs/benchmarks.md, one call on one card. Writes logs and
+# JSON under $OUT (default ./bench-out). Usage: bash experiments/gpu/bench_all.sh [part ...]
+# parts: updates overhead e2e (default: updates overhead)
+set -u
+OUT=${OUT:-bench-out}; mkdir -p "$OUT"
+export PYTHONUNBUFFERED=1
+parts=${*:-updates overhead}
+nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader > "$OUT/gpu.txt" 2>&1 || echo cpu > "$OUT/gpu.txt"
+for part in $parts; do
+  case $part in
+    updates)
+      timeout 300 python3 experiments/bench_updates.py --batch 25 256 1024 --candidates 11 101 1001 \
+        --population 1 --updates 50 --repeats 3 --out "$OUT/updates_pop1.json" > "$OUT/updates_pop1.log" 2>&1
+      timeout 120 python3 experiments/bench_updates.py --batch 256 --candidates 101 --population 1 \
+        --precision highest --updates 50 --repeats 3 --out "$OUT/updates_highest.json" > "$OUT/updates_highest.log" 2>&1
+      timeout 200 python3 experiments/bench_updates.py --batch 256 --candidates 11 101 --population 64 \
+        --updates 20 --repeats 2 --out "$OUT/updates_pop64.json" > "$OUT/updates_pop64.log" 2>&1
+      tail -n 6 "$OUT"/updates_*.log ;;
+    overhead)
+      timeout 300 python3 experiments/bench.py --envs hopper halfcheetah --num-envs 1024 4096 --iterations 50 \
+        --skip e2e --out "$OUT/overhead.json" > "$OUT/overhead.log" 2>&1
+      tail -n 8 "$OUT/overhead.log" ;;
+    e2e)
+      timeout 560 python3 experiments/bench.py --skip overhead compile --e2e-steps ${E2E_STEPS:-20000} \
+        --e2e-population 1 64 --out "$OUT/e2e.json" > "$OUT/e2e.log" 2>&1
+      tail -n 6 "$OUT/e2e.log" ;;
+  esac
+done
+cat "$OUT/gpu.txt"
