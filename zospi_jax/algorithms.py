@@ -5,9 +5,13 @@
 | zospi | 2       | yes              | 1 update         | policy_delay        | regress pi(s) onto argmax_a Q over sampled actions (Eq. 2) |
 | td3   | 2       | yes              | policy_delay     | policy_delay        | deterministic policy gradient through Q1 |
 | ddpg  | 1       | no               | 1 update         | 1 update            | deterministic policy gradient through Q1 |
+| zospi_ucb | K, bootstrapped | n/a      | 1 update         | 1 update            | regress pi(s) onto argmax_a Q+ (Eq. 3-4, Algorithm 4) |
 
-The critic loss (below) is shared: y = r + gamma * (1 - terminated) * min_k Q'_k(s', a'),
-with a' = pi'(s') (+ clipped noise when smoothing). ``terminated`` excludes time-limit
+The critic loss (below) is shared: y = r + gamma * (1 - terminated) * next value, where the
+spec's ``make_next_value`` hook gives the next value. zospi/td3/ddpg: min_k Q'_k(s', a'), with
+a' = pi'(s') (+ clipped noise when smoothing). zospi_ucb: max_i Q'_k(s', a_i) over uniform
+a_i, one value per critic, and each critic's error is averaged over the transitions its
+bootstrap mask keeps (``zospi_jax.bootstrap``). ``terminated`` excludes time-limit
 truncation, so the target bootstraps through a time limit from the true final observation.
 """
 
@@ -20,6 +24,8 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
+from zospi_jax.bootstrap import (masked_ensemble_loss, sampled_max_next_value, uniform_target_actions,
+                                 upper_confidence_bound)
 from zospi_jax.config import Config, HyperParams
 from zospi_jax.networks import Actor, Critic, Params, apply_critics
 from zospi_jax.sampling import zeroth_order_targets
@@ -36,6 +42,8 @@ class Transition:
     """The TRUE next observation (before any auto-reset)."""
     terminated: jax.Array
     """1.0 when the episode ended by termination; 0.0 when it went on or was truncated."""
+    mask: jax.Array | None = None
+    """[K] bootstrap mask drawn at insertion (zospi_ucb); None for the other algorithms."""
 
 
 @dataclass(frozen=True)
@@ -51,22 +59,51 @@ class Networks:
 
 
 ActorLoss = Callable[..., tuple[jax.Array, jax.Array]]
+NextValue = Callable[[Params, Params, jax.Array, jax.Array, HyperParams], jax.Array]
+"""(critic_target, actor_target, next_obs [B, O], key, hp) -> [B] (shared by all critics) or
+[K, B] (one per critic): the value the critic target bootstraps from."""
 
 
-# --- the shared critic loss -------------------------------------------------------------------
-def make_critic_loss(nets: Networks, *, target_smoothing: bool):
-    def critic_loss(critic_params: Params, critic_target: Params, actor_target: Params,
-                    batch: Transition, key: jax.Array, hp: HyperParams):
-        next_action = nets.actor.apply(actor_target, batch.next_obs)
-        if target_smoothing:
+# --- next values: the hook that differs between critic targets ---------------------------------
+def make_policy_next_value(nets: Networks, config: Config, spec: "AlgorithmSpec") -> NextValue:
+    """min_k Q'_k(s', pi'(s')), with TD3's clipped smoothing noise when the spec asks for it."""
+    del config
+
+    def policy_next_value(critic_target, actor_target, next_obs, key, hp):
+        next_action = nets.actor.apply(actor_target, next_obs)
+        if spec.target_smoothing:
             clip = hp.target_noise_clip * nets.half_range
             noise = hp.target_noise * nets.half_range * jax.random.normal(key, next_action.shape)
             next_action = jnp.clip(next_action + jnp.clip(noise, -clip, clip),
                                    nets.action_low, nets.action_high)
-        next_q = jnp.min(apply_critics(nets.critic, critic_target, batch.next_obs, next_action), axis=0)
+        return jnp.min(apply_critics(nets.critic, critic_target, next_obs, next_action), axis=0)
+
+    return policy_next_value
+
+
+def make_sampled_max_next_value(nets: Networks, config: Config, spec: "AlgorithmSpec") -> NextValue:
+    """Algorithm 4's target: max_i Q'_k(s', a_i) over ``config.target_samples`` uniform a_i."""
+
+    def sampled_max(critic_target, actor_target, next_obs, key, hp):
+        del actor_target, hp
+        actions = uniform_target_actions(key, spec.num_critics, next_obs.shape[0], config.target_samples,
+                                         nets.actor.action_size, nets.action_low, nets.action_high)
+        return sampled_max_next_value(nets.critic, critic_target, next_obs, actions)
+
+    return sampled_max
+
+
+# --- the shared critic loss -------------------------------------------------------------------
+def make_critic_loss(nets: Networks, next_value: NextValue):
+    def critic_loss(critic_params: Params, critic_target: Params, actor_target: Params,
+                    batch: Transition, key: jax.Array, hp: HyperParams):
+        next_q = next_value(critic_target, actor_target, batch.next_obs, key, hp)
         target = batch.reward + hp.gamma * (1.0 - batch.terminated) * next_q
         q = apply_critics(nets.critic, critic_params, batch.obs, batch.action)  # [K, B]
-        loss = jnp.sum(jnp.mean((q - jax.lax.stop_gradient(target)) ** 2, axis=1))
+        if batch.mask is None:
+            loss = jnp.sum(jnp.mean((q - jax.lax.stop_gradient(target)) ** 2, axis=1))
+        else:
+            loss = masked_ensemble_loss(q, target, batch.mask.T)
         return loss, jnp.mean(q)
 
     return critic_loss
@@ -96,11 +133,21 @@ def reduce_scores(q: jax.Array, how: str) -> jax.Array:
 
 
 def make_zospi_actor_loss(nets: Networks, config: Config) -> ActorLoss:
+    return _make_zeroth_order_actor_loss(nets, config, lambda q, hp: reduce_scores(q, config.zo_score))
+
+
+def make_ucb_actor_loss(nets: Networks, config: Config) -> ActorLoss:
+    """ZOSPI-UCB (Algorithm 4): a+ = argmax over the candidates of Q+ (Eq. 4)."""
+    return _make_zeroth_order_actor_loss(nets, config, lambda q, hp: upper_confidence_bound(q, hp.phi))
+
+
+def _make_zeroth_order_actor_loss(nets: Networks, config: Config,
+                                  reduce: Callable[[jax.Array, HyperParams], jax.Array]) -> ActorLoss:
     def zospi_actor_loss(actor_params, critic_params, obs, key, hp):
         current = nets.actor.apply(actor_params, obs)
 
         def score(o, a):
-            return reduce_scores(apply_critics(nets.critic, critic_params, o, a), config.zo_score)
+            return reduce(apply_critics(nets.critic, critic_params, o, a), hp)
 
         best, best_q = zeroth_order_targets(
             key, obs, jax.lax.stop_gradient(current), score,
@@ -121,6 +168,10 @@ class AlgorithmSpec:
     actor_every: int
     target_every: int
     make_actor_loss: Callable[[Networks, Config], ActorLoss]
+    make_next_value: Callable[[Networks, Config, "AlgorithmSpec"], NextValue] = make_policy_next_value
+    """Builds the critic target's next value (see ``NextValue``)."""
+    bootstrap_masks: bool = False
+    """Draw a [num_critics] Bernoulli(mask_prob) mask per transition at insertion."""
 
 
 def algorithm_spec(config: Config) -> AlgorithmSpec:
@@ -129,4 +180,6 @@ def algorithm_spec(config: Config) -> AlgorithmSpec:
         "zospi": AlgorithmSpec(2, True, 1, d, make_zospi_actor_loss),
         "td3": AlgorithmSpec(2, True, d, d, make_dpg_actor_loss),
         "ddpg": AlgorithmSpec(1, False, 1, 1, make_dpg_actor_loss),
+        "zospi_ucb": AlgorithmSpec(config.ensemble_size, False, 1, 1, make_ucb_actor_loss,
+                                   make_sampled_max_next_value, bootstrap_masks=True),
     }[config.algo]

@@ -28,7 +28,7 @@ import jax.numpy as jnp
 
 from envs import BRAX_BACKENDS, ENV_NAMES
 
-ALGOS = ("zospi", "td3", "ddpg")
+ALGOS = ("zospi", "td3", "ddpg", "zospi_ucb")
 LOCAL_DISTS = ("gaussian", "uniform")
 ZO_SCORES = ("first", "min", "mean")
 
@@ -45,9 +45,10 @@ class Config:
     env: str = "four_solution_maze"
     """Environment: four_solution_maze, probe_two_peak, probe_quadratic, probe_constant, or a
     brax task (hopper, walker2d, halfcheetah, ant, humanoid)."""
-    algo: Literal["zospi", "td3", "ddpg"] = "zospi"
+    algo: Literal["zospi", "td3", "ddpg", "zospi_ucb"] = "zospi"
     """Policy-improvement rule: zospi (zeroth-order regression onto the best sampled action),
-    td3 (deterministic policy gradient, twin critics, delayed updates) or ddpg."""
+    td3 (deterministic policy gradient, twin critics, delayed updates), ddpg, or zospi_ucb
+    (zospi over the upper bound of a bootstrapped critic ensemble, Algorithm 4)."""
     seed: int = 0
     """Random seed; the same seed gives the same run."""
 
@@ -109,7 +110,18 @@ class Config:
     local_std: float = 0.3
     """Scale of the local samples, as a fraction of the action half-range (traced)."""
     zo_score: Literal["first", "min", "mean"] = "first"
-    """Which critic value ranks the candidates: the first critic, min or mean over critics."""
+    """Which critic value ranks the candidates: the first critic, min or mean over critics
+    (zospi_ucb ranks by its upper bound instead)."""
+
+    # --- ZOSPI-UCB: bootstrapped critics and optimism (algo=zospi_ucb, Section 5) ------------
+    ensemble_size: int = 5
+    """K, the number of bootstrapped critics (static: it fixes the ensemble's leading axis)."""
+    mask_prob: float = 0.8
+    """Probability that a transition is kept in each critic's bootstrap sample (traced)."""
+    phi: float = 1.0
+    """Optimism of the upper bound Q+ = mean_k Q_k + phi * std_k Q_k (Eq. 4; traced)."""
+    n_target_samples: int = 0
+    """Uniform actions a' in the critic target max_a' Q'_k(s', a'); 0 means n_global."""
 
     # --- environment options -------------------------------------------------------------------
     maze_size: int = 32
@@ -135,6 +147,11 @@ class Config:
     @property
     def num_chunks(self) -> int:
         return math.ceil(self.total_steps / (self.iterations_per_chunk * self.num_envs))
+
+    @property
+    def target_samples(self) -> int:
+        """Uniform actions in zospi_ucb's critic target (``n_target_samples`` or n_global)."""
+        return self.n_target_samples or self.n_global
 
     @property
     def num_candidates(self) -> int:
@@ -190,6 +207,8 @@ class HyperParams:
     target_noise: jnp.ndarray
     target_noise_clip: jnp.ndarray
     local_std: jnp.ndarray
+    phi: jnp.ndarray
+    mask_prob: jnp.ndarray
 
     @classmethod
     def from_config(cls, config: Config) -> "HyperParams":
@@ -265,15 +284,19 @@ def validate(config: Config) -> None:
     if c.backend not in BRAX_BACKENDS:
         raise ConfigError(f"backend must be one of {', '.join(BRAX_BACKENDS)}; got {c.backend!r}")
     positive = ("total_steps", "num_envs", "eval_every", "eval_episodes", "batch_size",
-                "updates_per_step", "policy_delay", "maze_size")
+                "updates_per_step", "policy_delay", "maze_size", "ensemble_size")
     for name in positive:
         if getattr(c, name) <= 0:
             raise ConfigError(f"{name} must be a positive integer, got {getattr(c, name)}")
-    for name in ("buffer_size", "start_steps", "n_local", "n_global", "seed"):
+    for name in ("buffer_size", "start_steps", "n_local", "n_global", "seed", "n_target_samples"):
         if getattr(c, name) < 0:
             raise ConfigError(f"{name} must be >= 0, got {getattr(c, name)}")
-    if c.algo == "zospi" and c.n_local + c.n_global == 0:
-        raise ConfigError("n_local + n_global must be >= 1 for algo=zospi (zero candidates to search)")
+    if c.algo in ("zospi", "zospi_ucb") and c.n_local + c.n_global == 0:
+        raise ConfigError(f"n_local + n_global must be >= 1 for algo={c.algo} (zero candidates to search)")
+    if c.algo == "zospi_ucb" and c.ensemble_size < 2:
+        raise ConfigError(f"ensemble_size must be >= 2 for algo=zospi_ucb (std over one critic is 0), got {c.ensemble_size}")
+    if c.algo == "zospi_ucb" and c.target_samples == 0:
+        raise ConfigError("n_target_samples must be >= 1 for algo=zospi_ucb when n_global is 0 (empty max in the target)")
     if not c.actor_hidden or not c.critic_hidden or min(c.actor_hidden + c.critic_hidden) <= 0:
         raise ConfigError("actor_hidden and critic_hidden must be non-empty lists of positive widths")
     if c.maze_size < 2:
@@ -292,6 +315,8 @@ def validate(config: Config) -> None:
     for name in ("eps_uniform",):
         if not 0.0 <= getattr(c, name) <= 1.0:
             raise ConfigError(f"{name} is a probability and must be in [0, 1], got {getattr(c, name)}")
+    if not 0.0 < c.mask_prob <= 1.0:
+        raise ConfigError(f"mask_prob must be in (0, 1], got {c.mask_prob}")
     if not 0.0 <= c.gamma < 1.0:
         raise ConfigError(f"gamma must be in [0, 1), got {c.gamma}")
     if not 0.0 < c.tau <= 1.0:
@@ -299,6 +324,6 @@ def validate(config: Config) -> None:
     for name in ("actor_lr", "critic_lr", "local_std"):
         if not (math.isfinite(getattr(c, name)) and getattr(c, name) > 0.0):
             raise ConfigError(f"{name} must be a positive finite number, got {getattr(c, name)}")
-    for name in ("expl_noise", "target_noise", "target_noise_clip", "maze_step_penalty"):
+    for name in ("expl_noise", "target_noise", "target_noise_clip", "maze_step_penalty", "phi"):
         if not (math.isfinite(getattr(c, name)) and getattr(c, name) >= 0.0):
             raise ConfigError(f"{name} must be a finite number >= 0, got {getattr(c, name)}")

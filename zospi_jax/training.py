@@ -25,6 +25,7 @@ import optax
 
 from envs import EnvInfo, make_env
 from zospi_jax.algorithms import AlgorithmSpec, Networks, Transition, algorithm_spec, make_critic_loss
+from zospi_jax.bootstrap import draw_masks
 from zospi_jax.config import Config, HyperParams
 from zospi_jax.networks import Actor, Critic, Params, init_critics
 from zospi_jax.replay import make_replay
@@ -100,7 +101,7 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
         action_high=high,
     )
     spec = algorithm_spec(config)
-    critic_loss_fn = make_critic_loss(nets, target_smoothing=spec.target_smoothing)
+    critic_loss_fn = make_critic_loss(nets, spec.make_next_value(nets, config, spec))
     actor_loss_fn = spec.make_actor_loss(nets, config)
     optimizer = optax.scale_by_adam()
     replay = make_replay(config)
@@ -117,6 +118,7 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
         example = Transition(
             obs=dummy_obs, action=dummy_action, reward=jnp.zeros(()),
             next_obs=dummy_obs, terminated=jnp.zeros(()),
+            mask=jnp.ones((spec.num_critics,)) if spec.bootstrap_masks else None,
         )
         return TrainState(
             actor_params=actor_params,
@@ -210,6 +212,9 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
         random_phase = state.env_steps < config.start_steps
         action = behaviour_action(k_act, state.actor_params, obs, hp, random_phase)
         env_state, transition, done = env_step(state.env_state, action, k_reset)
+        if spec.bootstrap_masks:
+            key, k_mask = jax.random.split(key)
+            transition = transition.replace(mask=draw_masks(k_mask, hp.mask_prob, num_envs, spec.num_critics))
         episode_return = state.episode_return + transition.reward
         finished = done > 0
         finished_return_sum = jnp.sum(jnp.where(finished, episode_return, 0.0))
