@@ -6,7 +6,7 @@ Fields split in two kinds (after rejax's ``algorithm.py``):
 * static fields fix shapes or control flow (sizes, counts, widths, algorithm, env): they are
   part of the compiled program, and changing one recompiles;
 * traced fields (``HyperParams.FIELDS``: learning rates, gamma, tau, noise scales,
-  ``local_std``) are float leaves of a pytree passed into the jitted functions, so that
+  ``local_std``, ZOSPI-UCB's ``phi`` and ``mask_prob``) are float leaves of a pytree passed into the jitted functions, so that
   ``jax.vmap`` can sweep them inside one compiled call.
 
 All values are checked by ``validate`` before anything compiles; a bad one raises

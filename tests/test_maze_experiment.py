@@ -1,0 +1,70 @@
+"""The maze experiment script end to end (every method, smallest setting) and its brax shim."""
+
+import csv
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from experiments import maze_experiment as mx
+from zospi_jax import brax_compat
+
+
+def test_device_put_replicated_stacks_on_a_new_leading_axis_that_pmap_accepts():
+    tree = {"w": jnp.arange(6.0).reshape(2, 3), "step": 7}
+    devices = jax.local_devices()[:1]
+    out = brax_compat.device_put_replicated(tree, devices)
+    assert out["w"].shape == (1, 2, 3) and out["step"].shape == (1,)
+    np.testing.assert_array_equal(out["w"][0], tree["w"])
+    assert out["w"].sharding.device_set == set(devices)
+    doubled = jax.pmap(lambda t: 2 * t["w"] + t["step"])(out)
+    np.testing.assert_array_equal(doubled[0], 2 * tree["w"] + 7)
+    brax_compat.install()
+    brax_compat.install()  # idempotent
+    from brax.training import pmap as brax_pmap
+
+    np.testing.assert_array_equal(brax_pmap.bcast_local_devices(tree, 1)["w"][0], tree["w"])
+
+
+def test_bad_arguments_are_refused_with_the_argument_named():
+    with pytest.raises(mx.ArgsError, match="--methods: unknown a2c"):
+        mx.check_args(mx.Args(methods=("zospi", "a2c")))
+    with pytest.raises(mx.ArgsError, match="must divide --total-steps"):
+        mx.check_args(mx.Args(total_steps=300_000, eval_every=7_000))
+    with pytest.raises(mx.ArgsError, match="--seeds must be positive"):
+        mx.check_args(mx.Args(seeds=0))
+
+
+@pytest.mark.slow
+def test_smallest_setting_runs_every_method_and_writes_every_file(tmp_path):
+    args = mx.Args(out=tmp_path / "maze", total_steps=2000, eval_every=1000, seeds=2, smoke=True,
+                   compilation_cache=tmp_path / "cache")
+    runs = mx.main(args)
+    assert set(runs) == set(mx.METHODS)
+    for name in ("returns.csv", "learning_curves.png", "policies.png", "table.md", "versions.json"):
+        assert (args.out / name).stat().st_size > 0, name
+    with (args.out / "returns.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert {r["method"] for r in rows} == set(mx.METHODS)
+    for method in mx.METHODS:
+        mine = [r for r in rows if r["method"] == method]
+        assert {r["seed"] for r in mine} == {"0", "1"}
+        # Every method ends at the same budget.
+        assert max(int(r["env_steps"]) for r in mine) == 2000, method
+        assert all(np.isfinite(float(r["eval_return"])) for r in mine)
+    table = (args.out / "table.md").read_text()
+    for label in mx.LABELS.values():
+        assert f"| {label} | 2 |" in table
+    for run in runs.values():
+        assert run["fractions"].shape == (2,) and np.all((0 <= run["fractions"]) & (run["fractions"] <= 1))
+        assert run["values"].shape == (args.grid ** 2,) and np.all(np.isfinite(run["values"]))
+    # The report can be rebuilt from the saved runs alone, with or without the figures.
+    for name in ("table.md", "returns.csv", "policies.png", "learning_curves.png"):
+        (args.out / name).unlink()
+    mx.main(dataclasses.replace(args, report_only=True, figures=False))
+    assert (args.out / "table.md").read_text() == table and (args.out / "returns.csv").is_file()
+    assert not (args.out / "policies.png").exists()
+    mx.main(dataclasses.replace(args, report_only=True))
+    assert (args.out / "policies.png").is_file() and (args.out / "learning_curves.png").is_file()

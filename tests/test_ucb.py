@@ -1,0 +1,203 @@
+"""ZOSPI-UCB: the vmapped ensemble, bootstrap masks, the upper bound, the sampled-max target.
+
+Learning threshold measured on the 2-core CPU (maze N=16, 8000 steps, 32x32 nets, 16+16
+candidates, K=5): final greedy return 284.6 / 261.6 / 285.6 on seeds 0 / 1 / 2 (optimum
+292.1; the initial policy: about 2). The test asks for > 200 on seed 0.
+"""
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from zospi_jax import Config, ConfigError, train
+from zospi_jax.algorithms import (Networks, Transition, algorithm_spec, make_critic_loss, make_ucb_actor_loss,
+                                  make_zospi_actor_loss)
+from zospi_jax.bootstrap import (draw_masks, masked_ensemble_loss, sampled_max_next_value, uniform_target_actions,
+                                 upper_confidence_bound)
+from zospi_jax.networks import Actor, Critic, apply_critics, init_critics
+from zospi_jax.training import make_trainer
+
+K, B, N_SAMPLES, OBS, ACT = 4, 6, 5, 2, 2
+
+
+def _nets():
+    return Networks(actor=Actor((8,), ACT), critic=Critic((8,)), action_low=-1.0, action_high=1.0)
+
+
+def _ensemble(key=0):
+    return init_critics(Critic((8,)), jax.random.PRNGKey(key), K, jnp.zeros(OBS), jnp.zeros(ACT))
+
+
+def _member(params, k):
+    return jax.tree.map(lambda p: p[k], params)
+
+
+def test_vmapped_ensemble_equals_a_loop_over_members():
+    critic, params = Critic((8,)), _ensemble()
+    obs, action = jax.random.normal(jax.random.PRNGKey(1), (B, OBS)), jax.random.uniform(jax.random.PRNGKey(2), (B, ACT))
+    q = jax.jit(apply_critics, static_argnums=0)(critic, params, obs, action)
+    # The references are Python loops, jitted only to keep the test fast.
+    looped = jax.jit(lambda p: jnp.stack([critic.apply(_member(p, k), obs, action) for k in range(K)]))(params)
+    assert q.shape == (K, B)
+    np.testing.assert_allclose(q, looped, rtol=1e-6, atol=1e-6)
+    # Members are initialised independently, so they disagree (the ensemble has a spread).
+    assert float(jnp.min(jnp.std(q, axis=0))) > 1e-3
+
+    # The target's per-member samples: member k scores only actions[k], in one vmapped call.
+    actions = uniform_target_actions(jax.random.PRNGKey(3), K, B, N_SAMPLES, ACT, -1.0, 1.0)
+    value = jax.jit(sampled_max_next_value, static_argnums=0)(critic, params, obs, actions)
+    by_hand = jax.jit(lambda p: jnp.stack([
+        jnp.max(jnp.stack([critic.apply(_member(p, k), obs, actions[k, :, i]) for i in range(N_SAMPLES)]), axis=0)
+        for k in range(K)]))(params)
+    np.testing.assert_allclose(value, by_hand, rtol=1e-6, atol=1e-6)
+
+
+def test_upper_bound_is_mean_plus_phi_times_population_std():
+    # Column 0: 1, 3, 5 -> mean 3, var (4 + 0 + 4) / 3 = 8/3; column 1: 2, 2, 8 -> mean 4,
+    # var (4 + 4 + 16) / 3 = 8. Eq. 4 divides by K (not K - 1).
+    q = jnp.array([[1.0, 2.0], [3.0, 2.0], [5.0, 8.0]])
+    expected = np.array([3.0 + 2.0 * np.sqrt(8.0 / 3.0), 4.0 + 2.0 * np.sqrt(8.0)])
+    np.testing.assert_allclose(upper_confidence_bound(q, jnp.float32(2.0)), expected, rtol=1e-6)
+    np.testing.assert_allclose(upper_confidence_bound(q, jnp.float32(0.0)), [3.0, 4.0], rtol=1e-6)
+
+
+def test_masked_loss_by_hand_and_a_critic_keeping_nothing_adds_zero():
+    q = jnp.array([[1.0, 2.0, 3.0], [0.0, 0.0, 0.0]])
+    target = jnp.array([0.0, 0.0, 1.0])
+    mask = jnp.array([[1.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+    # Critic 0 keeps transitions 0 and 2: ((1 - 0)^2 + (3 - 1)^2) / 2 = 2.5; critic 1 keeps none.
+    assert float(masked_ensemble_loss(q, target, mask)) == pytest.approx(2.5)
+
+
+def test_masks_drop_exactly_the_masked_transitions_from_each_critics_loss():
+    nets, params = _nets(), _ensemble()
+    actor_params = nets.actor.init(jax.random.PRNGKey(4), jnp.zeros(OBS))
+    keys = jax.random.split(jax.random.PRNGKey(5), 4)
+    mask = (jax.random.uniform(keys[0], (B, K)) < 0.5).astype(jnp.float32).at[:, 0].set(1.0).at[0].set(0.0)
+    batch = Transition(obs=jax.random.normal(keys[1], (B, OBS)), action=jax.random.uniform(keys[2], (B, ACT)),
+                       reward=jax.random.normal(keys[3], (B,)), next_obs=jnp.zeros((B, OBS)),
+                       terminated=jnp.zeros(B), mask=mask)
+    config = Config(algo="zospi_ucb", ensemble_size=K, n_global=N_SAMPLES)
+    loss_fn = make_critic_loss(nets, algorithm_spec(config).make_next_value(nets, config, algorithm_spec(config)))
+    hp, key = config.hyperparams(), jax.random.PRNGKey(6)
+    grad = jax.jit(jax.grad(lambda p, b: loss_fn(p, params, actor_params, b, key, hp)[0]))
+
+    # Transition 0 is masked out of every critic: changing its reward changes no gradient.
+    moved = batch.replace(reward=batch.reward.at[0].add(100.0))
+    chex.assert_trees_all_close(grad(params, batch), grad(params, moved), atol=1e-6)
+
+    # Transition 1: its reward moves exactly the critics whose mask keeps it.
+    moved = batch.replace(reward=batch.reward.at[1].add(100.0))
+    diff = jax.tree.map(lambda a, b: jnp.max(jnp.abs(a - b).reshape(K, -1), axis=1), grad(params, batch),
+                        grad(params, moved))
+    changed = np.max(np.stack(jax.tree.leaves(diff)), axis=0) > 1e-4
+    np.testing.assert_array_equal(changed, np.asarray(mask[1]) > 0)
+
+    # Each critic's loss is the plain mean squared error over the transitions it keeps.
+    loss = jax.jit(loss_fn)(params, params, actor_params, batch, key, hp)[0]
+    q = apply_critics(nets.critic, params, batch.obs, batch.action)
+    actions = uniform_target_actions(key, K, B, config.target_samples, ACT, -1.0, 1.0)
+    target = batch.reward + hp.gamma * sampled_max_next_value(nets.critic, params, batch.next_obs, actions)
+    by_hand = sum(float(jnp.mean(((q[k] - target[k]) ** 2)[mask[:, k] > 0])) for k in range(K))
+    assert float(loss) == pytest.approx(by_hand, rel=1e-5)
+
+
+def test_global_max_target_is_at_least_the_target_of_any_single_sampled_action():
+    critic, params = Critic((8,)), _ensemble(7)
+    next_obs = jax.random.normal(jax.random.PRNGKey(8), (B, OBS))
+    actions = uniform_target_actions(jax.random.PRNGKey(9), K, B, N_SAMPLES, ACT, -1.0, 1.0)
+    best = jax.jit(sampled_max_next_value, static_argnums=0)(critic, params, next_obs, actions)  # [K, B]
+    singles = jax.jit(lambda p: jnp.stack([
+        jax.vmap(critic.apply)(p, jnp.broadcast_to(next_obs, (K, B, OBS)), actions[:, :, i])
+        for i in range(N_SAMPLES)]))(params)  # [n, K, B]
+    reward, gamma = jnp.linspace(-1.0, 1.0, B), 0.99
+    assert bool(jnp.all(reward + gamma * best >= reward + gamma * singles - 1e-6))
+    # ... and it is attained: the max is one of the sampled actions' values, not a bound.
+    np.testing.assert_allclose(best, jnp.max(singles, axis=0), rtol=1e-6)
+    assert bool(jnp.all(jnp.abs(singles - best[None]).min(axis=0) < 1e-6))
+
+
+def test_masks_are_bernoulli_with_a_traced_probability():
+    masks = jax.jit(jax.vmap(lambda p: draw_masks(jax.random.PRNGKey(0), p, 4000, 5)))(jnp.array([0.5, 0.8]))
+    assert masks.shape == (2, 4000, 5) and set(np.unique(masks)) == {0.0, 1.0}
+    np.testing.assert_allclose(masks.mean(axis=(1, 2)), [0.5, 0.8], atol=0.02)
+
+
+def test_actor_step_ranks_candidates_by_the_upper_bound():
+    nets = _nets()
+    config = Config(algo="zospi_ucb", ensemble_size=K, n_local=8, n_global=8)
+    actor_params = nets.actor.init(jax.random.PRNGKey(10), jnp.zeros(OBS))
+    obs, key = jax.random.normal(jax.random.PRNGKey(11), (B, OBS)), jax.random.PRNGKey(12)
+    ucb = jax.jit(make_ucb_actor_loss(nets, config))
+    mean = jax.jit(make_zospi_actor_loss(nets, config.replace(zo_score="mean")))
+    hp = config.hyperparams()
+    params = _ensemble(13)
+    # phi = 0: Q+ is the ensemble mean, so the same candidates win as with zo_score=mean.
+    zero = ucb(actor_params, params, obs, key, hp.replace(phi=jnp.float32(0.0)))
+    np.testing.assert_allclose(zero, mean(actor_params, params, obs, key, hp), rtol=1e-6)
+    # phi > 0: the best score is the max over candidates of mean + phi * std >= the best mean.
+    assert float(ucb(actor_params, params, obs, key, hp.replace(phi=jnp.float32(3.0)))[1]) > float(zero[1])
+
+
+BAD_UCB = [
+    (dict(algo="zospi_ucb", ensemble_size=1), "ensemble_size must be >= 2"),
+    (dict(ensemble_size=0), "ensemble_size must be a positive"),
+    (dict(mask_prob=0.0), "mask_prob must be in (0, 1]"),
+    (dict(mask_prob=1.5), "mask_prob must be in (0, 1]"),
+    (dict(phi=-1.0), "phi must be a finite number >= 0"),
+    (dict(phi=float("inf")), "phi must be a finite number >= 0"),
+    (dict(n_target_samples=-1), "n_target_samples must be >= 0"),
+    (dict(algo="zospi_ucb", n_global=0, n_local=4), "n_target_samples must be >= 1"),
+    (dict(algo="zospi_ucb", n_global=0, n_local=0), "zero candidates"),
+]
+
+
+@pytest.mark.parametrize("values,message", BAD_UCB)
+def test_bad_ucb_settings_are_refused(values, message):
+    with pytest.raises(ConfigError) as err:
+        Config(**values)
+    assert message in str(err.value)
+
+
+def test_ucb_fields_static_and_traced():
+    config = Config(algo="zospi_ucb", ensemble_size=3, n_global=7)
+    assert config.target_samples == 7 and config.replace(n_target_samples=11).target_samples == 11
+    hp = config.hyperparams()
+    assert hp.phi.dtype == jnp.float32 and hp.mask_prob.dtype == jnp.float32
+    assert algorithm_spec(config).num_critics == 3 and algorithm_spec(config).bootstrap_masks
+    assert not algorithm_spec(config.replace(algo="zospi")).bootstrap_masks
+
+
+SMALL = dict(total_steps=1200, eval_every=400, start_steps=400, eval_episodes=4, maze_size=8, batch_size=32,
+             n_local=4, n_global=4, actor_hidden=(16,), critic_hidden=(16,), updates_per_step=1, ensemble_size=3)
+
+
+def test_ucb_chunk_traces_once_and_stores_a_mask_per_transition():
+    config = Config(algo="zospi_ucb", mask_prob=0.6, **SMALL)
+    trainer = make_trainer(config)
+    hp = config.hyperparams()
+    chex.clear_trace_counter()
+    chunk = jax.jit(chex.assert_max_traces(trainer.train_chunk, n=1))
+    state = trainer.init(jax.random.PRNGKey(0), hp)
+    for _ in range(3):
+        state, metrics = chunk(state, hp)
+    # A new phi is a new traced value, not a new program.
+    state, _ = chunk(state, hp.replace(phi=jnp.float32(2.5)))
+    assert int(state.env_steps) == 1600 and int(state.update_steps) > 0
+    assert jax.tree.leaves(state.critic_params)[0].shape[0] == 3
+    masks = np.asarray(state.replay.experience.mask[0, :1200])
+    assert masks.shape == (1200, 3) and abs(masks.mean() - 0.6) < 0.05
+    assert np.isfinite(float(metrics.critic_loss))
+
+
+@pytest.mark.slow
+def test_zospi_ucb_learns_the_maze():
+    config = Config(algo="zospi_ucb", maze_size=16, total_steps=8000, eval_every=2000, start_steps=2000,
+                    eval_episodes=32, batch_size=64, n_local=16, n_global=16, actor_hidden=(32, 32),
+                    critic_hidden=(32, 32))
+    result = train(config, progress=False)
+    assert result.metrics["eval_return"][0] < 100  # after 2000 steps, still the untrained policy
+    assert result.metrics["eval_return"][-1] > 200
+    assert result.summary["optimal_return"] == pytest.approx(292.1, abs=1.0)
