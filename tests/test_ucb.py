@@ -119,6 +119,33 @@ def test_global_max_target_is_at_least_the_target_of_any_single_sampled_action()
     assert bool(jnp.all(jnp.abs(singles - best[None]).min(axis=0) < 1e-6))
 
 
+def test_policy_target_rows_keep_the_unmasked_min_target_loss():
+    # zospi/td3 (smoothing) and ddpg (none): loss = sum_k mean_b (Q_k - y)^2 with
+    # y = r + gamma (1 - d) min_k Q'_k(s', clip(pi'(s') + clip(noise))), no mask involved.
+    nets = _nets()
+    critic_params = init_critics(nets.critic, jax.random.PRNGKey(20), 2, jnp.zeros(OBS), jnp.zeros(ACT))
+    actor_params = nets.actor.init(jax.random.PRNGKey(21), jnp.zeros(OBS))
+    keys = jax.random.split(jax.random.PRNGKey(22), 5)
+    batch = Transition(obs=jax.random.normal(keys[0], (B, OBS)), action=jax.random.uniform(keys[1], (B, ACT)),
+                       reward=jax.random.normal(keys[2], (B,)), next_obs=jax.random.normal(keys[3], (B, OBS)),
+                       terminated=jnp.zeros(B).at[0].set(1.0))
+    for algo, smoothing in [("td3", True), ("ddpg", False)]:
+        config = Config(algo=algo)
+        spec = algorithm_spec(config)
+        hp = config.hyperparams()
+        members = jax.tree.map(lambda p: p[:spec.num_critics], critic_params)
+        loss = jax.jit(make_critic_loss(nets, spec.make_next_value(nets, config, spec)))(
+            members, members, actor_params, batch, keys[4], hp)[0]
+        next_action = nets.actor.apply(actor_params, batch.next_obs)
+        if smoothing:
+            noise = jnp.clip(0.2 * jax.random.normal(keys[4], next_action.shape), -0.5, 0.5)
+            next_action = jnp.clip(next_action + noise, -1.0, 1.0)
+        next_q = jnp.min(apply_critics(nets.critic, members, batch.next_obs, next_action), axis=0)
+        y = batch.reward + 0.99 * (1.0 - batch.terminated) * next_q
+        q = apply_critics(nets.critic, members, batch.obs, batch.action)
+        assert float(loss) == pytest.approx(float(jnp.sum(jnp.mean((q - y) ** 2, axis=1))), rel=1e-5), algo
+
+
 def test_masks_are_bernoulli_with_a_traced_probability():
     masks = jax.jit(jax.vmap(lambda p: draw_masks(jax.random.PRNGKey(0), p, 4000, 5)))(jnp.array([0.5, 0.8]))
     assert masks.shape == (2, 4000, 5) and set(np.unique(masks)) == {0.0, 1.0}
