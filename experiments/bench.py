@@ -5,8 +5,8 @@
 Measures, side by side in one process:
 1. overhead: env-steps/s of this project's training step with updates switched off (warm-up
    branch only: act, step, auto-reset, replay insert) against bare ``jit(scan(vmap(env.step)))``
-   on the same env and batch. Per-iteration cost is taken from the difference of two chunk
-   lengths, so compile time, evaluation and dispatch cancel out.
+   on the same env and batch, both timed as one compiled ``lax.scan`` of ``--iterations``
+   steps after a warm-up call (``Trainer.iterate``: no evaluation inside).
 2. compile: first-call (trace + compile) time of the full training chunk per env.
 3. end to end: wall time of ``--e2e-steps`` env steps of hopper with ZOSPI (this project) and
    TD3 (rejax, if installed) at matched settings: 1 env, batch 256, one update per env step,
@@ -43,18 +43,16 @@ def _timed(fn, *args):
 
 def overhead(env_name: str, num_envs: int, iterations: int, backend: str) -> dict:
     """Env-steps/s of the training step with no updates vs bare batched env stepping."""
-    per_iter = {}
-    for length in (iterations, 2 * iterations):
-        config = Config(env=env_name, backend=backend, num_envs=num_envs, eval_every=num_envs * length,
-                        total_steps=num_envs * length, start_steps=10**9, eval_episodes=1, episode_length=1000,
-                        batch_size=256, buffer_size=max(num_envs * 2 * iterations, 256))
-        trainer = make_trainer(config)
-        hp = config.hyperparams()
-        state = jax.jit(trainer.init)(jax.random.PRNGKey(0), hp)
-        chunk = jax.jit(trainer.train_chunk)
-        _timed(chunk, state, hp)
-        per_iter[length], _ = _timed(chunk, state, hp)
-    train_iter = (per_iter[2 * iterations] - per_iter[iterations]) / iterations
+    config = Config(env=env_name, backend=backend, num_envs=num_envs, eval_every=num_envs, total_steps=num_envs,
+                    start_steps=10**9, eval_episodes=1, batch_size=256,
+                    buffer_size=max(num_envs * (iterations + 1), 256))
+    trainer = make_trainer(config)
+    hp = config.hyperparams()
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0), hp)
+    steps = jax.jit(lambda s: trainer.iterate(s, hp, iterations)[0])
+    _timed(steps, state)
+    train_time, _ = _timed(steps, state)
+    train_iter = train_time / iterations
 
     env = make_env(env_name, backend=backend).env
     action_size = env.action_size

@@ -49,3 +49,31 @@ def test_brax_task_steps_inside_the_scan_and_bootstraps_through_the_time_limit(e
         assert not np.allclose(tr.next_obs[2], tr.obs[3])
         np.testing.assert_allclose(tr.next_obs[1], tr.obs[2])
     assert int(state.env_steps) == 8
+
+
+def test_running_observation_statistics_match_numpy():
+    from zospi_jax.normalization import init_stats, normalize, update_stats
+
+    data = np.random.default_rng(0).normal(3.0, 2.0, size=(5, 7, 3)).astype(np.float32)
+    stats = init_stats(3)
+    np.testing.assert_array_equal(normalize(stats, data[0]), data[0])  # identity before any data
+    for chunk in data:
+        stats = update_stats(stats, chunk)
+    flat = data.reshape(-1, 3)
+    np.testing.assert_allclose(stats.mean, flat.mean(0), rtol=1e-5)
+    np.testing.assert_allclose(stats.m2 / stats.count, flat.var(0), rtol=1e-4)
+    np.testing.assert_allclose(normalize(stats, flat).std(0), 1.0, rtol=1e-3)
+
+
+def test_normalize_obs_run_tracks_every_observation():
+    config = Config(maze_size=8, total_steps=800, eval_every=400, start_steps=400, eval_episodes=4,
+                    batch_size=32, n_local=4, n_global=4, actor_hidden=(16,), critic_hidden=(16,),
+                    updates_per_step=1, normalize_obs=True)
+    from zospi_jax import train
+
+    result = train(config, progress=False)
+    assert float(result.state.obs_stats.count) == 800
+    # Maze positions are uniform-ish over [-1, 1]^2: std well away from 1 and mean near 0.
+    std = np.sqrt(np.asarray(result.state.obs_stats.m2) / 800)
+    assert np.all(std > 0.2) and np.all(std < 0.9)
+    assert np.isfinite(result.metrics["eval_return"]).all()

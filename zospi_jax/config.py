@@ -138,6 +138,8 @@ class Config:
     backend: str = "mjx"
     """Physics backend of brax tasks: mjx (MuJoCo's own solver, as in the paper's MuJoCo tasks;
     the default), generalized, positional or spring."""
+    normalize_obs: bool = False
+    """Normalise observations by running mean and std (off by default, as in the paper)."""
     episode_length: int = 0
     """Time limit in steps (truncation); 0 means the env's own (maze: 2N, brax tasks: 1000)."""
 

@@ -8,11 +8,12 @@ import numpy as np
 
 from envs.maze import FourSolutionMaze
 from zospi_jax.networks import apply_critics
+from zospi_jax.normalization import normalize
 
 
-def greedy_policy(trainer, actor_params):
-    """obs [O] -> greedy action [A] of the trained actor."""
-    return lambda obs: trainer.nets.actor.apply(actor_params, obs)
+def greedy_policy(trainer, state):
+    """obs [O] -> greedy action [A] of the trained actor (normalising obs when configured)."""
+    return lambda obs: trainer.policy(state.actor_params, state.obs_stats, obs)
 
 
 def maze_policy_grid(trainer, state, points_per_side: int = 16):
@@ -21,17 +22,18 @@ def maze_policy_grid(trainer, state, points_per_side: int = 16):
     positions = maze.start_grid(points_per_side)
 
     @jax.jit
-    def grid(actor_params, critic_params):
+    def grid(state):
         obs = jax.vmap(maze.obs_from_position)(positions)
-        actions = trainer.nets.actor.apply(actor_params, obs)
-        values = jnp.mean(apply_critics(trainer.nets.critic, critic_params, obs, actions), axis=0)
+        actions = trainer.policy(state.actor_params, state.obs_stats, obs)
+        critic_obs = normalize(state.obs_stats, obs) if trainer.config.normalize_obs else obs
+        values = jnp.mean(apply_critics(trainer.nets.critic, state.critic_params, critic_obs, actions), axis=0)
         return actions, values
 
-    actions, values = grid(state.actor_params, state.critic_params)
+    actions, values = grid(state)
     return np.asarray(positions), np.asarray(actions), np.asarray(values)
 
 
-def maze_nearest_region_fraction(trainer, actor_params, points_per_side: int = 16) -> float:
+def maze_nearest_region_fraction(trainer, state, points_per_side: int = 16) -> float:
     return trainer.env_info.raw.nearest_region_fraction(
-        greedy_policy(trainer, actor_params), points_per_side
+        greedy_policy(trainer, state), points_per_side
     )

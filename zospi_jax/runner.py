@@ -186,7 +186,7 @@ def train(config: Config, *, run_dir: str | Path | None = None, progress: bool =
     }
     if config.env == "four_solution_maze":
         summary["optimal_return"] = trainer.env_info.raw.optimal_return()
-        summary["nearest_region_fraction"] = maze_nearest_region_fraction(trainer, state.actor_params)
+        summary["nearest_region_fraction"] = maze_nearest_region_fraction(trainer, state)
     if run_dir is not None:
         _write_outputs(run_dir, trainer, state, metrics, summary, config)
     return TrainResult(state=state, metrics=metrics, summary=summary, config=config, run_dir=run_dir)

@@ -27,6 +27,7 @@ from envs import EnvInfo, make_env
 from zospi_jax import guards
 from zospi_jax.algorithms import AlgorithmSpec, Networks, Transition, algorithm_spec, make_critic_loss
 from zospi_jax.bootstrap import draw_masks
+from zospi_jax.normalization import RunningStats, init_stats, normalize, update_stats
 from zospi_jax.config import Config, HyperParams
 from zospi_jax.networks import Actor, Critic, Params, init_critics
 from zospi_jax.replay import make_replay
@@ -51,6 +52,8 @@ class TrainState:
     key: jax.Array
     env_steps: jax.Array
     update_steps: jax.Array
+    obs_stats: RunningStats
+    """Running observation mean/variance (updated only when ``config.normalize_obs``)."""
     nonfinite: jax.Array
     """Bitmask of ``guards.QUANTITIES`` that went non-finite first; 0 while all are finite."""
     nonfinite_step: jax.Array
@@ -82,6 +85,11 @@ class Trainer(NamedTuple):
     update: Any
     """One gradient update ``(state, key, hp) -> (state, [critic_loss, actor_loss, q_mean])``
     on a batch sampled from ``state.replay`` (exposed for benchmarks)."""
+    policy: Any
+    """``(actor_params, obs_stats, obs) -> greedy action`` for raw observations."""
+    iterate: Any
+    """``(state, hp, length) -> (state, outputs)``: ``length`` iterations without evaluation
+    (``length`` static; exposed for benchmarks)."""
 
 
 def _adam_step(optimizer, params, opt_state, grads, lr):
@@ -113,6 +121,13 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
     actor_loss_fn = spec.make_actor_loss(nets, config)
     optimizer = optax.scale_by_adam()
     replay = make_replay(config)
+
+    def norm(stats: RunningStats, obs: jax.Array) -> jax.Array:
+        return normalize(stats, obs) if config.normalize_obs else obs
+
+    def policy(actor_params: Params, obs_stats: RunningStats, obs: jax.Array) -> jax.Array:
+        """The greedy action for raw observations (normalised first when configured)."""
+        return nets.actor.apply(actor_params, norm(obs_stats, obs))
     num_envs = config.num_envs
 
     def init(key: jax.Array, hp: HyperParams) -> TrainState:
@@ -141,6 +156,7 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
             key=key,
             env_steps=jnp.zeros((), jnp.int32),
             update_steps=jnp.zeros((), jnp.int32),
+            obs_stats=init_stats(obs_size),
             nonfinite=jnp.zeros((), jnp.int32),
             nonfinite_step=jnp.full((), -1, jnp.int32),
         )
@@ -180,6 +196,7 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
     def update(state, key, hp):
         k_sample, k_critic, k_actor = jax.random.split(key, 3)
         batch = replay.sample(state.replay, k_sample).experience
+        batch = batch.replace(obs=norm(state.obs_stats, batch.obs), next_obs=norm(state.obs_stats, batch.next_obs))
         (critic_loss, q_mean), critic_grads = jax.value_and_grad(critic_loss_fn, has_aux=True)(
             state.critic_params, state.critic_target, state.actor_target, batch, k_critic, hp
         )
@@ -218,8 +235,10 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
     def iteration(state: TrainState, hp: HyperParams):
         key, k_act, k_reset, k_update = jax.random.split(state.key, 4)
         obs = state.env_state.obs
+        if config.normalize_obs:
+            state = state.replace(obs_stats=update_stats(state.obs_stats, obs))
         random_phase = state.env_steps < config.start_steps
-        action = behaviour_action(k_act, state.actor_params, obs, hp, random_phase)
+        action = behaviour_action(k_act, state.actor_params, norm(state.obs_stats, obs), hp, random_phase)
         env_state, transition, done = env_step(state.env_state, action, k_reset)
         if spec.bootstrap_masks:
             key, k_mask = jax.random.split(key)
@@ -250,26 +269,28 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
         state = state.replace(nonfinite=nonfinite, nonfinite_step=nonfinite_step)
         return state, (losses, learned, finished_return_sum, jnp.sum(finished))
 
-    def evaluate(actor_params: Params, key: jax.Array) -> jax.Array:
+    def evaluate(actor_params: Params, key: jax.Array, obs_stats: RunningStats) -> jax.Array:
         """Undiscounted returns of ``eval_episodes`` greedy episodes run in parallel."""
         states = jax.vmap(env.reset)(jax.random.split(key, config.eval_episodes))
 
         def body(carry, _):
             s, ret, alive = carry
-            s = jax.vmap(env.step)(s, nets.actor.apply(actor_params, s.obs))
+            s = jax.vmap(env.step)(s, nets.actor.apply(actor_params, norm(obs_stats, s.obs)))
             return (s, ret + alive * s.reward, alive * (1.0 - s.done)), None
 
         init = (states, jnp.zeros(config.eval_episodes), jnp.ones(config.eval_episodes))
         (_, returns, _), _ = jax.lax.scan(body, init, None, length=env_info.episode_length)
         return returns
 
+    def iterate(state: TrainState, hp: HyperParams, length: int):
+        """``length`` training iterations (no evaluation); returns per-iteration outputs."""
+        return jax.lax.scan(lambda s, _: iteration(s, hp), state, None, length=length)
+
     def train_chunk(state: TrainState, hp: HyperParams):
-        state, (losses, learned, ret_sum, ret_count) = jax.lax.scan(
-            lambda s, _: iteration(s, hp), state, None, length=config.iterations_per_chunk
-        )
+        state, (losses, learned, ret_sum, ret_count) = iterate(state, hp, config.iterations_per_chunk)
         key, k_eval = jax.random.split(state.key)
         state = state.replace(key=key)
-        returns = evaluate(state.actor_params, k_eval)
+        returns = evaluate(state.actor_params, k_eval, state.obs_stats)
         mean_losses = jnp.sum(losses, axis=0) / jnp.maximum(jnp.sum(learned), 1.0)
         count = jnp.sum(ret_count)
         metrics = ChunkMetrics(
@@ -283,7 +304,7 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
         )
         return state, metrics
 
-    return Trainer(config, env_info, nets, spec, init, train_chunk, evaluate, update)
+    return Trainer(config, env_info, nets, spec, init, train_chunk, evaluate, update, policy, iterate)
 
 
 def make_train(config: Config):

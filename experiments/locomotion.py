@@ -1,0 +1,134 @@
+"""The paper's MuJoCo table on Brax/MJX: ZOSPI and TD3 (this project), 300k steps, several seeds.
+
+Each (task, algorithm) trains all seeds as ONE ``jax.jit(jax.vmap(make_train(config)))`` call
+(seed i uses ``PRNGKey(i)``). Settings are the authors' adapted to batched training and are
+identical for ZOSPI and TD3 except the policy-improvement rule (see ``SETTINGS``):
+
+    python experiments/locomotion.py --out results/locomotion                  # 5 tasks x 2 algos, 300k, 5 seeds
+    python experiments/locomotion.py --out results/locomotion --tasks hopper --steps 100000 --seeds 3
+    python experiments/locomotion.py --out /tmp/loco --tasks hopper --steps 64 --seeds 2 --smoke   # CI-sized
+
+Writes, per finished (task, algo), ``runs/<task>-<algo>.json`` at once (a call cut short keeps
+what finished), then ``returns.csv`` (task, algo, seed, env_steps, eval_return), ``table.md``
+(final return mean +- std beside the paper's numbers) and ``curves-<task>.png``.
+``--report-only`` rebuilds the report from ``runs/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from zospi_jax import Config  # noqa: E402
+from zospi_jax.runner import versions  # noqa: E402
+from zospi_jax.training import make_train  # noqa: E402
+
+TASKS = ("hopper", "walker2d", "halfcheetah", "ant", "humanoid")
+# ../shared/REFERENCE.md, read from the paper's figure at 300k interactions (gym MuJoCo -v2).
+PAPER = {"hopper": (2784, 2317), "walker2d": (3776, 1679), "halfcheetah": (8334, 7014),
+         "ant": (2131, 892), "humanoid": (3288, 663)}
+# The authors' settings (REFERENCE.md), adapted to batched envs: 8 envs with 8 updates per
+# vectorised step keep one update per interaction (TD3's ratio); batch 256 for both (the
+# authors' ZOSPI used batch 25 with 10 updates per step); 10k random steps instead of 25k at
+# this budget; ZOSPI: 50 local (uniform, +-0.25, the authors' code) + 50 global candidates,
+# eps_uniform 0.1 as in their code. TD3 keeps its defaults (no uniform exploration).
+SETTINGS = dict(num_envs=8, updates_per_step=8, batch_size=256, actor_hidden=(256, 256),
+                critic_hidden=(256, 256), actor_lr=3e-4, critic_lr=3e-4, start_steps=10_000,
+                buffer_size=1_000_000, eval_episodes=16, backend="mjx")
+ALGO_SETTINGS = {"zospi": dict(n_local=50, n_global=50, local_dist="uniform", local_std=0.25, eps_uniform=0.1),
+                 "td3": dict()}
+SMOKE = dict(num_envs=2, updates_per_step=1, batch_size=16, actor_hidden=(8,), critic_hidden=(8,), start_steps=16,
+             buffer_size=256, eval_episodes=1, n_local=2, n_global=2, episode_length=8)
+
+
+def config_for(task: str, algo: str, args) -> Config:
+    settings = {**SETTINGS, **ALGO_SETTINGS[algo]}
+    if args.smoke:
+        settings.update(SMOKE)
+    return Config(env=task, algo=algo, total_steps=args.steps, eval_every=args.eval_every or args.steps // 10 or 1,
+                  **settings)
+
+
+def run(task: str, algo: str, args) -> dict:
+    config = config_for(task, algo, args)
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(args.seeds))
+    train_all = jax.jit(jax.vmap(make_train(config), in_axes=(0, None)))
+    start = time.perf_counter()
+    compiled = train_all.lower(keys, config.hyperparams()).compile()
+    compile_s = time.perf_counter() - start
+    _, metrics = jax.block_until_ready(compiled(keys, config.hyperparams()))
+    return dict(task=task, algo=algo, config=config.to_dict(), compile_s=compile_s,
+                run_s=time.perf_counter() - start - compile_s, steps=np.asarray(metrics.env_steps[0]).tolist(),
+                returns=np.asarray(metrics.eval_return).tolist())
+
+
+def report(out: Path) -> str:
+    runs = [json.loads(p.read_text()) for p in sorted((out / "runs").glob("*.json"))]
+    with (out / "returns.csv").open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["task", "algo", "seed", "env_steps", "eval_return"])
+        for r in runs:
+            for seed, curve in enumerate(r["returns"]):
+                for step, value in zip(r["steps"], curve):
+                    writer.writerow([r["task"], r["algo"], seed, step, f"{value:.3f}"])
+    lines = ["| task | steps | seeds | ZOSPI (ours) | TD3 (ours) | ZOSPI (paper) | TD3 (paper) |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for task in TASKS:
+        mine = {r["algo"]: r for r in runs if r["task"] == task}
+        if not mine:
+            continue
+        cell = {a: (f"{np.mean([c[-1] for c in r['returns']]):.0f} +- {np.std([c[-1] for c in r['returns']]):.0f}"
+                    if (r := mine.get(a)) else "not run") for a in ("zospi", "td3")}
+        any_run = next(iter(mine.values()))
+        lines.append(f"| {task} | {any_run['steps'][-1]} | {len(any_run['returns'])} | {cell['zospi']} | {cell['td3']} "
+                     f"| {PAPER[task][0]} | {PAPER[task][1]} |")
+    table = "\n".join(lines) + "\n"
+    (out / "table.md").write_text(table)
+    try:
+        from zospi_jax.plotting import plot_curves
+    except ImportError:
+        return table
+    for task in {r["task"] for r in runs}:
+        mine = [r for r in runs if r["task"] == task]
+        plot_curves({r["algo"]: r["returns"] for r in mine}, np.asarray(mine[0]["steps"]), out / f"curves-{task}.png",
+                    title=f"{task} (Brax/MJX)")
+    return table
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)
+    parser.add_argument("--algos", nargs="+", default=["zospi", "td3"], choices=sorted(ALGO_SETTINGS))
+    parser.add_argument("--steps", type=int, default=300_000)
+    parser.add_argument("--eval-every", type=int, default=0, help="default: steps / 10")
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--smoke", action="store_true", help="tiny networks and 8-step episodes (tests)")
+    parser.add_argument("--report-only", action="store_true")
+    args = parser.parse_args(argv)
+    (args.out / "runs").mkdir(parents=True, exist_ok=True)
+    (args.out / "versions.json").write_text(json.dumps({"versions": versions(), "args": vars(args) | {"out": str(args.out)}},
+                                                       indent=2, default=str))
+    if not args.report_only:
+        for task in args.tasks:
+            for algo in args.algos:
+                result = run(task, algo, args)
+                (args.out / "runs" / f"{task}-{algo}.json").write_text(json.dumps(result))
+                print(f"{task:>12} {algo:>6}: final {np.mean([c[-1] for c in result['returns']]):8.1f}  "
+                      f"compile {result['compile_s']:.0f} s  run {result['run_s']:.0f} s", flush=True)
+    print(report(args.out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,42 @@
+"""Running observation normalisation (optional, ``Config.normalize_obs``; off as in the paper).
+
+The statistics are a pytree inside ``TrainState`` (so checkpoints save them and populations
+vmap them). The replay keeps raw observations; batches are normalised with the current
+statistics when they are sampled, as brax's SAC does.
+"""
+
+from __future__ import annotations
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+
+
+@flax.struct.dataclass
+class RunningStats:
+    count: jax.Array
+    mean: jax.Array
+    m2: jax.Array
+    """Sum of squared deviations from the mean (Welford)."""
+
+
+def init_stats(size: int) -> RunningStats:
+    return RunningStats(count=jnp.zeros(()), mean=jnp.zeros((size,)), m2=jnp.zeros((size,)))
+
+
+def update_stats(stats: RunningStats, batch: jax.Array) -> RunningStats:
+    """Adds a batch [N, size] of observations (Chan et al.'s parallel combination)."""
+    n = jnp.asarray(batch.shape[0], jnp.float32)
+    batch_mean = jnp.mean(batch, axis=0)
+    batch_m2 = jnp.sum((batch - batch_mean) ** 2, axis=0)
+    count = stats.count + n
+    delta = batch_mean - stats.mean
+    mean = stats.mean + delta * n / count
+    m2 = stats.m2 + batch_m2 + delta**2 * stats.count * n / count
+    return RunningStats(count=count, mean=mean, m2=m2)
+
+
+def normalize(stats: RunningStats, obs: jax.Array, clip: float = 10.0) -> jax.Array:
+    """(obs - mean) / std, clipped to [-clip, clip]; the identity before any data is seen."""
+    var = jnp.where(stats.count > 1, stats.m2 / jnp.maximum(stats.count, 1.0), 1.0)
+    return jnp.clip((obs - stats.mean) / jnp.sqrt(var + 1e-8), -clip, clip)
