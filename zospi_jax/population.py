@@ -1,0 +1,283 @@
+"""Populations: many seeds and hyper-parameter settings trained in ONE compiled call.
+
+A population is the cross product of seeds and values of traced fields (``HyperParams``:
+learning rates, gamma, tau, noise scales, ``local_std``). ``make_train(config)`` is a pure
+``train(key, hp)``, so a population is ``jax.jit(jax.vmap(train))`` over stacked PRNG keys and
+stacked ``HyperParams`` leaves (rejax's recipe). Fields that fix shapes or control flow
+(``STATIC_FIELDS``: sizes, widths, counts, algo, env, ``local_dist``...) cannot vary inside one
+call; ``train_population`` groups members by them and compiles once per group.
+
+Sharding: the population axis of the keys and hyper-parameters is placed on a one-axis
+``Mesh`` of the local devices with ``NamedSharding``; members are independent, so XLA
+partitions the vmapped program without any communication. A group that does not divide
+evenly over the devices is padded with copies of its first member, and the copies are
+dropped from the results.
+
+Multi-host: after ``jax.distributed.initialize``, every process trains the members it owns
+(member i belongs to process ``i % jax.process_count()``) on its own local devices and
+writes their results; members never talk to each other, so no cross-host traffic is needed.
+
+Memory: ``estimate_memory`` sizes the training state of one member with ``jax.eval_shape``
+(no compilation, no allocation; the replay buffer dominates) and ``train_group`` refuses a
+population whose estimate exceeds the device's capacity before compiling anything.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import os
+from dataclasses import dataclass
+from typing import Any, Iterable, Mapping, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from zospi_jax.config import Config, ConfigError, HyperParams
+from zospi_jax.training import TrainState, make_train, make_trainer
+
+TRACED_FIELDS: tuple[str, ...] = HyperParams.field_names()
+STATIC_FIELDS: tuple[str, ...] = tuple(
+    f.name for f in dataclasses.fields(Config) if f.name not in TRACED_FIELDS and f.name != "seed"
+)
+"""Config fields that are part of the compiled program: members differing in one of them
+are trained in separate calls."""
+
+POPULATION_AXIS = "population"
+
+
+class PopulationMemoryError(MemoryError):
+    """A population's estimated memory exceeds the device's capacity; the message says both."""
+
+
+# --- members and groups -----------------------------------------------------------------------
+def expand_members(config: Config, seeds: Iterable[int] | None = None,
+                   sweep: Mapping[str, Sequence[Any]] | None = None) -> list[Config]:
+    """The cross product of ``sweep`` values and ``seeds`` as resolved configs.
+
+    Args:
+        config: the base config.
+        seeds: seeds of every setting (default: ``[config.seed]``).
+        sweep: field name -> values; any ``Config`` field (static fields make several
+            groups, see ``group_members``).
+
+    Returns:
+        One validated ``Config`` per member, settings-major and seeds-minor.
+    """
+    seeds = [config.seed] if seeds is None else [int(s) for s in seeds]
+    if not seeds:
+        raise ConfigError("a population needs at least one seed")
+    sweep = dict(sweep or {})
+    if "seed" in sweep:
+        raise ConfigError("seeds are given with seeds=..., not in the sweep")
+    for name, values in sweep.items():
+        if isinstance(values, (str, bytes)) or not isinstance(values, Sequence) or not values:
+            raise ConfigError(f"sweep values of {name!r} must be a non-empty list, got {values!r}")
+    names = list(sweep)
+    return [config.replace(seed=seed, **dict(zip(names, values)))
+            for values in itertools.product(*sweep.values()) for seed in seeds]
+
+
+def static_key(config: Config) -> tuple:
+    """The static fields of ``config``: members with equal keys share one compiled call."""
+    return tuple((name, getattr(config, name)) for name in STATIC_FIELDS)
+
+
+def group_members(configs: Sequence[Config]) -> list[list[int]]:
+    """Indices of ``configs`` grouped by ``static_key``, groups in order of first appearance."""
+    groups: dict[tuple, list[int]] = {}
+    for i, c in enumerate(configs):
+        groups.setdefault(static_key(c), []).append(i)
+    return list(groups.values())
+
+
+def owned_by_this_process(num_members: int) -> list[int]:
+    """Member indices this process trains: i with ``i % process_count == process_index``."""
+    return [i for i in range(num_members) if i % jax.process_count() == jax.process_index()]
+
+
+def stack_inputs(configs: Sequence[Config]) -> tuple[jax.Array, HyperParams]:
+    """Keys ``[P, 2]`` (``PRNGKey(seed)``, as the plain runner uses) and ``HyperParams`` with
+    leaves ``[P]``."""
+    keys = jnp.stack([jax.random.PRNGKey(c.seed) for c in configs])
+    hp = jax.tree.map(lambda *xs: jnp.stack(xs), *[c.hyperparams() for c in configs])
+    return keys, hp
+
+
+# --- memory -----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class MemoryEstimate:
+    """Bytes a population needs against what the device(s) hold."""
+
+    state_bytes: int
+    """One member's training state (parameters, targets, optimiser states, replay, envs)."""
+    replay_bytes: int
+    """The part of ``state_bytes`` that is the replay buffer."""
+    member_bytes: int
+    """Estimated peak of one member: the state twice (the scan's carry in and out) plus the
+    activations of one update."""
+    members_per_device: int
+    needed_bytes: int
+    """Peak on the most loaded device (or on the host, when the devices share its RAM)."""
+    capacity_bytes: int
+    capacity_source: str
+
+    @property
+    def fits(self) -> bool:
+        return self.needed_bytes <= self.capacity_bytes
+
+    def describe(self) -> str:
+        return (f"about {_gib(self.needed_bytes)} for {self.members_per_device} member(s) per device "
+                f"({_gib(self.member_bytes)} each, of which replay {_gib(self.replay_bytes)}); "
+                f"{self.capacity_source} has {_gib(self.capacity_bytes)}")
+
+
+def _gib(n: int) -> str:
+    return f"{n / 2**30:.3g} GiB"
+
+
+def _tree_bytes(tree) -> int:
+    return int(sum(math.prod(x.shape) * np.dtype(x.dtype).itemsize for x in jax.tree.leaves(tree)))
+
+
+def device_capacity(device: jax.Device) -> tuple[int, str, bool]:
+    """(bytes, description, shared_with_host): the accelerator's memory limit from
+    ``memory_stats()``, else the host's physical RAM (CPU devices share it)."""
+    stats = device.memory_stats() if hasattr(device, "memory_stats") else None
+    if stats and stats.get("bytes_limit"):
+        return int(stats["bytes_limit"]), f"device {device.device_kind} ({device.platform})", False
+    ram = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    return int(ram), f"the host ({device.platform} devices share its RAM)", True
+
+
+def estimate_memory(config: Config, population: int, devices: Sequence[jax.Device] | None = None) -> MemoryEstimate:
+    """Estimates the peak bytes of training ``population`` members of ``config`` at once.
+
+    Shapes come from ``jax.eval_shape`` of the trainer's ``init``: nothing is compiled or
+    allocated. Activations are a rough bound: the candidate scoring of one ZOSPI update
+    (batch x candidates x widest critic layer, for every critic) dominates them.
+    """
+    devices = list(devices or jax.local_devices())
+    trainer = make_trainer(config)
+    hp = config.hyperparams()
+    state = jax.eval_shape(trainer.init, jax.random.PRNGKey(0), hp)
+    state_bytes = _tree_bytes(state)
+    replay_bytes = _tree_bytes(state.replay)
+    rows = config.batch_size * (config.num_candidates if config.algo == "zospi" else 1)
+    width = max(config.critic_hidden + config.actor_hidden)
+    activations = 4 * rows * width * trainer.spec.num_critics * (len(config.critic_hidden) + 2) * 3
+    member_bytes = 2 * state_bytes + activations
+    used = min(population, len(devices))
+    per_device = math.ceil(population / used)
+    capacity, source, shared = device_capacity(devices[0])
+    needed = member_bytes * (per_device * used if shared else per_device)
+    return MemoryEstimate(state_bytes, replay_bytes, member_bytes, per_device, needed, capacity, source)
+
+
+# --- training ---------------------------------------------------------------------------------
+@dataclass
+class GroupResult:
+    """One compiled call's members."""
+
+    indices: list[int]
+    """Positions of these members in the full member list."""
+    configs: list[Config]
+    state: TrainState
+    """Final training states stacked on a leading member axis (padding dropped)."""
+    metrics: dict[str, np.ndarray]
+    """One ``[members, evaluations]`` array per ``ChunkMetrics`` field."""
+
+
+def population_mesh(devices: Sequence[jax.Device]) -> Mesh:
+    return Mesh(np.asarray(devices), (POPULATION_AXIS,))
+
+
+def train_group(configs: Sequence[Config], *, indices: Sequence[int] | None = None,
+                devices: Sequence[jax.Device] | None = None, check_memory: bool = True) -> GroupResult:
+    """Trains members that share every static field in one ``jit(vmap(train))`` call.
+
+    Args:
+        configs: the members (same ``static_key``; seeds and traced fields may differ).
+        indices: their positions in a larger member list (default ``0..P-1``).
+        devices: the devices to shard the population over (default: all local devices).
+        check_memory: refuse before compiling when ``estimate_memory`` says it cannot fit.
+
+    Returns:
+        A ``GroupResult``; member i equals ``runner.train(configs[i])`` up to float rounding.
+
+    Raises:
+        ConfigError: the members differ in a static field.
+        PopulationMemoryError: the population does not fit (the message gives both numbers).
+    """
+    configs = list(configs)
+    if not configs:
+        raise ConfigError("a group needs at least one member")
+    keys_static = {static_key(c) for c in configs}
+    if len(keys_static) > 1:
+        differing = sorted({n for n, v in static_key(configs[0]) if any(getattr(c, n) != v for c in configs)})
+        raise ConfigError(f"members of one call must share static fields; they differ in {', '.join(differing)}")
+    indices = list(range(len(configs)) if indices is None else indices)
+    devices = list(devices or jax.local_devices())
+    population = len(configs)
+    if check_memory:
+        estimate = estimate_memory(configs[0], population, devices)
+        if not estimate.fits:
+            raise PopulationMemoryError(
+                f"a population of {population} member(s) of this config does not fit: {estimate.describe()}. "
+                "Train fewer members per call, lower buffer_size, or use more devices.")
+    train = make_train(configs[0])
+    keys, hp = stack_inputs(configs)
+    if population == 1:
+        # The plain jitted run, no batch axis: a population of one costs what one run costs.
+        key, one_hp = jax.device_put((keys[0], jax.tree.map(lambda x: x[0], hp)), devices[0])
+        state, metrics = jax.jit(train)(key, one_hp)
+        state, metrics = jax.tree.map(lambda x: x[None], (state, metrics))
+    else:
+        used = devices[:min(population, len(devices))]
+        padded = math.ceil(population / len(used)) * len(used)
+        pad = lambda x: jnp.concatenate([x, jnp.repeat(x[:1], padded - population, axis=0)])  # noqa: E731
+        sharding = NamedSharding(population_mesh(used), PartitionSpec(POPULATION_AXIS))
+        keys, hp = jax.device_put(jax.tree.map(pad, (keys, hp)), sharding)
+        state, metrics = jax.jit(jax.vmap(train), out_shardings=sharding)(keys, hp)
+        if padded > population:
+            state, metrics = jax.tree.map(lambda x: x[:population], (state, metrics))
+    metrics = {k: np.asarray(v) for k, v in dataclasses.asdict(jax.device_get(metrics)).items()}
+    return GroupResult(indices=indices, configs=configs, state=state, metrics=metrics)
+
+
+def train_population(config: Config, seeds: Iterable[int] | None = None,
+                     sweep: Mapping[str, Sequence[Any]] | None = None, *,
+                     devices: Sequence[jax.Device] | None = None, check_memory: bool = True) -> list[GroupResult]:
+    """Trains the cross product of ``sweep`` values and ``seeds``: one compiled call per group
+    of members sharing their static fields.
+
+    Args:
+        config: the base config.
+        seeds: seeds of every setting (default ``[config.seed]``); member seed s starts from
+            ``PRNGKey(s)``, as ``runner.train`` does.
+        sweep: field -> list of values. Traced fields (``TRACED_FIELDS``) vary inside one call;
+            static fields (``STATIC_FIELDS``) split the population into groups.
+        devices: local devices to shard each group over (default: all).
+        check_memory: refuse a group that ``estimate_memory`` says cannot fit.
+
+    Returns:
+        One ``GroupResult`` per group, with the members this process owns (all of them on
+        one host; see ``owned_by_this_process`` after ``jax.distributed.initialize``).
+    """
+    members = expand_members(config, seeds, sweep)
+    owned = owned_by_this_process(len(members))
+    results = []
+    for group in group_members([members[i] for i in owned]):
+        idx = [owned[j] for j in group]
+        results.append(train_group([members[i] for i in idx], indices=idx, devices=devices,
+                                   check_memory=check_memory))
+    return results
+
+
+def member_metrics(results: Sequence[GroupResult]) -> dict[int, dict[str, np.ndarray]]:
+    """Member index -> its metrics (one array per ``ChunkMetrics`` field)."""
+    return {i: {k: v[j] for k, v in r.metrics.items()} for r in results for j, i in enumerate(r.indices)}
+
