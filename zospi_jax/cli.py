@@ -20,6 +20,7 @@ USAGE = """usage: zospi COMMAND [options]
 
 commands:
   train    train one agent (zospi train --help for every option)
+  sweep    train the populations of a sweep file (zospi sweep --help)
 """
 
 RUN_OPTIONS = """run options (besides the config fields below):
@@ -89,7 +90,11 @@ def main(argv: list[str] | None = None) -> int:
     command, rest = argv[0], argv[1:]
     if command == "train":
         return _train(rest)
-    return _error(f"unknown command {command!r}; commands: train")
+    if command == "sweep":
+        from zospi_jax.sweep import main as sweep_main
+
+        return sweep_main(rest)
+    return _error(f"unknown command {command!r}; commands: train, sweep")
 
 
 if __name__ == "__main__":
