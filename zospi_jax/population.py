@@ -195,6 +195,49 @@ def population_mesh(devices: Sequence[jax.Device]) -> Mesh:
     return Mesh(np.asarray(devices), (POPULATION_AXIS,))
 
 
+@dataclass
+class GroupCall:
+    """A group's one compiled call, ready to run: ``unbatch(fn(*args))`` gives the members'
+    (state, metrics) with a leading member axis and no padding."""
+
+    fn: Any
+    """The jitted function (``fn.lower(*args).compile()`` compiles it without running)."""
+    args: tuple
+    """Keys and hyper-parameters, placed on the devices."""
+    unbatch: Any
+    devices: list
+
+
+def prepare_group(configs: Sequence[Config], devices: Sequence[jax.Device] | None = None) -> GroupCall:
+    """Builds the call of ``train_group`` without running it (the benchmark times its parts).
+
+    One member: the plain ``jit(make_train(config))`` on one device, with no batch axis, so
+    that a population of one costs what one run costs. More: ``jit(vmap(train))`` with keys
+    and hyper-parameters sharded over a ``population`` mesh axis of the devices, padded to a
+    multiple of the device count with copies of member 0 (dropped again by ``unbatch``).
+    """
+    configs = list(configs)
+    devices = list(devices or jax.local_devices())
+    population = len(configs)
+    train = make_train(configs[0])
+    keys, hp = stack_inputs(configs)
+    if population == 1:
+        args = jax.device_put((keys[0], jax.tree.map(lambda x: x[0], hp)), devices[0])
+        return GroupCall(jax.jit(train), args, lambda out: jax.tree.map(lambda x: x[None], out), devices[:1])
+    used = devices[:min(population, len(devices))]
+    padded = math.ceil(population / len(used)) * len(used)
+
+    def pad(x):
+        return jnp.concatenate([x, jnp.repeat(x[:1], padded - population, axis=0)])
+
+    def unbatch(out):
+        return jax.tree.map(lambda x: x[:population], out) if padded > population else out
+
+    sharding = NamedSharding(population_mesh(used), PartitionSpec(POPULATION_AXIS))
+    args = jax.device_put(jax.tree.map(pad, (keys, hp)), sharding)
+    return GroupCall(jax.jit(jax.vmap(train), out_shardings=sharding), args, unbatch, used)
+
+
 def train_group(configs: Sequence[Config], *, indices: Sequence[int] | None = None,
                 devices: Sequence[jax.Device] | None = None, check_memory: bool = True) -> GroupResult:
     """Trains members that share every static field in one ``jit(vmap(train))`` call.
@@ -220,7 +263,6 @@ def train_group(configs: Sequence[Config], *, indices: Sequence[int] | None = No
         differing = sorted({n for n, v in static_key(configs[0]) if any(getattr(c, n) != v for c in configs)})
         raise ConfigError(f"members of one call must share static fields; they differ in {', '.join(differing)}")
     indices = list(range(len(configs)) if indices is None else indices)
-    devices = list(devices or jax.local_devices())
     population = len(configs)
     if check_memory:
         estimate = estimate_memory(configs[0], population, devices)
@@ -228,22 +270,8 @@ def train_group(configs: Sequence[Config], *, indices: Sequence[int] | None = No
             raise PopulationMemoryError(
                 f"a population of {population} member(s) of this config does not fit: {estimate.describe()}. "
                 "Train fewer members per call, lower buffer_size, or use more devices.")
-    train = make_train(configs[0])
-    keys, hp = stack_inputs(configs)
-    if population == 1:
-        # The plain jitted run, no batch axis: a population of one costs what one run costs.
-        key, one_hp = jax.device_put((keys[0], jax.tree.map(lambda x: x[0], hp)), devices[0])
-        state, metrics = jax.jit(train)(key, one_hp)
-        state, metrics = jax.tree.map(lambda x: x[None], (state, metrics))
-    else:
-        used = devices[:min(population, len(devices))]
-        padded = math.ceil(population / len(used)) * len(used)
-        pad = lambda x: jnp.concatenate([x, jnp.repeat(x[:1], padded - population, axis=0)])  # noqa: E731
-        sharding = NamedSharding(population_mesh(used), PartitionSpec(POPULATION_AXIS))
-        keys, hp = jax.device_put(jax.tree.map(pad, (keys, hp)), sharding)
-        state, metrics = jax.jit(jax.vmap(train), out_shardings=sharding)(keys, hp)
-        if padded > population:
-            state, metrics = jax.tree.map(lambda x: x[:population], (state, metrics))
+    call = prepare_group(configs, devices)
+    state, metrics = call.unbatch(call.fn(*call.args))
     metrics = {k: np.asarray(v) for k, v in dataclasses.asdict(jax.device_get(metrics)).items()}
     return GroupResult(indices=indices, configs=configs, state=state, metrics=metrics)
 
