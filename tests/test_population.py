@@ -12,7 +12,7 @@ import jax
 import numpy as np
 import pytest
 
-from zospi_jax import Config, train
+from zospi_jax import Config
 from zospi_jax.config import ConfigError
 from zospi_jax.population import (
     STATIC_FIELDS, TRACED_FIELDS, PopulationMemoryError, device_capacity, estimate_memory, expand_members,
@@ -34,18 +34,15 @@ def test_every_member_equals_its_single_run():
     (group,) = train_population(config, seeds=[0, 1], sweep={"local_std": [0.1, 0.5]})
     assert [(c.seed, c.local_std) for c in group.configs] == [(0, 0.1), (1, 0.1), (0, 0.5), (1, 0.5)]
     assert group.metrics["eval_return"].shape == (4, config.num_chunks)
-    single = jax.jit(make_train(config))  # one compile: seeds and local_std are traced inputs
+    # jit(make_train) is the plain runner's run (test_learning checks it against runner.train);
+    # one compile serves every member, as seeds and local_std are traced inputs.
+    single = jax.jit(make_train(config))
     for j, member in enumerate(group.configs):
         state, metrics = single(jax.random.PRNGKey(member.seed), member.hyperparams())
         np.testing.assert_allclose(group.metrics["eval_return"][j], np.asarray(metrics.eval_return),
                                    rtol=1e-5, atol=1e-4)
         for a, b in zip(_leaves(group.state.actor_params), _leaves(state.actor_params)):
             np.testing.assert_allclose(a[j], b, rtol=1e-5, atol=1e-5)
-    # ...and the last member equals the plain runner's run of its config (seed 1, local_std 0.5).
-    plain = train(group.configs[3], progress=False)
-    np.testing.assert_allclose(group.metrics["eval_return"][3], plain.metrics["eval_return"], rtol=1e-5, atol=1e-4)
-    for a, b in zip(_leaves(group.state.critic_params), _leaves(plain.state.critic_params)):
-        np.testing.assert_allclose(a[3], b, rtol=1e-5, atol=1e-5)
 
 
 def test_a_population_of_one_is_the_plain_jitted_run():

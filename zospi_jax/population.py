@@ -14,8 +14,9 @@ evenly over the devices is padded with copies of its first member, and the copie
 dropped from the results.
 
 Multi-host: after ``jax.distributed.initialize``, every process trains the members it owns
-(member i belongs to process ``i % jax.process_count()``) on its own local devices and
-writes their results; members never talk to each other, so no cross-host traffic is needed.
+(a contiguous block of the member list, ``owned_by_this_process``) on its own local devices
+and writes their results; members never talk to each other, so no cross-host traffic is
+needed.
 
 Memory: ``estimate_memory`` sizes the training state of one member with ``jax.eval_shape``
 (no compilation, no allocation; the replay buffer dominates) and ``train_group`` refuses a
@@ -95,8 +96,11 @@ def group_members(configs: Sequence[Config]) -> list[list[int]]:
 
 
 def owned_by_this_process(num_members: int) -> list[int]:
-    """Member indices this process trains: i with ``i % process_count == process_index``."""
-    return [i for i in range(num_members) if i % jax.process_count() == jax.process_index()]
+    """Member indices this process trains: the ``process_index``-th of ``process_count``
+    contiguous blocks. Members are listed settings-major, so a block keeps the seeds of a
+    setting (and usually whole groups) together in one call."""
+    k, p = jax.process_index(), jax.process_count()
+    return list(range(k * num_members // p, (k + 1) * num_members // p))
 
 
 def stack_inputs(configs: Sequence[Config]) -> tuple[jax.Array, HyperParams]:
@@ -117,8 +121,8 @@ class MemoryEstimate:
     replay_bytes: int
     """The part of ``state_bytes`` that is the replay buffer."""
     member_bytes: int
-    """Estimated peak of one member: the state twice (the scan's carry in and out) plus the
-    activations of one update."""
+    """Estimated peak of one member: the state twice (a conservative allowance for copies XLA
+    may make of the scan carry) plus the activations of one update."""
     members_per_device: int
     needed_bytes: int
     """Peak on the most loaded device (or on the host, when the devices share its RAM)."""

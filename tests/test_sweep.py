@@ -1,0 +1,161 @@
+"""The sweep launcher (resume, tidy CSV, figures, two processes) and the experiment scripts."""
+
+import csv
+import importlib.util
+import json
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import zospi_jax.population as population
+from zospi_jax.sweep import load_sweep, run_sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = """
+name: tiny
+base: {total_steps: 800, eval_every: 400, start_steps: 400, eval_episodes: 4, maze_size: 8, batch_size: 32,
+       n_global: 4, actor_hidden: [16], critic_hidden: [16], updates_per_step: 1}
+seeds: [0, 1]
+grid: {local_std: [0.2]}
+variants:
+  - {label: four-local, n_local: 4}
+  - {label: two-local, n_local: 2}
+"""
+
+
+@pytest.fixture(scope="module")
+def sweep_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("sweep") / "tiny.yaml"
+    path.write_text(TINY)
+    return path
+
+
+@pytest.fixture(scope="module")
+def full_run(sweep_file, tmp_path_factory):
+    """The sweep run once, uninterrupted: the reference folder."""
+    return run_sweep(sweep_file, tmp_path_factory.mktemp("full") / "out", progress=False)
+
+
+def _script(name):
+    """An experiments/ script as a module (experiments/ is not an installed package)."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "experiments" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _rows(folder):
+    return list(csv.DictReader((folder / "results.csv").open()))
+
+
+@pytest.mark.slow
+def test_an_interrupted_sweep_resumes_without_redoing_members(sweep_file, full_run, tmp_path, monkeypatch):
+    real = population.train_group
+    calls = []
+
+    def killed_at_second_call(configs, **kw):
+        if calls:
+            raise KeyboardInterrupt
+        calls.append([(c.n_local, c.seed) for c in configs])
+        return real(configs, **kw)
+
+    out = tmp_path / "out"
+    monkeypatch.setattr(population, "train_group", killed_at_second_call)
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(sweep_file, out, progress=False)
+    assert calls == [[(4, 0), (4, 1)]]
+    assert sorted(p.name for p in (out / "members").iterdir()) == ["s000-seed0.csv", "s000-seed1.csv"]
+    assert not (out / "results.csv").exists()
+
+    resumed = []
+    monkeypatch.setattr(population, "train_group",
+                        lambda configs, **kw: resumed.append([(c.n_local, c.seed) for c in configs]) or real(configs, **kw))
+    run_sweep(sweep_file, out, progress=False)
+    assert resumed == [[(2, 0), (2, 1)]]  # only the missing group, as one call
+    assert (out / "results.csv").read_bytes() == (full_run / "results.csv").read_bytes()
+    run_sweep(sweep_file, out, progress=False)
+    assert len(resumed) == 1  # everything done: nothing runs
+
+    rows = _rows(out)  # tidy: one row per member and evaluation
+    assert len(rows) == 4 * 2
+    assert [(r["member"], r["label"], r["n_local"], float(r["env_steps"])) for r in rows[:2]] == [
+        ("s000-seed0", "four-local local_std=0.2", "4", 400.0), ("s000-seed0", "four-local local_std=0.2", "4", 800.0)]
+    assert {r["seed"] for r in rows} == {"0", "1"}
+    saved = json.loads((out / "configs" / "s001-seed1.json").read_text())
+    assert saved["n_local"] == 2 and saved["seed"] == 1 and saved["local_std"] == 0.2
+    for name in ("summary.png", "curves.png", "sweep.yaml", "plan.json", "calls.jsonl"):
+        assert (out / name).stat().st_size > 0, name
+
+    other = sweep_file.with_name("other.yaml")
+    other.write_text(TINY.replace("[0.2]", "[0.3]"))
+    with pytest.raises(Exception, match="holds a different sweep"):
+        run_sweep(other, out, progress=False)
+
+
+@pytest.mark.slow
+def test_two_processes_share_a_sweep_through_jax_distributed(sweep_file, full_run, tmp_path):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "out"
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(ROOT)}
+    procs = [subprocess.Popen([sys.executable, "-m", "zospi_jax.sweep", str(sweep_file), "--out", str(out),
+                               "--no-progress", "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2",
+                               "--process-id", str(i)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for i in range(2)]
+    results = [p.communicate(timeout=600) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], results[0][1][-2000:] + results[1][1][-2000:]
+    calls = [json.loads(line) for line in (out / "calls.jsonl").read_text().splitlines()]
+    # Each process trained its own block (here: one static group each) and wrote its members;
+    # the calls are the single-process run's calls, so the table is the same to the byte.
+    assert sorted((c["process"], c["members"]) for c in calls) == [
+        (0, ["s000-seed0", "s000-seed1"]), (1, ["s001-seed0", "s001-seed1"])]
+    assert (out / "results.csv").read_bytes() == (full_run / "results.csv").read_bytes()
+
+
+def test_sweep_random_draws_and_labels(tmp_path):
+    path = tmp_path / "r.yaml"
+    path.write_text("base: {maze_size: 8}\nseeds: 2\nrandom:\n  n: 3\n  seed: 1\n  fields:\n"
+                    "    actor_lr: {low: 1.0e-4, high: 1.0e-2, log: true}\n    n_local: {choices: [4, 8]}\n")
+    sweep = load_sweep(path)
+    assert len(sweep.members) == 6 and sweep.swept_fields == ["actor_lr", "n_local"]
+    lrs = [m.config.actor_lr for m in sweep.members]
+    assert all(1e-4 <= lr <= 1e-2 for lr in lrs) and len(set(lrs)) == 3
+    assert {m.config.n_local for m in sweep.members} <= {4, 8}
+    assert load_sweep(path).members == sweep.members  # the draws are reproducible
+
+
+def test_fig1c_script_in_its_smallest_setting(tmp_path):
+    fig1c = _script("fig1c_sampling_range")
+
+    assert fig1c.main(["--seeds", "4", "--iterations", "5", "--out", str(tmp_path)]) == 0
+    rows = list(csv.DictReader((tmp_path / "fig1c_sampling_range.csv").open()))
+    assert len(rows) == len(fig1c.RANGES) * 6
+    assert (tmp_path / "fig1c_sampling_range.png").stat().st_size > 0
+    # The figure's claim: a tiny range never leaves the start peak; ranges of 1 or more find
+    # the global peak; the value never drops (the current point is a candidate).
+    values = fig1c.run(seeds=32, iterations=30)
+    start = float(fig1c.objective(np.float32(fig1c.START)))
+    np.testing.assert_allclose(values[0, :, -1], start, atol=0.02)
+    assert values[fig1c.RANGES.index(1.0), :, -1].mean() > 0.95
+    assert np.all(np.diff(values, axis=2) >= -1e-6)
+
+
+def test_population_benchmark_in_its_smallest_setting(tmp_path, capsys):
+    bench_population = _script("bench_population")
+
+    out = tmp_path / "bench.json"
+    assert bench_population.main(["--sizes", "1", "2", "--total-steps", "400", "--small", "--out", str(out)]) == 0
+    report = json.loads(out.read_text())
+    rows = report["rows"]
+    assert [r["population"] for r in rows] == [1, 2]
+    assert rows[0]["ratio_to_population_1"] == 1.0 and rows[1]["agent_steps_per_s"] > 0
+    assert report["versions"]["jax"] and report["device"].startswith("cpu")
+    last = capsys.readouterr().out.strip().splitlines()[-1].split()
+    assert last[0] == "2"
+
