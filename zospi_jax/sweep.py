@@ -94,6 +94,8 @@ def _random_settings(spec) -> list[dict[str, Any]]:
     if not isinstance(spec, dict) or set(spec) - {"n", "seed", "fields"} or "fields" not in spec:
         raise _err("random must be a mapping with n, seed (optional) and fields")
     n, rng = spec.get("n", 1), np.random.default_rng(spec.get("seed", 0))
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        raise _err(f"random n must be a positive integer, got {n!r}")
     draws: list[dict[str, Any]] = [{} for _ in range(n)]
     for name, dist in spec["fields"].items():
         if not isinstance(dist, dict):
@@ -162,7 +164,7 @@ def load_sweep(path: str | Path) -> Sweep:
                 if name not in swept_fields:
                     swept_fields.append(name)
             label = " ".join([variant_label] * bool(variant_label) + [f"{k}={_fmt(v)}" for k, v in {**g, **d}.items()])
-            setting = len({m.label for m in members})
+            setting = len(members) // len(seeds)
             for seed in seeds:
                 config = Config.from_dict({**base.to_dict(), **changes, "seed": seed})
                 members.append(Member(f"s{setting:03d}-seed{seed}", label or "base", seed, changes, config))
