@@ -118,6 +118,15 @@ def test_two_processes_share_a_sweep_through_jax_distributed(sweep_file, full_ru
     assert (out / "results.csv").read_bytes() == (full_run / "results.csv").read_bytes()
 
 
+def test_a_sweep_that_cannot_fit_is_refused_before_anything_compiles(tmp_path, monkeypatch):
+    path = tmp_path / "huge.yaml"
+    path.write_text("base: {maze_size: 8, batch_size: 32, buffer_size: 500000000}\nseeds: 64\n")
+    monkeypatch.setattr(population, "train_group", lambda *a, **k: pytest.fail("nothing may train"))
+    with pytest.raises(population.PopulationMemoryError, match=r"64 member\(s\).*GiB.*max_population"):
+        run_sweep(path, tmp_path / "out", progress=False)
+    assert not any((tmp_path / "out" / "members").iterdir())
+
+
 def test_sweep_random_draws_and_labels(tmp_path):
     path = tmp_path / "r.yaml"
     path.write_text("base: {maze_size: 8}\nseeds: 2\nrandom:\n  n: 3\n  seed: 1\n  fields:\n"

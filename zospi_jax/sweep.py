@@ -312,7 +312,7 @@ def run_sweep(path: str | Path, out: str | Path | None = None, *, progress: bool
     import jax
     from tqdm.auto import tqdm
 
-    from zospi_jax.population import owned_by_this_process, train_group
+    from zospi_jax.population import PopulationMemoryError, estimate_memory, owned_by_this_process, train_group
 
     sweep = load_sweep(path)
     out = Path(out) if out is not None else Path("sweeps") / sweep.name
@@ -330,15 +330,19 @@ def run_sweep(path: str | Path, out: str | Path | None = None, *, progress: bool
 
     owned = owned_by_this_process(len(sweep.members))
     done = {i for i in owned if (out / "members" / f"{sweep.members[i].id}.csv").exists()}
+    calls = [c for c in ([i for i in call if i not in done] for call in plan_calls(sweep, owned)) if c]
+    for call in calls:  # every call checked before the first compiles
+        estimate = estimate_memory(sweep.members[call[0]].config, len(call))
+        if not estimate.fits:
+            raise PopulationMemoryError(
+                f"sweep {sweep.name}: the call of {len(call)} member(s) from {sweep.members[call[0]].id} does not fit: "
+                f"{estimate.describe()}. Set max_population in the sweep file, or lower buffer_size.")
     bar = tqdm(total=len(owned), initial=len(done), unit="member", disable=not progress, file=sys.stderr,
                desc=f"sweep {sweep.name}", dynamic_ncols=True)
     try:
-        for call in plan_calls(sweep, owned):
-            call = [i for i in call if i not in done]
-            if not call:
-                continue
+        for call in calls:
             start = time.perf_counter()
-            result = train_group([sweep.members[i].config for i in call], indices=call)
+            result = train_group([sweep.members[i].config for i in call], indices=call, check_memory=False)
             seconds = time.perf_counter() - start
             for j, i in enumerate(call):
                 _write_atomic(out / "members" / f"{sweep.members[i].id}.csv", _member_csv({k: v[j] for k, v in result.metrics.items()}))
