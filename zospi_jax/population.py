@@ -161,8 +161,8 @@ def estimate_memory(config: Config, population: int, devices: Sequence[jax.Devic
     """Estimates the peak bytes of training ``population`` members of ``config`` at once.
 
     Shapes come from ``jax.eval_shape`` of the trainer's ``init``: nothing is compiled or
-    allocated. Activations are a rough bound: the candidate scoring of one ZOSPI update
-    (batch x candidates x widest critic layer, for every critic) dominates them.
+    allocated. Activations are a rough allowance: the candidate scoring of one ZOSPI update
+    (batch x candidates x widest layer, for every critic) dominates them.
     """
     devices = list(devices or jax.local_devices())
     trainer = make_trainer(config)
@@ -170,9 +170,13 @@ def estimate_memory(config: Config, population: int, devices: Sequence[jax.Devic
     state = jax.eval_shape(trainer.init, jax.random.PRNGKey(0), hp)
     state_bytes = _tree_bytes(state)
     replay_bytes = _tree_bytes(state.replay)
+    # Candidate scoring is forward-only (its targets are stop-gradient): about two layers of
+    # batch x candidates rows live at once; the critic's backward pass keeps every layer of
+    # one batch, three buffers each.
     rows = config.batch_size * (config.num_candidates if config.algo == "zospi" else 1)
     width = max(config.critic_hidden + config.actor_hidden)
-    activations = 4 * rows * width * trainer.spec.num_critics * (len(config.critic_hidden) + 2) * 3
+    backward = 3 * config.batch_size * (len(config.critic_hidden) + 1)
+    activations = 4 * width * trainer.spec.num_critics * (2 * rows + backward)
     member_bytes = 2 * state_bytes + activations
     used = min(population, len(devices))
     per_device = math.ceil(population / used)

@@ -117,7 +117,15 @@ def _random_settings(spec) -> list[dict[str, Any]]:
 
 
 def _fmt(value) -> str:
+    """For labels: 4 significant digits."""
     return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+
+def _cell(value) -> str:
+    """For the CSV: floats in full (shortest round-trip repr), widths as 64-64."""
+    if isinstance(value, tuple):
+        return "-".join(map(str, value))
+    return repr(value) if isinstance(value, float) else str(value)
 
 
 def load_sweep(path: str | Path) -> Sweep:
@@ -205,7 +213,7 @@ def write_results(sweep: Sweep, out: Path) -> Path:
     header = ["member", "label", "seed", *sweep.swept_fields, *MEMBER_FIELDS]
     rows = []
     for m in sweep.members:
-        fixed = [m.id, m.label, m.seed, *[_fmt(getattr(m.config, f)) for f in sweep.swept_fields]]
+        fixed = [m.id, m.label, m.seed, *[_cell(getattr(m.config, f)) for f in sweep.swept_fields]]
         rows.extend(fixed + row for row in _read_member(out, m))
     with (out / "results.csv").open("w", newline="") as f:
         writer = csv.writer(f, lineterminator="\n")
