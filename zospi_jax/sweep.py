@@ -371,13 +371,14 @@ def run_sweep(path: str | Path, out: str | Path | None = None, *, progress: bool
 
 def main(argv: list[str] | None = None) -> int:
     """``zospi sweep FILE [--out DIR] [--no-progress] [multi-host options]``."""
-    parser = argparse.ArgumentParser(prog="zospi sweep", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="zospi sweep", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("file", help="the sweep YAML file")
     parser.add_argument("--out", help="results folder (default: sweeps/<name>); rerun to resume")
-    parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--coordinator", help="HOST:PORT of process 0, for jax.distributed.initialize")
-    parser.add_argument("--num-processes", type=int)
-    parser.add_argument("--process-id", type=int)
+    parser.add_argument("--num-processes", type=int, help="with --coordinator: how many processes in all")
+    parser.add_argument("--process-id", type=int, help="with --coordinator: this process's rank, 0..N-1")
     args = parser.parse_args(argv)
     try:
         load_sweep(args.file)
