@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The GPU benchmark pass behind docs/benchmarks.md, one call on one card. Writes logs and
 # JSON under $OUT (default ./bench-out). Usage: bash experiments/gpu/bench_all.sh [part ...]
-# parts: updates overhead e2e (default: updates overhead)
+# parts: updates overhead e2e maze population (default: updates overhead)
 set -u
 OUT=${OUT:-bench-out}; mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1
@@ -18,13 +18,22 @@ for part in $parts; do
         --updates 20 --repeats 2 --out "$OUT/updates_pop64.json" > "$OUT/updates_pop64.log" 2>&1
       tail -n 6 "$OUT"/updates_*.log ;;
     overhead)
-      timeout 300 python3 experiments/bench.py --envs hopper halfcheetah --num-envs 1024 4096 --iterations 50 \
-        --skip e2e --out "$OUT/overhead.json" > "$OUT/overhead.log" 2>&1
+      timeout ${OVERHEAD_TIMEOUT:-300} python3 experiments/bench.py --envs ${OVERHEAD_ENVS:-hopper halfcheetah} \
+        --num-envs ${OVERHEAD_NUM_ENVS:-1024 4096} --iterations 50 --skip e2e ${OVERHEAD_SKIP:-} \
+        --out "$OUT/overhead.json" > "$OUT/overhead.log" 2>&1
       tail -n 8 "$OUT/overhead.log" ;;
     e2e)
       timeout 560 python3 experiments/bench.py --skip overhead compile --e2e-steps ${E2E_STEPS:-20000} \
         --e2e-population 1 64 --out "$OUT/e2e.json" > "$OUT/e2e.log" 2>&1
       tail -n 6 "$OUT/e2e.log" ;;
+    maze)
+      timeout ${MAZE_TIMEOUT:-560} python3 experiments/maze_experiment.py --out "$OUT/maze" --no-figures \
+        --compilation-cache /tmp/jaxcache --methods ${MAZE_METHODS:-zospi_ucb zospi td3 ddpg} > "$OUT/maze.log" 2>&1
+      tail -n 12 "$OUT/maze.log" ;;
+    population)
+      timeout ${POPULATION_TIMEOUT:-200} python3 -m experiments.bench_population --out "$OUT/population.json" \
+        > "$OUT/population.log" 2>&1
+      tail -n 8 "$OUT/population.log" ;;
   esac
 done
 cat "$OUT/gpu.txt"
