@@ -19,7 +19,7 @@ import dataclasses
 import json
 import math
 import typing
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
@@ -313,7 +313,7 @@ def validate(config: Config) -> None:
     if not c.actor_hidden or not c.critic_hidden or min(c.actor_hidden + c.critic_hidden) <= 0:
         raise ConfigError("actor_hidden and critic_hidden must be non-empty lists of positive widths")
     if c.maze_size < 2:
-        raise ConfigError(f"maze_size must be >= 2, got {c.maze_size}")
+        raise ConfigError(f"maze_size must be >= 2, got {c.maze_size}")  # positive is not enough
     if c.eval_every < c.num_envs:
         raise ConfigError(
             f"eval_every ({c.eval_every}) must be >= num_envs ({c.num_envs}): a chunk is at least one vectorised step"
