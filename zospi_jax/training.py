@@ -128,6 +128,7 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
     def policy(actor_params: Params, obs_stats: RunningStats, obs: jax.Array) -> jax.Array:
         """The greedy action for raw observations (normalised first when configured)."""
         return nets.actor.apply(actor_params, norm(obs_stats, obs))
+
     num_envs = config.num_envs
 
     def init(key: jax.Array, hp: HyperParams) -> TrainState:
