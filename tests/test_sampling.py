@@ -79,3 +79,52 @@ def test_best_candidates_shapes_and_gradient_stopped():
         return jnp.sum(best)
 
     np.testing.assert_array_equal(jax.grad(loss)(jnp.full((2, 2), 0.5)), np.zeros((2, 2)))
+
+
+def test_bfloat16_scoring_keeps_float32_output_layer_and_picks_near_best():
+    """score_dtype=bfloat16: hidden layers cast, output layer float32, a+ nearly as good as float32's."""
+    from zospi_jax import Config
+    from zospi_jax.networks import low_precision_hidden
+    from zospi_jax.training import make_trainer
+
+    config = Config(batch_size=64, n_local=20, n_global=20, actor_hidden=(32, 32), critic_hidden=(32, 32),
+                    score_dtype="bfloat16")
+    trainer = make_trainer(config)
+    hp = config.hyperparams()
+    state = trainer.init(jax.random.PRNGKey(0), hp)
+    low = low_precision_hidden(state.critic_params, jnp.bfloat16)
+    dtypes = {name: layer["kernel"].dtype for name, layer in low["params"]["MLP_0"].items()}
+    assert dtypes == {"Dense_0": jnp.bfloat16, "Dense_1": jnp.bfloat16, "Dense_2": jnp.float32}
+
+    obs = jax.random.uniform(jax.random.PRNGKey(1), (64, 2), minval=-1, maxval=1)
+    key = jax.random.PRNGKey(2)
+    losses = {}
+    for dtype in ("float32", "bfloat16"):
+        cfg = Config(**{**config.to_dict(), "score_dtype": dtype})
+        actor_loss = trainer.spec.make_actor_loss(trainer.nets, cfg)
+        (loss, best_q), grads = jax.value_and_grad(actor_loss, has_aux=True)(
+            state.actor_params, state.critic_params, obs, key, hp)
+        assert loss.dtype == jnp.float32 and best_q.dtype == jnp.float32
+        assert all(g.dtype == jnp.float32 for g in jax.tree.leaves(grads))
+        losses[dtype] = (float(loss), float(best_q))
+    assert abs(losses["bfloat16"][1] - losses["float32"][1]) < 1e-2 * (1 + abs(losses["float32"][1]))
+
+    # Same key, same candidates: the candidate bf16 picks is, under the float32 critic, never
+    # better than float32's argmax and within a small fraction of the candidates' spread of it.
+    critic = trainer.nets.critic
+    current = trainer.nets.actor.apply(state.actor_params, obs)
+    kwargs = dict(n_local=20, n_global=20, local_std=hp.local_std, local_dist="gaussian",
+                  action_low=-1.0, action_high=1.0)
+    first = jax.tree.map(lambda p: p[:1], state.critic_params)
+    q32 = lambda o, a: apply_critics(critic, first, o, a)[0]
+    q16 = lambda o, a: apply_critics(critic, low_precision_hidden(first, jnp.bfloat16), o.astype(jnp.bfloat16),
+                                     a.astype(jnp.bfloat16))[0].astype(jnp.float32)
+    best32, _ = zeroth_order_targets(key, obs, current, q32, **kwargs)
+    best16, _ = zeroth_order_targets(key, obs, current, q16, **kwargs)
+    assert best16.dtype == jnp.float32
+    v32, v16 = q32(obs, best32), q32(obs, best16)
+    keys = jax.random.split(key, 64)
+    cands = jax.vmap(lambda k, a: sample_candidates(k, a, **kwargs))(keys, current)
+    spread = jnp.std(q32(jnp.repeat(obs, 41, axis=0), cands.reshape(-1, 2)).reshape(64, 41), axis=1)
+    assert bool(jnp.all(v16 <= v32 + 1e-6))
+    assert bool(jnp.all(v32 - v16 <= 0.05 * spread + 1e-4))

@@ -119,6 +119,11 @@ class Config:
     zo_score: Literal["first", "min", "mean"] = "first"
     """Which critic value ranks the candidates: the first critic, min or mean over critics
     (zospi_ucb ranks by its upper bound instead)."""
+    score_dtype: Literal["float32", "bfloat16"] = "float32"
+    """Number format of the candidate scoring pass (zospi, zospi_ucb; static). bfloat16 runs the
+    critic's hidden layers on the batch x candidates rows in bfloat16 (half the memory traffic
+    of that pass on a GPU) and keeps its output layer in float32; only the choice of a+ sees
+    it: a+ itself, the actor's loss and every critic update stay float32."""
 
     # --- ZOSPI-UCB: bootstrapped critics and optimism (algo=zospi_ucb, Section 5) ------------
     ensemble_size: int = 5

@@ -62,3 +62,17 @@ def init_critics(critic: Critic, key: PRNGKey, num_critics: int, obs, action) ->
 def apply_critics(critic: Critic, params: Params, obs: jax.Array, action: jax.Array) -> jax.Array:
     """All K members on the same inputs: obs [..., O], action [..., A] -> Q [K, ...]."""
     return jax.vmap(critic.apply, in_axes=(0, None, None))(params, obs, action)
+
+
+def low_precision_hidden(params: Params, dtype) -> Params:
+    """Critic (or ensemble) params with every Dense layer but the LAST cast to ``dtype``.
+
+    Flax's ``Dense`` computes in the promoted type of its input and kernel, so with these
+    params and ``dtype`` inputs the hidden layers run in ``dtype`` and the output layer, whose
+    params stay float32, in float32: the Q values keep float32's resolution for ranking.
+    """
+    layers = params["params"]["MLP_0"]
+    last = max(layers, key=lambda name: int(name.rsplit("_", 1)[1]))
+    cast = {name: (layer if name == last else jax.tree.map(lambda p: p.astype(dtype), layer))
+            for name, layer in layers.items()}
+    return {**params, "params": {**params["params"], "MLP_0": cast}}

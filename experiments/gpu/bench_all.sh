@@ -1,37 +1,51 @@
 #!/usr/bin/env bash
 # The GPU benchmark pass behind docs/benchmarks.md, one call on one card. Writes logs and
 # JSON under $OUT (default ./bench-out). Usage: bash experiments/gpu/bench_all.sh [part ...]
-# parts: updates overhead e2e maze population (default: updates overhead)
+# parts: updates scoring overhead e2e maze locomotion population (default: updates overhead)
 set -u
 OUT=${OUT:-bench-out}; mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1
 parts=${*:-updates overhead}
+# DEADLINE (seconds from the start of this script) caps every part's timeout, so that one call
+# fits the device's 10-minute limit whatever the parts before took; a part with no time left is skipped.
+cap() { local left=$(( ${DEADLINE:-100000} - SECONDS )); echo $(( $1 < left ? $1 : left )); }
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader > "$OUT/gpu.txt" 2>&1 || echo cpu > "$OUT/gpu.txt"
 for part in $parts; do
+  if [ "$(cap 1)" -le 0 ]; then echo "skipped $part: DEADLINE reached"; continue; fi
+  echo "== $part (${SECONDS}s)"
   case $part in
     updates)
-      timeout 300 python3 experiments/bench_updates.py --batch 25 256 1024 --candidates 11 101 1001 \
+      timeout $(cap 300) python3 experiments/bench_updates.py --batch 25 256 1024 --candidates 11 101 1001 \
         --population 1 --updates 50 --repeats 3 --out "$OUT/updates_pop1.json" > "$OUT/updates_pop1.log" 2>&1
-      timeout 120 python3 experiments/bench_updates.py --batch 256 --candidates 101 --population 1 \
+      timeout $(cap 120) python3 experiments/bench_updates.py --batch 256 --candidates 101 --population 1 \
         --precision highest --updates 50 --repeats 3 --out "$OUT/updates_highest.json" > "$OUT/updates_highest.log" 2>&1
-      timeout 200 python3 experiments/bench_updates.py --batch 256 --candidates 11 101 --population 64 \
+      timeout $(cap 200) python3 experiments/bench_updates.py --batch 256 --candidates 11 101 --population 64 \
         --updates 20 --repeats 2 --out "$OUT/updates_pop64.json" > "$OUT/updates_pop64.log" 2>&1
       tail -n 6 "$OUT"/updates_*.log ;;
+    scoring)
+      timeout $(cap ${SCORING_TIMEOUT:-200}) python3 experiments/bench_updates.py --batch 256 1024 --candidates 101 \
+        --score-dtype float32 bfloat16 --population 1 --updates 50 --repeats 3 --out "$OUT/updates_scoring.json" \
+        > "$OUT/updates_scoring.log" 2>&1
+      tail -n 9 "$OUT/updates_scoring.log" ;;
+    locomotion)
+      timeout $(cap ${LOCO_TIMEOUT:-560}) python3 experiments/locomotion.py --out "$OUT/locomotion" --tasks ${LOCO_TASKS:-hopper} \
+        --algos ${LOCO_ALGOS:-zospi td3} --seeds ${LOCO_SEEDS:-5} > "$OUT/locomotion.log" 2>&1
+      tail -n 12 "$OUT/locomotion.log" ;;
     overhead)
-      timeout ${OVERHEAD_TIMEOUT:-300} python3 experiments/bench.py --envs ${OVERHEAD_ENVS:-hopper halfcheetah} \
+      timeout $(cap ${OVERHEAD_TIMEOUT:-300}) python3 experiments/bench.py --envs ${OVERHEAD_ENVS:-hopper halfcheetah} \
         --num-envs ${OVERHEAD_NUM_ENVS:-1024 4096} --iterations 50 --skip e2e ${OVERHEAD_SKIP:-} \
         --out "$OUT/overhead.json" > "$OUT/overhead.log" 2>&1
       tail -n 8 "$OUT/overhead.log" ;;
     e2e)
-      timeout 560 python3 experiments/bench.py --skip overhead compile --e2e-steps ${E2E_STEPS:-20000} \
+      timeout $(cap 560) python3 experiments/bench.py --skip overhead compile --e2e-steps ${E2E_STEPS:-20000} \
         --e2e-population 1 64 --out "$OUT/e2e.json" > "$OUT/e2e.log" 2>&1
       tail -n 6 "$OUT/e2e.log" ;;
     maze)
-      timeout ${MAZE_TIMEOUT:-560} python3 experiments/maze_experiment.py --out "$OUT/maze" --no-figures \
+      timeout $(cap ${MAZE_TIMEOUT:-560}) python3 experiments/maze_experiment.py --out "$OUT/maze" --no-figures \
         --compilation-cache /tmp/jaxcache --methods ${MAZE_METHODS:-zospi_ucb zospi td3 ddpg} > "$OUT/maze.log" 2>&1
       tail -n 12 "$OUT/maze.log" ;;
     population)
-      timeout ${POPULATION_TIMEOUT:-200} python3 -m experiments.bench_population --out "$OUT/population.json" \
+      timeout $(cap ${POPULATION_TIMEOUT:-200}) python3 -m experiments.bench_population --out "$OUT/population.json" \
         > "$OUT/population.log" 2>&1
       tail -n 8 "$OUT/population.log" ;;
   esac
