@@ -285,15 +285,17 @@ def write_report(out: Path, runs: dict[str, dict[str, Any]], maze: FourSolutionM
     optimal = maze.optimal_return()
     lines = [f"Four-Solution-Maze N={int(maze.size)}, {args.total_steps} interactions per seed; "
              f"optimal (nearest-region) return {optimal:.1f}.", "",
-             "| method | seeds | final return (mean ± std) | nearest-region fraction (mean ± std) | wall time, all seeds (s) |",
-             "| --- | --- | --- | --- | --- |"]
+             "| method | seeds | final return (mean ± std) | nearest-region fraction (mean ± std) "
+             "| wall time, all seeds (s) | device |",
+             "| --- | --- | --- | --- | --- | --- |"]
     for method, run in runs.items():
         final, frac = run["returns"][:, -1], run["fractions"]
         lines.append(f"| {LABELS[method]} | {len(final)} | {final.mean():.1f} ± {final.std():.1f} | "
-                     f"{frac.mean():.2f} ± {frac.std():.2f} | {run['wall_time_s']:.0f} |")
-    devices = sorted({run["versions"]["device"] for run in runs.values()})
+                     f"{frac.mean():.2f} ± {frac.std():.2f} | {run['wall_time_s']:.0f} | "
+                     f"{run['versions']['device']} (jax {run['versions']['jax']}) |")
     lines += ["", "Wall time includes compilation; this project's methods train all seeds in one vmapped "
-              f"call, brax's SAC and PPO one seed after another. Device: {', '.join(devices)}."]
+              "call, brax's SAC and PPO one seed after another. Wall times compare only between rows "
+              "of the same device."]
     (out / "table.md").write_text("\n".join(lines) + "\n")
     (out / "versions.json").write_text(json.dumps(
         {"args": {k: str(v) if isinstance(v, Path) else v for k, v in dataclasses.asdict(args).items()},

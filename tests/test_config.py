@@ -32,6 +32,7 @@ BAD_CONFIGS = [
     (dict(critic_hidden=(64, 0)), "actor_hidden and critic_hidden"),
     (dict(local_dist="cauchy"), "local_dist must be one of"),
     (dict(zo_score="max"), "zo_score must be one of"),
+    (dict(score_dtype="float16"), "score_dtype must be one of"),
     (dict(backend="physx"), "backend must be one of"),
     (dict(total_steps=1.5), "total_steps must be an integer"),
     (dict(seed="zero"), "seed must be an integer"),
