@@ -71,7 +71,9 @@ class Args:
     total_steps: int = 300_000
     """Environment interactions per seed, the same for every method (paper: 300k)."""
     seeds: int = 5
-    """Seeds per method (0 .. seeds-1)."""
+    """Seeds per method (first_seed .. first_seed + seeds - 1)."""
+    first_seed: int = 0
+    """The first seed: lets more seeds of a method run later, into another folder."""
     eval_every: int = 10_000
     """Interactions between evaluations; must divide total_steps and be a multiple of 1000."""
     methods: tuple[str, ...] = METHODS
@@ -100,6 +102,8 @@ def check_args(args: Args) -> None:
     unknown = sorted(set(args.methods) - set(METHODS))
     if unknown:
         raise ArgsError(f"--methods: unknown {', '.join(unknown)}; choose from {', '.join(METHODS)}")
+    if args.first_seed < 0:
+        raise ArgsError(f"--first-seed must be >= 0, got {args.first_seed}")
     for name in ("total_steps", "seeds", "eval_every", "grid"):
         if getattr(args, name) <= 0:
             raise ArgsError(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
@@ -160,7 +164,7 @@ def _seed0(tree):
 def run_project_method(args: Args, algo: str, maze: FourSolutionMaze) -> dict[str, Any]:
     config = project_config(args, algo)
     trainer = make_trainer(config)
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(args.seeds))
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(args.first_seed, args.first_seed + args.seeds))
     train_all = jax.jit(jax.vmap(make_train(config), in_axes=(0, None)))
     start = time.perf_counter()
     states, metrics = jax.block_until_ready(train_all(keys, config.hyperparams()))
@@ -208,7 +212,7 @@ def run_brax_method(args: Args, method: str, maze: FourSolutionMaze) -> dict[str
     settings = brax_settings(args, method, maze)
     curves, params, wall = [], [], 0.0
     make_policy = None
-    for seed in range(args.seeds):
+    for seed in range(args.first_seed, args.first_seed + args.seeds):
         points: list[tuple[int, float]] = []
         start = time.perf_counter()
         make_policy, seed_params, _ = brax_train(
@@ -255,6 +259,7 @@ def save_run(out: Path, method: str, run: dict[str, Any], args: Args) -> None:
                                                             "actions", "values")})
     (runs / f"{method}.json").write_text(json.dumps(
         {"wall_time_s": run["wall_time"], "value_label": run["value_label"], "setting": _setting(args),
+         "first_seed": args.first_seed,
          "versions": versions(), "matmul_precision": args.matmul_precision, "settings": run["config"]},
         indent=2, default=str))
 
@@ -279,7 +284,7 @@ def write_report(out: Path, runs: dict[str, dict[str, Any]], maze: FourSolutionM
         writer = csv.writer(f)
         writer.writerow(["method", "seed", "env_steps", "eval_return"])
         for method, run in runs.items():
-            for seed, curve in enumerate(run["returns"]):
+            for seed, curve in enumerate(run["returns"], start=run.get("first_seed", 0)):
                 writer.writerows([method, seed, int(s), float(r)] for s, r in zip(run["steps"], curve))
 
     optimal = maze.optimal_return()

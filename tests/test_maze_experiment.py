@@ -68,3 +68,16 @@ def test_smallest_setting_runs_every_method_and_writes_every_file(tmp_path):
     assert not (args.out / "policies.png").exists()
     mx.main(dataclasses.replace(args, report_only=True))
     assert (args.out / "policies.png").is_file() and (args.out / "learning_curves.png").is_file()
+
+
+def test_first_seed_runs_later_seeds_of_a_method(tmp_path):
+    with pytest.raises(mx.ArgsError, match="--first-seed must be >= 0"):
+        mx.check_args(mx.Args(first_seed=-1))
+    both = mx.Args(out=tmp_path / "both", total_steps=1000, eval_every=1000, seeds=2, smoke=True,
+                   methods=("ddpg",), figures=False)
+    later = dataclasses.replace(both, out=tmp_path / "later", seeds=1, first_seed=1)
+    run_both, run_later = mx.main(both)["ddpg"], mx.main(later)["ddpg"]
+    # Seed 1 run on its own is the second member of the two-seed run.
+    np.testing.assert_allclose(run_later["returns"][0], run_both["returns"][1], rtol=1e-5, atol=1e-4)
+    with (later.out / "returns.csv").open() as f:
+        assert {r["seed"] for r in csv.DictReader(f)} == {"1"}
