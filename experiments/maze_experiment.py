@@ -74,6 +74,9 @@ class Args:
     """Seeds per method (first_seed .. first_seed + seeds - 1)."""
     first_seed: int = 0
     """The first seed: lets more seeds of a method run later, into another folder."""
+    more_seeds: tuple[Path, ...] = ()
+    """Results folders whose runs/ hold further seeds of methods in --out (made with
+    --first-seed); the report appends them as more seeds (wall times add up)."""
     eval_every: int = 10_000
     """Interactions between evaluations; must divide total_steps and be a multiple of 1000."""
     methods: tuple[str, ...] = METHODS
@@ -275,7 +278,22 @@ def load_runs(out: Path, args: Args) -> dict[str, dict[str, Any]]:
                       file=sys.stderr)
                 continue
             runs[method] = {**dict(np.load(arrays)), **info}
+    for folder in args.more_seeds:
+        for method, extra in load_runs(folder, dataclasses.replace(args, more_seeds=())).items():
+            if method in runs:
+                runs[method] = _append_seeds(runs[method], extra, method, folder)
     return runs
+
+
+def _append_seeds(run: dict[str, Any], extra: dict[str, Any], method: str, folder: Path) -> dict[str, Any]:
+    """``run`` with the seeds of ``extra`` (the next seeds of the same method) after its own."""
+    expected = run.get("first_seed", 0) + len(run["returns"])
+    if extra.get("first_seed", 0) != expected or not np.array_equal(run["steps"], extra["steps"]):
+        raise ArgsError(f"--more-seeds {folder}: runs/{method} starts at seed {extra.get('first_seed', 0)} "
+                        f"(wanted {expected}) or evaluates at other steps")
+    return {**run, "returns": np.concatenate([run["returns"], extra["returns"]]),
+            "fractions": np.concatenate([run["fractions"], extra["fractions"]]),
+            "wall_time_s": run["wall_time_s"] + extra["wall_time_s"]}
 
 
 def write_report(out: Path, runs: dict[str, dict[str, Any]], maze: FourSolutionMaze, args: Args) -> None:
@@ -303,7 +321,8 @@ def write_report(out: Path, runs: dict[str, dict[str, Any]], maze: FourSolutionM
               "of the same device."]
     (out / "table.md").write_text("\n".join(lines) + "\n")
     (out / "versions.json").write_text(json.dumps(
-        {"args": {k: str(v) if isinstance(v, Path) else v for k, v in dataclasses.asdict(args).items()},
+        {"args": {k: (str(v) if isinstance(v, Path) else [str(p) for p in v] if k == "more_seeds" else v)
+                  for k, v in dataclasses.asdict(args).items()},
          "runs": {m: {"versions": r["versions"], "matmul_precision": r["matmul_precision"]} for m, r in runs.items()}},
         indent=2))
     if args.figures:

@@ -81,3 +81,13 @@ def test_first_seed_runs_later_seeds_of_a_method(tmp_path):
     np.testing.assert_allclose(run_later["returns"][0], run_both["returns"][1], rtol=1e-5, atol=1e-4)
     with (later.out / "returns.csv").open() as f:
         assert {r["seed"] for r in csv.DictReader(f)} == {"1"}
+    # The first folder's seed 0 plus the later folder's seed 1 report as two seeds.
+    first = dataclasses.replace(both, out=tmp_path / "first", seeds=1)
+    mx.main(first)
+    merged = mx.main(dataclasses.replace(first, report_only=True, more_seeds=(later.out,)))["ddpg"]
+    np.testing.assert_allclose(merged["returns"], run_both["returns"], rtol=1e-5, atol=1e-4)
+    assert "| DDPG | 2 |" in (first.out / "table.md").read_text()
+    with (first.out / "returns.csv").open() as f:
+        assert {r["seed"] for r in csv.DictReader(f)} == {"0", "1"}
+    with pytest.raises(mx.ArgsError, match="starts at seed 0"):
+        mx.main(dataclasses.replace(first, report_only=True, more_seeds=(first.out,)))
