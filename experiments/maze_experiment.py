@@ -96,6 +96,11 @@ class Args:
     """A folder for jax's persistent compilation cache: brax's trainers compile afresh for every
     seed, and with the cache the seeds after the first load the same programs from disk."""
 
+    @property
+    def seed_ids(self) -> range:
+        """The seeds this call trains: first_seed .. first_seed + seeds - 1."""
+        return range(self.first_seed, self.first_seed + self.seeds)
+
 
 class ArgsError(ValueError):
     """An argument is invalid; the message names it."""
@@ -167,7 +172,7 @@ def _seed0(tree):
 def run_project_method(args: Args, algo: str, maze: FourSolutionMaze) -> dict[str, Any]:
     config = project_config(args, algo)
     trainer = make_trainer(config)
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(args.first_seed, args.first_seed + args.seeds))
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(args.seed_ids))
     train_all = jax.jit(jax.vmap(make_train(config), in_axes=(0, None)))
     start = time.perf_counter()
     states, metrics = jax.block_until_ready(train_all(keys, config.hyperparams()))
@@ -215,7 +220,7 @@ def run_brax_method(args: Args, method: str, maze: FourSolutionMaze) -> dict[str
     settings = brax_settings(args, method, maze)
     curves, params, wall = [], [], 0.0
     make_policy = None
-    for seed in range(args.first_seed, args.first_seed + args.seeds):
+    for seed in args.seed_ids:
         points: list[tuple[int, float]] = []
         start = time.perf_counter()
         make_policy, seed_params, _ = brax_train(
@@ -321,10 +326,9 @@ def write_report(out: Path, runs: dict[str, dict[str, Any]], maze: FourSolutionM
               "of the same device."]
     (out / "table.md").write_text("\n".join(lines) + "\n")
     (out / "versions.json").write_text(json.dumps(
-        {"args": {k: (str(v) if isinstance(v, Path) else [str(p) for p in v] if k == "more_seeds" else v)
-                  for k, v in dataclasses.asdict(args).items()},
+        {"args": dataclasses.asdict(args),
          "runs": {m: {"versions": r["versions"], "matmul_precision": r["matmul_precision"]} for m, r in runs.items()}},
-        indent=2))
+        indent=2, default=str))
     if args.figures:
         _write_figures(out, runs, maze, args, optimal)
 

@@ -84,7 +84,7 @@ def test_best_candidates_shapes_and_gradient_stopped():
 def test_bfloat16_scoring_keeps_float32_output_layer_and_picks_near_best():
     """score_dtype=bfloat16: hidden layers cast, output layer float32, a+ nearly as good as float32's."""
     from zospi_jax import Config
-    from zospi_jax.networks import low_precision_hidden
+    from zospi_jax.networks import apply_critics_in, low_precision_hidden
     from zospi_jax.training import make_trainer
 
     config = Config(batch_size=64, n_local=20, n_global=20, actor_hidden=(32, 32), critic_hidden=(32, 32),
@@ -117,8 +117,7 @@ def test_bfloat16_scoring_keeps_float32_output_layer_and_picks_near_best():
                   action_low=-1.0, action_high=1.0)
     first = jax.tree.map(lambda p: p[:1], state.critic_params)
     q32 = lambda o, a: apply_critics(critic, first, o, a)[0]
-    q16 = lambda o, a: apply_critics(critic, low_precision_hidden(first, jnp.bfloat16), o.astype(jnp.bfloat16),
-                                     a.astype(jnp.bfloat16))[0].astype(jnp.float32)
+    q16 = lambda o, a: apply_critics_in(jnp.bfloat16, critic, first, o, a)[0]
     best32, _ = zeroth_order_targets(key, obs, current, q32, **kwargs)
     best16, _ = zeroth_order_targets(key, obs, current, q16, **kwargs)
     assert best16.dtype == jnp.float32

@@ -76,3 +76,15 @@ def low_precision_hidden(params: Params, dtype) -> Params:
     cast = {name: (layer if name == last else jax.tree.map(lambda p: p.astype(dtype), layer))
             for name, layer in layers.items()}
     return {**params, "params": {**params["params"], "MLP_0": cast}}
+
+
+def apply_critics_in(dtype, critic: Critic, params: Params, obs: jax.Array, action: jax.Array) -> jax.Array:
+    """``apply_critics`` with the hidden layers computed in ``dtype``; Q is returned in float32.
+
+    float32 is plain ``apply_critics``. A lower ``dtype`` casts the inputs and every layer's
+    params but the output layer's (``low_precision_hidden``).
+    """
+    if jnp.dtype(dtype) == jnp.float32:
+        return apply_critics(critic, params, obs, action)
+    q = apply_critics(critic, low_precision_hidden(params, dtype), obs.astype(dtype), action.astype(dtype))
+    return q.astype(jnp.float32)
