@@ -1,15 +1,15 @@
 """The paper's MuJoCo table on Brax/MJX: ZOSPI and TD3 (this project), 300k steps, several seeds.
 
-Each (task, algorithm) trains all seeds as ONE ``jax.jit(jax.vmap(make_train(config)))`` call
-(seed i uses ``PRNGKey(i)``). Settings are the authors' adapted to batched training and are
+Each (task, algorithm) trains all seeds as one vmapped population (seed i uses ``PRNGKey(i)``),
+one jitted chunk at a time (``run``). Settings are the authors' adapted to batched training and are
 identical for ZOSPI and TD3 except the policy-improvement rule (see ``SETTINGS``):
 
     python experiments/locomotion.py --out results/locomotion                  # 5 tasks x 2 algos, 300k, 5 seeds
     python experiments/locomotion.py --out results/locomotion --tasks hopper --steps 100000 --seeds 3
     python experiments/locomotion.py --out /tmp/loco --tasks hopper --steps 64 --seeds 2 --smoke   # CI-sized
 
-Writes, per finished (task, algo), ``runs/<task>-<algo>.json`` at once (a call cut short keeps
-what finished), then ``returns.csv`` (task, algo, seed, env_steps, eval_return), ``table.md``
+Writes ``runs/<task>-<algo>.json`` after every chunk (``eval_every`` steps; a call cut short keeps
+the curve so far, marked ``complete: false`` and shown as partial in the table), then ``returns.csv`` (task, algo, seed, env_steps, eval_return), ``table.md``
 (final return mean +- std beside the paper's numbers) and ``curves-<task>.png``.
 ``--report-only`` rebuilds the report from ``runs/``.
 """
@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from zospi_jax import Config  # noqa: E402
 from zospi_jax.runner import versions  # noqa: E402
-from zospi_jax.training import make_train  # noqa: E402
+from zospi_jax.training import make_trainer  # noqa: E402
 
 TASKS = ("hopper", "walker2d", "halfcheetah", "ant", "humanoid")
 # ../shared/REFERENCE.md, read from the paper's figure at 300k interactions (gym MuJoCo -v2).
@@ -59,17 +59,41 @@ def config_for(task: str, algo: str, args) -> Config:
                   **settings)
 
 
-def run(task: str, algo: str, args) -> dict:
+def run(task: str, algo: str, args, save=lambda result: None) -> dict:
+    """All seeds of one (task, algo), vmapped, chunk by chunk (one chunk = ``eval_every`` steps
+    and an evaluation). The same computation as ``jax.vmap(make_train(config))``, whose scan
+    over chunks is unrolled here into a Python loop so that progress is printed and the result so
+    far is saved (``save``) after every chunk: a call that hits its time limit keeps the curve up
+    to the last finished chunk, marked ``complete: false``."""
     config = config_for(task, algo, args)
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(args.seeds))
-    train_all = jax.jit(jax.vmap(make_train(config), in_axes=(0, None)))
+    hp = config.hyperparams()
+    trainer = make_trainer(config)
     start = time.perf_counter()
-    compiled = train_all.lower(keys, config.hyperparams()).compile()
+    state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(keys, hp)
+    chunk = jax.jit(jax.vmap(trainer.train_chunk, in_axes=(0, None)), donate_argnums=0)
+    chunk = chunk.lower(state, hp).compile()
     compile_s = time.perf_counter() - start
-    _, metrics = jax.block_until_ready(compiled(keys, config.hyperparams()))
-    return dict(task=task, algo=algo, config=config.to_dict(), compile_s=compile_s,
-                run_s=time.perf_counter() - start - compile_s, steps=np.asarray(metrics.env_steps[0]).tolist(),
-                returns=np.asarray(metrics.eval_return).tolist())
+    result = dict(task=task, algo=algo, config=config.to_dict(), compile_s=compile_s, run_s=0.0, steps=[],
+                  returns=[[] for _ in range(args.seeds)], complete=False, num_chunks=config.num_chunks)
+    for i in range(config.num_chunks):
+        state, metrics = jax.block_until_ready(chunk(state, hp))
+        result["run_s"] = time.perf_counter() - start - compile_s
+        result["steps"].append(int(np.asarray(metrics.env_steps)[0]))
+        for seed, value in enumerate(np.asarray(metrics.eval_return).tolist()):
+            result["returns"][seed].append(value)
+        result["complete"] = i + 1 == config.num_chunks
+        save(result)
+        print(f"{task:>12} {algo:>6}: {result['steps'][-1]:>8} steps  return {np.mean(metrics.eval_return):8.1f}  "
+              f"{result['run_s']:6.0f} s", flush=True)
+    return result
+
+
+def _cell(run: dict) -> str:
+    """Final evaluation return, mean +- std over seeds; a run cut short says where it stopped."""
+    finals = [curve[-1] for curve in run["returns"]]
+    text = f"{np.mean(finals):.0f} +- {np.std(finals):.0f}"
+    return text if run.get("complete", True) else f"{text} (partial: {run['steps'][-1]} steps)"
 
 
 def report(out: Path) -> str:
@@ -87,9 +111,8 @@ def report(out: Path) -> str:
         mine = {r["algo"]: r for r in runs if r["task"] == task}
         if not mine:
             continue
-        cell = {a: (f"{np.mean([c[-1] for c in r['returns']]):.0f} +- {np.std([c[-1] for c in r['returns']]):.0f}"
-                    if (r := mine.get(a)) else "not run") for a in ("zospi", "td3")}
-        any_run = next(iter(mine.values()))
+        cell = {a: _cell(mine[a]) if a in mine else "not run" for a in ("zospi", "td3")}
+        any_run = max(mine.values(), key=lambda r: r["steps"][-1])
         lines.append(f"| {task} | {any_run['steps'][-1]} | {len(any_run['returns'])} | {cell['zospi']} | {cell['td3']} "
                      f"| {PAPER[task][0]} | {PAPER[task][1]} |")
     table = "\n".join(lines) + "\n"
@@ -100,7 +123,8 @@ def report(out: Path) -> str:
         return table
     for task in {r["task"] for r in runs}:
         mine = [r for r in runs if r["task"] == task]
-        plot_curves({r["algo"]: r["returns"] for r in mine}, np.asarray(mine[0]["steps"]), out / f"curves-{task}.png",
+        longest = max(mine, key=lambda r: len(r["steps"]))
+        plot_curves({r["algo"]: r["returns"] for r in mine}, np.asarray(longest["steps"]), out / f"curves-{task}.png",
                     title=f"{task} (Brax/MJX)")
     return table
 
@@ -122,8 +146,8 @@ def main(argv=None) -> int:
     if not args.report_only:
         for task in args.tasks:
             for algo in args.algos:
-                result = run(task, algo, args)
-                (args.out / "runs" / f"{task}-{algo}.json").write_text(json.dumps(result))
+                path = args.out / "runs" / f"{task}-{algo}.json"
+                result = run(task, algo, args, save=lambda r, path=path: path.write_text(json.dumps(r)))
                 print(f"{task:>12} {algo:>6}: final {np.mean([c[-1] for c in result['returns']]):8.1f}  "
                       f"compile {result['compile_s']:.0f} s  run {result['run_s']:.0f} s", flush=True)
     print(report(args.out))

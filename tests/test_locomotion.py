@@ -48,3 +48,19 @@ def test_locomotion_script_smallest_setting(tmp_path):
     assert "| hopper | 32 | 2 |" in (tmp_path / "table.md").read_text()
     assert "not run" in (tmp_path / "table.md").read_text()  # TD3 was not asked for
     assert (tmp_path / "curves-hopper.png").stat().st_size > 0
+
+
+def test_table_marks_a_run_cut_short_and_plots_it_beside_a_finished_one(tmp_path):
+    sys.path.insert(0, str(ROOT / "experiments"))
+    import locomotion
+
+    (tmp_path / "runs").mkdir()
+    finished = dict(task="walker2d", algo="td3", steps=[10, 20, 30], returns=[[1.0, 2.0, 3.0], [1.0, 2.0, 5.0]],
+                    complete=True)
+    cut_short = dict(task="walker2d", algo="zospi", steps=[10, 20], returns=[[1.0, 6.0], [1.0, 8.0]], complete=False)
+    for run in (finished, cut_short):
+        (tmp_path / "runs" / f"walker2d-{run['algo']}.json").write_text(json.dumps(run))
+    table = locomotion.report(tmp_path)
+    assert "| walker2d | 30 | 2 | 7 +- 1 (partial: 20 steps) | 4 +- 1 | 3776 | 1679 |" in table
+    assert (tmp_path / "curves-walker2d.png").stat().st_size > 0
+    assert "walker2d,zospi,1,20,8.000" in (tmp_path / "returns.csv").read_text()

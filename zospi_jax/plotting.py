@@ -58,13 +58,15 @@ def plot_maze_policy(path: str | Path, positions, actions, values, regions, size
 
 def plot_curves(curves: Mapping[str, Sequence[np.ndarray]], steps: np.ndarray, path: str | Path, *,
                 title: str, optimal_return: float | None = None) -> None:
-    """Several methods: mean over seeds with half a standard deviation shaded."""
+    """Several methods: mean over seeds with half a standard deviation shaded. A method with
+    fewer points than ``steps`` (a run cut short) is drawn over the first ones."""
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     for name, runs in curves.items():
         runs = np.asarray(runs)
         mean, std = runs.mean(axis=0), runs.std(axis=0)
-        ax.plot(steps, mean, label=name)
-        ax.fill_between(steps, mean - 0.5 * std, mean + 0.5 * std, alpha=0.2)
+        x = np.asarray(steps)[: len(mean)]
+        ax.plot(x, mean, label=name)
+        ax.fill_between(x, mean - 0.5 * std, mean + 0.5 * std, alpha=0.2)
     if optimal_return is not None:
         ax.axhline(optimal_return, color="k", ls="--", lw=1, label="optimal")
     ax.set_xlabel("environment steps")
