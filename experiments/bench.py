@@ -13,7 +13,15 @@ Measures, side by side in one process:
    256x256 networks, 10k random steps first, 128 greedy evaluation episodes (rejax evaluates
    before training too); population 1
    and ``--e2e-population`` agents vmapped in one call.
+4. profile: where one training iteration's time goes at the locomotion table's settings
+   (``--profile-envs`` envs, ``--profile-updates`` updates per iteration, batch 256, 256x256
+   networks, ``--profile-population`` seeds vmapped): bare env physics, acting + auto-reset +
+   replay insert, the gradient updates, and replay sampling alone, each as its own compiled
+   scan on the same filled state (best of two calls; the parts are separate programs, so their
+   fractions need not add up to one exactly); printed as fractions of the full iteration, with the wall
+   time that a 300k-step run at these settings would take (evaluation not included).
 Update throughput (ZOSPI vs TD3 updates/s) is ``experiments/bench_updates.py``.
+``--small`` (tests) uses the maze, tiny networks and batches.
 """
 
 from __future__ import annotations
@@ -31,8 +39,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from envs import make_env  # noqa: E402
 from zospi_jax import Config  # noqa: E402
+from zospi_jax.replay import make_replay  # noqa: E402
 from zospi_jax.runner import versions  # noqa: E402
-from zospi_jax.training import make_train, make_trainer  # noqa: E402
+from zospi_jax.training import make_train, make_trainer, population_axes  # noqa: E402
+
+NETWORKS = dict(batch_size=256, actor_hidden=(256, 256), critic_hidden=(256, 256))
+SMALL_NETWORKS = dict(batch_size=16, actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=2)
 
 
 def _timed(fn, *args):
@@ -41,11 +53,10 @@ def _timed(fn, *args):
     return time.perf_counter() - start, out
 
 
-def overhead(env_name: str, num_envs: int, iterations: int, backend: str) -> dict:
+def overhead(env_name: str, num_envs: int, iterations: int, backend: str, sizes: dict = NETWORKS) -> dict:
     """Env-steps/s of the training step with no updates vs bare batched env stepping."""
     config = Config(env=env_name, backend=backend, num_envs=num_envs, eval_every=num_envs, total_steps=num_envs,
-                    start_steps=10**9, eval_episodes=1, batch_size=256,
-                    buffer_size=max(num_envs * (iterations + 1), 256))
+                    start_steps=10**9, eval_episodes=1, buffer_size=max(num_envs * (iterations + 1), 256), **sizes)
     trainer = make_trainer(config)
     hp = config.hyperparams()
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0), hp)
@@ -54,29 +65,87 @@ def overhead(env_name: str, num_envs: int, iterations: int, backend: str) -> dic
     train_time, _ = _timed(steps, state)
     train_iter = train_time / iterations
 
-    env = make_env(env_name, backend=backend).env
-    action_size = env.action_size
-
-    def bare(states, key):
-        def body(s, k):
-            a = jax.random.uniform(k, (num_envs, action_size), minval=-1, maxval=1)
-            return jax.vmap(env.step)(s, a), ()
-
-        return jax.lax.scan(body, states, jax.random.split(key, iterations))[0]
-
-    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), num_envs))
-    bare_jit = jax.jit(bare)
-    _timed(bare_jit, states, jax.random.PRNGKey(1))
-    bare_time, _ = _timed(bare_jit, states, jax.random.PRNGKey(1))
-    bare_iter = bare_time / iterations
+    bare_iter = bare_step_time(env_name, backend, num_envs, iterations)
     return dict(env=env_name, num_envs=num_envs, train_step_env_steps_per_s=num_envs / train_iter,
                 bare_env_steps_per_s=num_envs / bare_iter, overhead_ratio=train_iter / bare_iter)
 
 
-def compile_time(env_name: str, backend: str, num_envs: int) -> dict:
+def bare_step_time(env_name: str, backend: str, num_envs: int, iterations: int, population: int = 1) -> float:
+    """Seconds per batched step of ``population * num_envs`` envs: ``jit(scan(vmap(env.step)))``."""
+    env = make_env(env_name, backend=backend).env
+    total = population * num_envs
+
+    def bare(states, key):
+        def body(s, k):
+            a = jax.random.uniform(k, (total, env.action_size), minval=-1, maxval=1)
+            return jax.vmap(env.step)(s, a), ()
+
+        return jax.lax.scan(body, states, jax.random.split(key, iterations))[0]
+
+    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), total))
+    bare_jit = jax.jit(bare)
+    _timed(bare_jit, states, jax.random.PRNGKey(1))
+    bare_time, _ = _timed(bare_jit, states, jax.random.PRNGKey(1))
+    return bare_time / iterations
+
+
+def profile(env_name: str, backend: str, algo: str, num_envs: int, updates_per_step: int, population: int,
+            iterations: int, sizes: dict = NETWORKS) -> dict:
+    """Per-iteration time of the training step and of its parts, on one filled state.
+
+    Parts, each timed as its own compiled ``lax.scan`` of ``iterations`` iterations after a
+    warm-up call: ``full`` (act, step, reset, insert, ``updates_per_step`` updates), ``no_updates``
+    (the same with learning switched off), ``updates`` (the updates alone, on the filled buffer),
+    ``sampling`` (replay sampling alone, the batches summed so that nothing is skipped) and
+    ``physics`` (bare ``vmap(env.step)`` on the same number of envs). Population members are vmapped."""
+    batch = sizes["batch_size"]
+    start_steps = num_envs * -(-batch // num_envs)  # the first multiple of num_envs >= one batch
+    common = dict(env=env_name, backend=backend, algo=algo, num_envs=num_envs, updates_per_step=updates_per_step,
+                  eval_episodes=1, buffer_size=max(start_steps + num_envs * (4 * iterations + 2), 256),
+                  total_steps=num_envs, eval_every=num_envs, **sizes)
+    learning = make_trainer(Config(start_steps=start_steps, **common))
+    acting = make_trainer(Config(start_steps=10**9, **common))
+    hp = learning.config.hyperparams()
+    keys = jax.random.split(jax.random.PRNGKey(0), population)
+    axes = population_axes(jax.eval_shape(learning.init, keys[0], hp))  # shared counters: conds stay conds
+    state = jax.jit(jax.vmap(learning.init, in_axes=(0, None), out_axes=axes))(keys, hp)
+    # Fill past start_steps, so that the next iteration learns.
+    fill = start_steps // num_envs + 1
+    state = jax.jit(jax.vmap(lambda s: learning.iterate(s, hp, fill)[0], in_axes=(axes,), out_axes=axes))(state)
+    replay = make_replay(learning.config)
+
+    def scanned(body):
+        return jax.jit(jax.vmap(lambda s, k: jax.lax.scan(body, s, jax.random.split(k, iterations)),
+                                in_axes=(axes, 0), out_axes=(axes, 0)))
+
+    def sample_sum(s, k):
+        batch_sum = sum(jnp.sum(x) for x in jax.tree.leaves(replay.sample(s.replay, k).experience))
+        return s.replace(episode_return=s.episode_return + batch_sum), None
+
+    def updates(s, k):
+        return jax.lax.scan(lambda c, kk: learning.update(c, kk, hp), s, jax.random.split(k, updates_per_step))
+
+    parts = {
+        "full": scanned(lambda s, _: learning.iterate(s, hp, 1)),
+        "no_updates": scanned(lambda s, _: acting.iterate(s, hp, 1)),
+        "updates": scanned(updates),
+        "sampling": scanned(lambda s, k: jax.lax.scan(sample_sum, s, jax.random.split(k, updates_per_step))),
+    }
+    seconds = {}
+    for name, fn in parts.items():
+        _timed(fn, state, keys)
+        seconds[name] = min(_timed(fn, state, keys)[0] for _ in range(2)) / iterations  # best of two
+    seconds["physics"] = bare_step_time(env_name, backend, num_envs, iterations, population)
+    full = seconds["full"]
+    return dict(env=env_name, algo=algo, num_envs=num_envs, updates_per_step=updates_per_step,
+                population=population, iteration_ms={k: 1e3 * v for k, v in seconds.items()},
+                fraction_of_full={k: v / full for k, v in seconds.items() if k != "full"},
+                predicted_300k_s=full * 300_000 / num_envs)
+
+
+def compile_time(env_name: str, backend: str, num_envs: int, sizes: dict = NETWORKS) -> dict:
     config = Config(env=env_name, backend=backend, num_envs=num_envs, eval_every=num_envs * 10,
-                    total_steps=num_envs * 10, eval_episodes=8, batch_size=256, actor_hidden=(256, 256),
-                    critic_hidden=(256, 256), buffer_size=100_000)
+                    total_steps=num_envs * 10, eval_episodes=8, buffer_size=100_000, **sizes)
     trainer = make_trainer(config)
     hp = config.hyperparams()
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0), hp)
@@ -144,12 +213,18 @@ def main(argv=None) -> int:
     parser.add_argument("--backend", default="mjx")
     parser.add_argument("--num-envs", type=int, nargs="+", default=[1024])
     parser.add_argument("--iterations", type=int, default=50)
-    parser.add_argument("--skip", nargs="*", default=[], choices=["overhead", "compile", "e2e"])
+    parser.add_argument("--skip", nargs="*", default=[], choices=["overhead", "compile", "e2e", "profile"])
     parser.add_argument("--e2e-steps", type=int, default=20_000)
     parser.add_argument("--e2e-population", type=int, nargs="+", default=[1, 64])
+    parser.add_argument("--profile-algos", nargs="+", default=["zospi", "td3"])
+    parser.add_argument("--profile-envs", type=int, default=8, help="envs per agent (the locomotion table's 8)")
+    parser.add_argument("--profile-updates", type=int, default=8, help="updates per iteration (the table's 8)")
+    parser.add_argument("--profile-population", type=int, default=5, help="seeds vmapped (the table's 5)")
+    parser.add_argument("--small", action="store_true", help="tiny networks and batches (tests)")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args(argv)
-    results: dict = {"versions": versions(), "overhead": [], "compile": [], "e2e": []}
+    sizes = SMALL_NETWORKS if args.small else NETWORKS
+    results: dict = {"versions": versions(), "overhead": [], "compile": [], "e2e": [], "profile": []}
 
     def save():
         if args.out:
@@ -158,13 +233,19 @@ def main(argv=None) -> int:
     for env_name in args.envs:
         if "overhead" not in args.skip:
             for n in args.num_envs:
-                results["overhead"].append(overhead(env_name, n, args.iterations, args.backend))
+                results["overhead"].append(overhead(env_name, n, args.iterations, args.backend, sizes))
                 print(json.dumps(results["overhead"][-1]), flush=True)
                 save()
         if "compile" not in args.skip:
-            results["compile"].append(compile_time(env_name, args.backend, args.num_envs[0]))
+            results["compile"].append(compile_time(env_name, args.backend, args.num_envs[0], sizes))
             print(json.dumps(results["compile"][-1]), flush=True)
             save()
+        if "profile" not in args.skip:
+            for algo in args.profile_algos:
+                results["profile"].append(profile(env_name, args.backend, algo, args.profile_envs, args.profile_updates,
+                                                  args.profile_population, args.iterations, sizes))
+                print(json.dumps(results["profile"][-1]), flush=True)
+                save()
     if "e2e" not in args.skip:
         for population in args.e2e_population:
             for fn in (e2e_zospi, e2e_rejax_td3):
@@ -181,6 +262,12 @@ def main(argv=None) -> int:
               f"steps/s  bare {r['bare_env_steps_per_s']:>11.0f} steps/s  ratio {r['overhead_ratio']:.3f}")
     for r in results["compile"]:
         print(f"compile   {r['env']:>12}  {r['compile_s']:.1f} s")
+    for r in results["profile"]:
+        f = r["fraction_of_full"]
+        print(f"profile   {r['env']:>12} {r['algo']:>6} {r['num_envs']} envs x{r['population']} "
+              f"{r['updates_per_step']} upd/iter: {r['iteration_ms']['full']:.2f} ms/iter = physics {f['physics']:.0%}, "
+              f"acting+insert {f['no_updates'] - f['physics']:.0%}, updates {f['updates']:.0%} "
+              f"(sampling {f['sampling']:.0%}); 300k steps ~{r['predicted_300k_s']:.0f} s")
     for r in results["e2e"]:
         print(f"e2e       {r['method']:>18} pop={r['population']:>3} {r['steps']} steps  run {r['run_s']:.1f} s "
               f"({r['run_s_per_agent']:.2f} s/agent)  compile {r['compile_s']:.1f} s  return {r['final_return']:.0f}")

@@ -30,7 +30,7 @@ from zospi_jax import Config  # noqa: E402
 from zospi_jax.algorithms import Transition  # noqa: E402
 from zospi_jax.replay import make_replay  # noqa: E402
 from zospi_jax.runner import versions  # noqa: E402
-from zospi_jax.training import make_trainer  # noqa: E402
+from zospi_jax.training import make_trainer, population_axes  # noqa: E402
 
 
 def filled_state(trainer, key, fill: int):
@@ -89,13 +89,15 @@ def time_updates(algo: str, batch: int, candidates: int, population: int, update
     trainer = make_trainer(config)
     hp = config.hyperparams()
     keys = jax.random.split(jax.random.PRNGKey(0), population)
-    states = jax.jit(jax.vmap(lambda k: filled_state(trainer, k, 4096)))(keys)
+    # Shared step counters keep TD3's delayed-actor cond a cond under vmap (population_axes).
+    axes = population_axes(jax.eval_shape(trainer.init, keys[0], hp))
+    states = jax.jit(jax.vmap(lambda k: filled_state(trainer, k, 4096), out_axes=axes))(keys)
 
     def many(state, key):
         state, losses = jax.lax.scan(lambda s, k: trainer.update(s, k, hp), state, jax.random.split(key, updates))
         return state, losses[-1]
 
-    run = jax.jit(jax.vmap(many))
+    run = jax.jit(jax.vmap(many, in_axes=(axes, 0), out_axes=(axes, 0)))
     states, out = run(states, keys)
     jax.block_until_ready(out)
     start = time.perf_counter()

@@ -92,6 +92,21 @@ class Trainer(NamedTuple):
     (``length`` static; exposed for benchmarks)."""
 
 
+def population_axes(state: TrainState) -> TrainState:
+    """``in_axes`` / ``out_axes`` of a vmapped population's ``TrainState`` (``state`` may be an
+    abstract one, e.g. from ``jax.eval_shape``).
+
+    Members step in lockstep, so the step counters (``env_steps``, ``update_steps``) are shared:
+    unbatched (``None``); every other leaf is per member (0). This matters for speed: the
+    schedule's ``lax.cond``s (learning starts after ``start_steps``, TD3's delayed actor, the
+    target updates) branch on the counters, and vmap turns a cond on a BATCHED predicate into a
+    select that computes both branches every iteration. ``jax.vmap(make_train(config))`` keeps
+    the counters unbatched by itself; a state that is materialised with a population axis
+    (chunk by chunk training, benchmarks) needs these axes to keep them so.
+    """
+    return jax.tree.map(lambda _: 0, state).replace(env_steps=None, update_steps=None)
+
+
 def _adam_step(optimizer, params, opt_state, grads, lr):
     updates, opt_state = optimizer.update(grads, opt_state, params)
     return optax.apply_updates(params, jax.tree.map(lambda u: -lr * u, updates)), opt_state

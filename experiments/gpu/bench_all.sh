@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The GPU benchmark pass behind docs/benchmarks.md, one call on one card. Writes logs and
 # JSON under $OUT (default ./bench-out). Usage: bash experiments/gpu/bench_all.sh [part ...]
-# parts: updates scoring overhead e2e maze locomotion population (default: updates overhead)
+# parts: updates scoring overhead profile e2e maze locomotion population (default: updates overhead)
 set -u
 OUT=${OUT:-bench-out}; mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1
@@ -33,11 +33,15 @@ for part in $parts; do
       tail -n 12 "$OUT/locomotion.log" ;;
     overhead)
       timeout $(cap ${OVERHEAD_TIMEOUT:-300}) python3 experiments/bench.py --envs ${OVERHEAD_ENVS:-hopper halfcheetah} \
-        --num-envs ${OVERHEAD_NUM_ENVS:-1024 4096} --iterations 50 --skip e2e ${OVERHEAD_SKIP:-} \
+        --num-envs ${OVERHEAD_NUM_ENVS:-1024 4096} --iterations 50 --skip e2e profile ${OVERHEAD_SKIP:-} \
         --out "$OUT/overhead.json" > "$OUT/overhead.log" 2>&1
       tail -n 8 "$OUT/overhead.log" ;;
+    profile)
+      timeout $(cap ${PROFILE_TIMEOUT:-300}) python3 experiments/bench.py --envs ${PROFILE_ENVS:-hopper} --iterations 20 \
+        --skip overhead compile e2e --out "$OUT/profile.json" > "$OUT/profile.log" 2>&1
+      tail -n 3 "$OUT/profile.log" ;;
     e2e)
-      timeout $(cap 560) python3 experiments/bench.py --skip overhead compile --e2e-steps ${E2E_STEPS:-20000} \
+      timeout $(cap 560) python3 experiments/bench.py --skip overhead compile profile --e2e-steps ${E2E_STEPS:-20000} \
         --e2e-population 1 64 --out "$OUT/e2e.json" > "$OUT/e2e.log" 2>&1
       tail -n 6 "$OUT/e2e.log" ;;
     maze)
