@@ -1,7 +1,6 @@
 """The benchmark scripts in their smallest settings on the CPU (their figures come from the GPU:
 docs/benchmarks.md); these only check that every part runs and reports what it says."""
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -10,15 +9,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _script(name):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "experiments" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_training_step_benchmark_overhead_compile_and_profile_on_the_maze(tmp_path, capsys):
-    bench = _script("bench")
+    from experiments import bench
+
     out = tmp_path / "bench.json"
     assert bench.main(["--envs", "four_solution_maze", "--num-envs", "8", "--iterations", "3", "--skip", "e2e",
                        "--small", "--profile-algos", "td3", "--profile-population", "2", "--out", str(out)]) == 0
@@ -36,7 +29,8 @@ def test_training_step_benchmark_overhead_compile_and_profile_on_the_maze(tmp_pa
 
 
 def test_update_benchmark_prints_the_ratio_and_the_scoring_share(tmp_path, capsys):
-    bench_updates = _script("bench_updates")
+    from experiments import bench_updates
+
     rows = []
     for population, dtype in ((1, "float32"), (2, "bfloat16")):
         out = tmp_path / f"updates{population}.json"

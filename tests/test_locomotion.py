@@ -51,8 +51,7 @@ def test_locomotion_script_smallest_setting(tmp_path):
 
 
 def test_table_marks_a_run_cut_short_and_plots_it_beside_a_finished_one(tmp_path):
-    sys.path.insert(0, str(ROOT / "experiments"))
-    import locomotion
+    from experiments import locomotion
 
     (tmp_path / "runs").mkdir()
     finished = dict(task="walker2d", algo="td3", steps=[10, 20, 30], returns=[[1.0, 2.0, 3.0], [1.0, 2.0, 5.0]],

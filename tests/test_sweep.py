@@ -1,7 +1,6 @@
 """The sweep launcher (resume, tidy CSV, figures, two processes) and the experiment scripts."""
 
 import csv
-import importlib.util
 import json
 import os
 import socket
@@ -39,14 +38,6 @@ def sweep_file(tmp_path_factory):
 def full_run(sweep_file, tmp_path_factory):
     """The sweep run once, uninterrupted: the reference folder."""
     return run_sweep(sweep_file, tmp_path_factory.mktemp("full") / "out", progress=False)
-
-
-def _script(name):
-    """An experiments/ script as a module (experiments/ is not an installed package)."""
-    spec = importlib.util.spec_from_file_location(name, ROOT / "experiments" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _rows(folder):
@@ -140,7 +131,8 @@ def test_sweep_random_draws_and_labels(tmp_path):
 
 
 def test_fig1c_script_in_its_smallest_setting(tmp_path):
-    fig1c = _script("fig1c_sampling_range")
+    from experiments import fig1c_sampling_range as fig1c
+
 
     assert fig1c.main(["--seeds", "4", "--iterations", "5", "--out", str(tmp_path)]) == 0
     rows = list(csv.DictReader((tmp_path / "fig1c_sampling_range.csv").open()))
@@ -156,7 +148,8 @@ def test_fig1c_script_in_its_smallest_setting(tmp_path):
 
 
 def test_population_benchmark_in_its_smallest_setting(tmp_path, capsys):
-    bench_population = _script("bench_population")
+    from experiments import bench_population
+
 
     out = tmp_path / "bench.json"
     assert bench_population.main(["--sizes", "1", "2", "--total-steps", "400", "--small", "--out", str(out)]) == 0
