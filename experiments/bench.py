@@ -41,7 +41,7 @@ from envs import make_env  # noqa: E402
 from zospi_jax import Config  # noqa: E402
 from zospi_jax.replay import make_replay  # noqa: E402
 from zospi_jax.runner import versions  # noqa: E402
-from zospi_jax.training import make_train, make_trainer, population_axes  # noqa: E402
+from zospi_jax.training import make_train, make_trainer, trainer_population_axes  # noqa: E402
 
 NETWORKS = dict(batch_size=256, actor_hidden=(256, 256), critic_hidden=(256, 256))
 SMALL_NETWORKS = dict(batch_size=16, actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=2)
@@ -107,7 +107,7 @@ def profile(env_name: str, backend: str, algo: str, num_envs: int, updates_per_s
     acting = make_trainer(Config(start_steps=10**9, **common))
     hp = learning.config.hyperparams()
     keys = jax.random.split(jax.random.PRNGKey(0), population)
-    axes = population_axes(jax.eval_shape(learning.init, keys[0], hp))  # shared counters: conds stay conds
+    axes = trainer_population_axes(learning, hp)  # shared counters: conds stay conds
     state = jax.jit(jax.vmap(learning.init, in_axes=(0, None), out_axes=axes))(keys, hp)
     # Fill past start_steps, so that the next iteration learns.
     fill = start_steps // num_envs + 1

@@ -30,7 +30,7 @@ from zospi_jax import Config  # noqa: E402
 from zospi_jax.algorithms import Transition  # noqa: E402
 from zospi_jax.replay import make_replay  # noqa: E402
 from zospi_jax.runner import versions  # noqa: E402
-from zospi_jax.training import make_trainer, population_axes  # noqa: E402
+from zospi_jax.training import make_trainer, trainer_population_axes  # noqa: E402
 
 
 def filled_state(trainer, key, fill: int):
@@ -90,7 +90,7 @@ def time_updates(algo: str, batch: int, candidates: int, population: int, update
     hp = config.hyperparams()
     keys = jax.random.split(jax.random.PRNGKey(0), population)
     # Shared step counters keep TD3's delayed-actor cond a cond under vmap (population_axes).
-    axes = population_axes(jax.eval_shape(trainer.init, keys[0], hp))
+    axes = trainer_population_axes(trainer, hp)
     states = jax.jit(jax.vmap(lambda k: filled_state(trainer, k, 4096), out_axes=axes))(keys)
 
     def many(state, key):

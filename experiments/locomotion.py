@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from zospi_jax import Config  # noqa: E402
 from zospi_jax.runner import versions  # noqa: E402
-from zospi_jax.training import make_trainer, population_axes  # noqa: E402
+from zospi_jax.training import make_trainer, trainer_population_axes  # noqa: E402
 
 TASKS = ("hopper", "walker2d", "halfcheetah", "ant", "humanoid")
 # ../shared/REFERENCE.md, read from the paper's figure at 300k interactions (gym MuJoCo -v2).
@@ -70,7 +70,7 @@ def run(task: str, algo: str, args, save=lambda result: None) -> dict:
     hp = config.hyperparams()
     trainer = make_trainer(config)
     start = time.perf_counter()
-    axes = population_axes(jax.eval_shape(trainer.init, keys[0], hp))  # shared counters keep the conds
+    axes = trainer_population_axes(trainer, hp)  # shared counters keep the conds
     state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None), out_axes=axes))(keys, hp)
     chunk = jax.jit(jax.vmap(trainer.train_chunk, in_axes=(axes, None), out_axes=(axes, 0)), donate_argnums=0)
     chunk = chunk.lower(state, hp).compile()

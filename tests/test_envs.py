@@ -33,6 +33,25 @@ def test_maze_truncation_keeps_true_final_observation():
     assert np.all(np.abs(tr.next_obs[7] - tr.obs[7]) <= 2 / 4 + 1e-6)
 
 
+def test_finished_envs_restart_from_the_reset_pool_which_is_redrawn_every_reset_refresh_steps():
+    config = Config(maze_size=4, num_envs=3, eval_every=24, total_steps=24, start_steps=10_000, batch_size=4,
+                    eval_episodes=1, actor_hidden=(8,), critic_hidden=(8,), n_local=1, n_global=1, reset_refresh=5)
+    trainer, hp = make_trainer(config), config.hyperparams()
+    state = trainer.init(jax.random.PRNGKey(0), hp)
+    step = jax.jit(lambda s: trainer.iterate(s, hp, 1)[0])
+    finished_any = 0
+    for t in range(16):  # maze episodes last 8 steps: every env finishes at t = 7 and t = 15 (or sooner)
+        before, state = state, step(state)
+        done = np.asarray(state.env_state.info["steps"]) == 0  # the episode counter restarts on a reset
+        pool_obs, obs = np.asarray(before.reset_pool.obs), np.asarray(state.env_state.obs)
+        np.testing.assert_array_equal(obs[done], pool_obs[done])
+        assert not np.any(np.all(obs[~done] == pool_obs[~done], axis=-1))
+        finished_any += done.sum()
+        redrawn = not np.array_equal(np.asarray(state.reset_pool.obs), pool_obs)
+        assert redrawn == ((t + 1) % 5 == 0), t
+    assert finished_any >= 6
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("env", ["halfcheetah"])
 def test_brax_task_steps_inside_the_scan_and_bootstraps_through_the_time_limit(env):

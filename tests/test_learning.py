@@ -16,7 +16,7 @@ import pytest
 
 from zospi_jax import Config, train
 from zospi_jax.networks import apply_critics
-from zospi_jax.training import make_train, make_trainer, population_axes
+from zospi_jax.training import make_train, make_trainer, trainer_population_axes
 
 PROBE = dict(num_envs=8, total_steps=4000, eval_every=1000, start_steps=1000, batch_size=64, updates_per_step=4,
              eval_episodes=4, n_local=16, n_global=16, actor_hidden=(32, 32), critic_hidden=(64, 64))
@@ -106,25 +106,25 @@ def test_fully_jitted_train_equals_the_python_loop_and_vmaps_over_seeds():
 
 @pytest.mark.parametrize("algo", ["td3", "zospi"])
 def test_a_population_trained_chunk_by_chunk_keeps_the_schedule_conds_and_equals_vmapped_train(algo):
-    # The schedule's lax.conds (learning starts, TD3's delayed actor, target updates) branch on
+    # The schedule's lax.conds (learning starts, TD3's delayed actor, target updates, the reset
+    # pool's redraw) branch on
     # the step counters; vmap turns a cond on a batched predicate into a select that runs both
-    # branches. population_axes keeps the counters unbatched for a materialised population.
+    # branches. trainer_population_axes keeps the counters unbatched for a materialised population.
     config = Config(algo=algo, **SMALL)
     trainer, hp = make_trainer(config), config.hyperparams()
     keys = jax.random.split(jax.random.PRNGKey(0), 2)
-    axes = population_axes(jax.eval_shape(trainer.init, keys[0], hp))
+    axes = trainer_population_axes(trainer, hp)
     state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None), out_axes=axes))(keys, hp)
     chunk = jax.vmap(trainer.train_chunk, in_axes=(axes, None), out_axes=(axes, 0))
 
     def conds(fn, *args):
         return str(jax.make_jaxpr(fn)(*args)).count(" cond[")
 
-    # Three schedule conds stay conds (the auto-reset's cond follows each member's own `done`,
-    # which is batched, so it becomes a select either way).
+    # Four schedule conds stay conds: those three and the reset pool's redraw.
     shared = conds(chunk, state, hp)
-    assert shared >= 3
+    assert shared >= 4
     batched = jax.vmap(trainer.init, in_axes=(0, None))(keys, hp)  # counters with a population axis
-    assert conds(jax.vmap(trainer.train_chunk, in_axes=(0, None)), batched, hp) <= shared - 3
+    assert conds(jax.vmap(trainer.train_chunk, in_axes=(0, None)), batched, hp) <= shared - 4
 
     chunk = jax.jit(chunk)
     returns = []

@@ -147,6 +147,10 @@ class Config:
     """Normalise observations by running mean and std (off by default, as in the paper)."""
     episode_length: int = 0
     """Time limit in steps (truncation); 0 means the env's own (maze: 2N, brax tasks: 1000)."""
+    reset_refresh: int = 16
+    """Vectorised steps between redraws of the pool of reset states that finished envs restart
+    from (static). One batched reset per this many steps instead of one on nearly every step;
+    an env that finishes twice within it restarts from the same initial state. 1: fresh every step."""
 
     def __post_init__(self):
         validate(self)
@@ -301,7 +305,8 @@ def validate(config: Config) -> None:
     if c.backend not in BRAX_BACKENDS:
         raise ConfigError(f"backend must be one of {', '.join(BRAX_BACKENDS)}; got {c.backend!r}")
     positive = ("total_steps", "num_envs", "eval_every", "eval_episodes", "batch_size",
-                "updates_per_step", "policy_delay", "maze_size", "keep_checkpoints", "ensemble_size")
+                "updates_per_step", "policy_delay", "maze_size", "keep_checkpoints", "ensemble_size",
+                "reset_refresh")
     for name in positive:
         if getattr(c, name) <= 0:
             raise ConfigError(f"{name} must be a positive integer, got {getattr(c, name)}")

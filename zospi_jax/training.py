@@ -47,6 +47,9 @@ class TrainState:
     replay: Any
     env_state: Any
     """Batched brax ``State`` of the num_envs training environments."""
+    reset_pool: Any
+    """num_envs fresh reset states: an env that finishes restarts from its slot's state (see
+    ``Config.reset_refresh``)."""
     episode_return: jax.Array
     """Running undiscounted return of each training env's current episode."""
     key: jax.Array
@@ -107,6 +110,11 @@ def population_axes(state: TrainState) -> TrainState:
     return jax.tree.map(lambda _: 0, state).replace(env_steps=None, update_steps=None)
 
 
+def trainer_population_axes(trainer: "Trainer", hp: HyperParams) -> TrainState:
+    """``population_axes`` of the state ``trainer.init`` builds (traced abstractly, no compute)."""
+    return population_axes(jax.eval_shape(trainer.init, jax.random.PRNGKey(0), hp))
+
+
 def _adam_step(optimizer, params, opt_state, grads, lr):
     updates, opt_state = optimizer.update(grads, opt_state, params)
     return optax.apply_updates(params, jax.tree.map(lambda u: -lr * u, updates)), opt_state
@@ -153,6 +161,7 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
         dummy_action = jnp.zeros((action_size,))
         actor_params = nets.actor.init(k_actor, dummy_obs)
         critic_params = init_critics(nets.critic, k_critic, spec.num_critics, dummy_obs, dummy_action)
+        k_env, k_pool = jax.random.split(k_env)
         env_state = jax.vmap(env.reset)(jax.random.split(k_env, num_envs))
         example = Transition(
             obs=dummy_obs, action=dummy_action, reward=jnp.zeros(()),
@@ -168,6 +177,7 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
             critic_opt=optimizer.init(critic_params),
             replay=replay.init(example),
             env_state=env_state,
+            reset_pool=draw_reset_pool(k_pool),
             episode_return=jnp.zeros((num_envs,)),
             key=key,
             env_steps=jnp.zeros((), jnp.int32),
@@ -185,8 +195,19 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
         use_uniform = random_phase | jax.random.bernoulli(k_choice, hp.eps_uniform, (obs.shape[0], 1))
         return jnp.where(use_uniform, uniform, jnp.clip(noisy, low, high))
 
-    def env_step(env_state, action, key):
-        """Steps every env; auto-resets the finished ones, keeping the true final obs."""
+    def draw_reset_pool(key):
+        return jax.vmap(env.reset)(jax.random.split(key, num_envs))
+
+    def env_step(env_state, reset_pool, action, key, iteration):
+        """Steps every env; auto-resets the finished ones, keeping the true final obs.
+
+        A finished env restarts from its slot of ``reset_pool`` (a select, cheap); the pool is
+        redrawn with one batched reset every ``config.reset_refresh`` iterations, under a
+        ``lax.cond`` on the shared iteration counter, so it stays a cond under a population's
+        vmap. Resetting on demand instead runs ``vmap(env.reset)`` for all envs on nearly every
+        step of a locomotion task (some env of 1024 finishes on most steps), a cost the size
+        of a physics step on MJX.
+        """
         next_state = jax.vmap(env.step)(env_state, action)
         done = next_state.done
         terminated = done * (1.0 - next_state.info["truncation"])
@@ -195,19 +216,17 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
             next_obs=next_state.obs, terminated=terminated,
         )
 
-        def reset_finished():
-            fresh = jax.vmap(env.reset)(jax.random.split(key, num_envs))
-            fresh = jax.tree.map(lambda f, n: f.astype(n.dtype), fresh, next_state)
+        def pick(fresh, stepped):
+            mask = jnp.reshape(done > 0, done.shape + (1,) * (stepped.ndim - done.ndim))
+            return jnp.where(mask, fresh.astype(stepped.dtype), stepped)
 
-            def pick(f, n):
-                mask = jnp.reshape(done > 0, done.shape + (1,) * (n.ndim - done.ndim))
-                return jnp.where(mask, f, n)
-
-            return jax.tree.map(pick, fresh, next_state)
-
-        # Under a cond the resets cost nothing on the (common) steps where no env finished.
-        env_state = jax.lax.cond(jnp.any(done > 0), reset_finished, lambda: next_state)
-        return env_state, transition, done
+        env_state = jax.tree.map(pick, reset_pool, next_state)
+        reset_pool = jax.lax.cond(
+            (iteration + 1) % config.reset_refresh == 0,
+            lambda: jax.tree.map(lambda f, p: f.astype(p.dtype), draw_reset_pool(key), reset_pool),
+            lambda: reset_pool,
+        )
+        return env_state, reset_pool, transition, done
 
     def update(state, key, hp):
         k_sample, k_critic, k_actor = jax.random.split(key, 3)
@@ -255,7 +274,9 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
             state = state.replace(obs_stats=update_stats(state.obs_stats, obs))
         random_phase = state.env_steps < config.start_steps
         action = behaviour_action(k_act, state.actor_params, norm(state.obs_stats, obs), hp, random_phase)
-        env_state, transition, done = env_step(state.env_state, action, k_reset)
+        env_state, reset_pool, transition, done = env_step(
+            state.env_state, state.reset_pool, action, k_reset, state.env_steps // num_envs
+        )
         if spec.bootstrap_masks:
             key, k_mask = jax.random.split(key)
             transition = transition.replace(mask=draw_masks(k_mask, hp.mask_prob, num_envs, spec.num_critics))
@@ -265,6 +286,7 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
         state = state.replace(
             replay=replay.add(state.replay, transition),
             env_state=env_state,
+            reset_pool=reset_pool,
             episode_return=jnp.where(finished, 0.0, episode_return),
             key=key,
             env_steps=state.env_steps + num_envs,
