@@ -53,6 +53,13 @@ def _timed(fn, *args):
     return time.perf_counter() - start, out
 
 
+def _best_time(fn, *args, repeats: int = 3) -> float:
+    """Fastest of ``repeats`` timed calls after one warm-up call (the compile): the least noisy
+    estimate of what a call costs on a shared machine."""
+    _timed(fn, *args)
+    return min(_timed(fn, *args)[0] for _ in range(repeats))
+
+
 def overhead(env_name: str, num_envs: int, iterations: int, backend: str, sizes: dict = NETWORKS) -> dict:
     """Env-steps/s of the training step with no updates vs bare batched env stepping."""
     config = Config(env=env_name, backend=backend, num_envs=num_envs, eval_every=num_envs, total_steps=num_envs,
@@ -61,9 +68,7 @@ def overhead(env_name: str, num_envs: int, iterations: int, backend: str, sizes:
     hp = config.hyperparams()
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0), hp)
     steps = jax.jit(lambda s: trainer.iterate(s, hp, iterations)[0])
-    _timed(steps, state)
-    train_time, _ = _timed(steps, state)
-    train_iter = train_time / iterations
+    train_iter = _best_time(steps, state) / iterations
 
     bare_iter = bare_step_time(env_name, backend, num_envs, iterations)
     return dict(env=env_name, num_envs=num_envs, train_step_env_steps_per_s=num_envs / train_iter,
@@ -83,10 +88,7 @@ def bare_step_time(env_name: str, backend: str, num_envs: int, iterations: int, 
         return jax.lax.scan(body, states, jax.random.split(key, iterations))[0]
 
     states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), total))
-    bare_jit = jax.jit(bare)
-    _timed(bare_jit, states, jax.random.PRNGKey(1))
-    bare_time, _ = _timed(bare_jit, states, jax.random.PRNGKey(1))
-    return bare_time / iterations
+    return _best_time(jax.jit(bare), states, jax.random.PRNGKey(1)) / iterations
 
 
 def profile(env_name: str, backend: str, algo: str, num_envs: int, updates_per_step: int, population: int,
@@ -133,8 +135,7 @@ def profile(env_name: str, backend: str, algo: str, num_envs: int, updates_per_s
     }
     seconds = {}
     for name, fn in parts.items():
-        _timed(fn, state, keys)
-        seconds[name] = min(_timed(fn, state, keys)[0] for _ in range(2)) / iterations  # best of two
+        seconds[name] = _best_time(fn, state, keys, repeats=2) / iterations
     seconds["physics"] = bare_step_time(env_name, backend, num_envs, iterations, population)
     full = seconds["full"]
     return dict(env=env_name, algo=algo, num_envs=num_envs, updates_per_step=updates_per_step,
