@@ -154,6 +154,10 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
 
     num_envs = config.num_envs
 
+    def draw_reset_pool(key):
+        """num_envs fresh reset states (the training envs' first states, and the reset pool)."""
+        return jax.vmap(env.reset)(jax.random.split(key, num_envs))
+
     def init(key: jax.Array, hp: HyperParams) -> TrainState:
         del hp
         k_actor, k_critic, k_env, key = jax.random.split(key, 4)
@@ -162,7 +166,7 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
         actor_params = nets.actor.init(k_actor, dummy_obs)
         critic_params = init_critics(nets.critic, k_critic, spec.num_critics, dummy_obs, dummy_action)
         k_env, k_pool = jax.random.split(k_env)
-        env_state = jax.vmap(env.reset)(jax.random.split(k_env, num_envs))
+        env_state = draw_reset_pool(k_env)
         example = Transition(
             obs=dummy_obs, action=dummy_action, reward=jnp.zeros(()),
             next_obs=dummy_obs, terminated=jnp.zeros(()),
@@ -194,9 +198,6 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
         uniform = jax.random.uniform(k_uniform, greedy.shape, minval=low, maxval=high)
         use_uniform = random_phase | jax.random.bernoulli(k_choice, hp.eps_uniform, (obs.shape[0], 1))
         return jnp.where(use_uniform, uniform, jnp.clip(noisy, low, high))
-
-    def draw_reset_pool(key):
-        return jax.vmap(env.reset)(jax.random.split(key, num_envs))
 
     def env_step(env_state, reset_pool, action, key, iteration):
         """Steps every env; auto-resets the finished ones, keeping the true final obs.
