@@ -190,11 +190,13 @@ def rejax_td3_class():
     return TD3Matched
 
 
-def e2e_rejax_td3(steps: int, population: int, backend: str) -> dict | None:
+def e2e_rejax_td3(steps: int, population: int, backend: str) -> dict:
     try:
         td3 = rejax_td3_class()
-    except ImportError:
-        return None
+    except ImportError as error:  # say why, loudly: a silent skip cost a GPU call once (a wheel was missing)
+        reason = f"{type(error).__name__}: {error}"
+        print(f"td3 (rejax) skipped: rejax could not be imported ({reason})", file=sys.stderr, flush=True)
+        return dict(method="td3 (rejax)", population=population, steps=steps, skipped=reason)
     algo = td3.create(env="brax/hopper", env_params={"backend": backend}, num_envs=1, total_timesteps=steps,
                       eval_freq=steps, batch_size=256, buffer_size=steps, fill_buffer=min(10_000, steps // 2),
                       policy_delay=2, exploration_noise=0.1)
@@ -208,6 +210,22 @@ def e2e_rejax_td3(steps: int, population: int, backend: str) -> dict | None:
                 run_s_per_agent=run_s / population, final_return=float(jnp.mean(returns[1][..., -1, :])))
 
 
+E2E_METHODS = {"zospi": e2e_zospi, "rejax": e2e_rejax_td3}
+
+
+def e2e_comparisons(rows: list[dict]) -> list[dict]:
+    """Per population and step budget with both sides timed: ZOSPI's per-agent run time over rejax
+    TD3's (target 3: at most 1, i.e. this project's ZOSPI trains hopper faster per agent)."""
+    timed = {(r["population"], r["steps"], r["method"]): r for r in rows if "skipped" not in r}
+    out = []
+    for (population, steps, method), ours in timed.items():
+        peer = timed.get((population, steps, "td3 (rejax)"))
+        if method == "zospi (zospi-jax)" and peer is not None:
+            ratio = ours["run_s_per_agent"] / peer["run_s_per_agent"]
+            out.append(dict(population=population, steps=steps, zospi_over_rejax_time=ratio, target_met=ratio <= 1.0))
+    return out
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--envs", nargs="+", default=["hopper"])
@@ -217,6 +235,8 @@ def main(argv=None) -> int:
     parser.add_argument("--skip", nargs="*", default=[], choices=["overhead", "compile", "e2e", "profile"])
     parser.add_argument("--e2e-steps", type=int, default=20_000)
     parser.add_argument("--e2e-population", type=int, nargs="+", default=[1, 64])
+    parser.add_argument("--e2e-methods", nargs="+", default=list(E2E_METHODS), choices=list(E2E_METHODS),
+                        help="which side(s) of the end-to-end comparison to run")
     parser.add_argument("--profile-algos", nargs="+", default=["zospi", "td3"])
     parser.add_argument("--profile-envs", type=int, default=8, help="envs per agent (the locomotion table's 8)")
     parser.add_argument("--profile-updates", type=int, default=8, help="updates per iteration (the table's 8)")
@@ -249,12 +269,11 @@ def main(argv=None) -> int:
                 save()
     if "e2e" not in args.skip:
         for population in args.e2e_population:
-            for fn in (e2e_zospi, e2e_rejax_td3):
-                row = fn(args.e2e_steps, population, args.backend)
-                if row is not None:
-                    results["e2e"].append(row)
-                    print(json.dumps(row), flush=True)
-                    save()
+            for method in args.e2e_methods:
+                results["e2e"].append(E2E_METHODS[method](args.e2e_steps, population, args.backend))
+                print(json.dumps(results["e2e"][-1]), flush=True)
+                results["e2e_comparison"] = e2e_comparisons(results["e2e"])
+                save()
 
     v = results["versions"]
     print(f"\ndevice: {v['device']}  jax {v['jax']}  brax {v['brax']}  mujoco {v['mujoco']}  backend {args.backend}")
@@ -270,8 +289,14 @@ def main(argv=None) -> int:
               f"acting+insert {f['no_updates'] - f['physics']:.0%}, updates {f['updates']:.0%} "
               f"(sampling {f['sampling']:.0%}); 300k steps ~{r['predicted_300k_s']:.0f} s")
     for r in results["e2e"]:
+        if "skipped" in r:
+            print(f"e2e       {r['method']:>18} pop={r['population']:>3} skipped: {r['skipped']}")
+            continue
         print(f"e2e       {r['method']:>18} pop={r['population']:>3} {r['steps']} steps  run {r['run_s']:.1f} s "
               f"({r['run_s_per_agent']:.2f} s/agent)  compile {r['compile_s']:.1f} s  return {r['final_return']:.0f}")
+    for c in results.get("e2e_comparison", []):
+        print(f"e2e       ZOSPI/rejax TD3 time per agent, pop={c['population']:>3} {c['steps']} steps: "
+              f"{c['zospi_over_rejax_time']:.2f} (target <= 1: {'met' if c['target_met'] else 'MISSED'})")
     return 0
 
 

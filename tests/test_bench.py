@@ -44,3 +44,28 @@ def test_update_benchmark_prints_the_ratio_and_the_scoring_share(tmp_path, capsy
         np.testing.assert_allclose(r["zospi_over_td3_time"], r["td3_updates_per_s"] / r["zospi_updates_per_s"])
     assert 0 < rows[0]["scoring_fraction"] and np.isnan(rows[1]["scoring_fraction"])  # scoring: population 1 only
     assert "ZOSPI/TD3" in capsys.readouterr().out
+
+
+def test_end_to_end_reports_a_missing_peer_and_compares_per_agent_time(monkeypatch, capsys):
+    from experiments import bench
+
+    def missing():
+        raise ModuleNotFoundError("No module named 'decorator'")
+
+    monkeypatch.setattr(bench, "rejax_td3_class", missing)
+    skipped = bench.e2e_rejax_td3(100, 1, "mjx")
+    assert skipped["skipped"] == "ModuleNotFoundError: No module named 'decorator'"
+    assert "td3 (rejax) skipped" in capsys.readouterr().err
+
+    def row(method, population, per_agent):
+        return dict(method=method, population=population, steps=100, run_s_per_agent=per_agent)
+
+    rows = [row("zospi (zospi-jax)", 1, 46.9), row("td3 (rejax)", 1, 50.8),
+            row("zospi (zospi-jax)", 64, 3.0), row("td3 (rejax)", 64, 2.0), skipped | {"population": 8},
+            row("zospi (zospi-jax)", 8, 1.0)]
+    comparisons = bench.e2e_comparisons(rows)
+    assert [(c["population"], c["target_met"]) for c in comparisons] == [(1, True), (64, False)]
+    np.testing.assert_allclose([c["zospi_over_rejax_time"] for c in comparisons], [46.9 / 50.8, 1.5])
+    assert bench.main(["--skip", "overhead", "compile", "profile", "--e2e-methods", "rejax",
+                       "--e2e-population", "1"]) == 0
+    assert "td3 (rejax) pop=  1 skipped: ModuleNotFoundError" in capsys.readouterr().out

@@ -2,6 +2,7 @@
 # The GPU benchmark pass behind docs/benchmarks.md, one call on one card. Writes logs and
 # JSON under $OUT (default ./bench-out). Usage: bash experiments/gpu/bench_all.sh [part ...]
 # parts: updates scoring overhead profile e2e maze locomotion population (default: updates overhead)
+# Wheels for the GPU machine (once per checkout): bash experiments/gpu/wheels.sh
 set -u
 OUT=${OUT:-bench-out}; mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1
@@ -42,7 +43,7 @@ for part in $parts; do
       tail -n 3 "$OUT/profile.log" ;;
     e2e)
       timeout $(cap 560) python3 experiments/bench.py --skip overhead compile profile --e2e-steps ${E2E_STEPS:-20000} \
-        --e2e-population 1 64 --out "$OUT/e2e.json" > "$OUT/e2e.log" 2>&1
+        --e2e-population ${E2E_POPULATION:-1 64} --e2e-methods ${E2E_METHODS:-zospi rejax} --out "$OUT/e2e.json" > "$OUT/e2e.log" 2>&1
       tail -n 6 "$OUT/e2e.log" ;;
     maze)
       timeout $(cap ${MAZE_TIMEOUT:-560}) python3 experiments/maze_experiment.py --out "$OUT/maze" --no-figures \
