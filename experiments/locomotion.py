@@ -6,6 +6,7 @@ identical for ZOSPI and TD3 except the policy-improvement rule (see ``SETTINGS``
 
     python experiments/locomotion.py --out results/locomotion                  # 5 tasks x 2 algos, 300k, 5 seeds
     python experiments/locomotion.py --out results/locomotion --tasks hopper --steps 100000 --seeds 3
+    python experiments/locomotion.py --out results/locomotion --tasks hopper --num-envs 40     # 40 envs, 40 updates/step
     python experiments/locomotion.py --out /tmp/loco --tasks hopper --steps 64 --seeds 2 --smoke   # CI-sized
 
 Writes ``runs/<task>-<algo>.json`` after every chunk (``eval_every`` steps; a call cut short keeps
@@ -55,6 +56,8 @@ def config_for(task: str, algo: str, args) -> Config:
     settings = {**SETTINGS, **ALGO_SETTINGS[algo]}
     if args.smoke:
         settings.update(SMOKE)
+    if args.num_envs:  # one update per interaction at any width: num_envs updates per vectorised step
+        settings.update(num_envs=args.num_envs, updates_per_step=args.num_envs)
     return Config(env=task, algo=algo, total_steps=args.steps, eval_every=args.eval_every or args.steps // 10 or 1,
                   **settings)
 
@@ -138,9 +141,20 @@ def main(argv=None) -> int:
     parser.add_argument("--steps", type=int, default=300_000)
     parser.add_argument("--eval-every", type=int, default=0, help="default: steps / 10")
     parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--num-envs", type=int, default=0,
+                        help="envs per agent, with as many updates per vectorised step (default: SETTINGS' 8). "
+                             "MJX physics is latency-bound on a GPU (H100: a vectorised hopper step took about 8 ms "
+                             "at 1 env and 14 ms at 1024, docs/benchmarks.md), so wider runs take fewer sequential "
+                             "steps; it must divide the evaluation interval (e.g. 8, 40, 48 at 300k steps)")
     parser.add_argument("--smoke", action="store_true", help="tiny networks and 8-step episodes (tests)")
     parser.add_argument("--report-only", action="store_true")
     args = parser.parse_args(argv)
+    if not args.report_only:  # the curve's x-axis is the chunk grid: it must land exactly on --steps
+        for task, algo in ((t, a) for t in args.tasks for a in args.algos):
+            c = config_for(task, algo, args)
+            if c.eval_every % c.num_envs or c.total_steps % c.eval_every:
+                parser.error(f"{task}/{algo}: the evaluation interval ({c.eval_every} steps) must be a multiple of "
+                             f"num_envs ({c.num_envs}) and divide --steps ({c.total_steps})")
     (args.out / "runs").mkdir(parents=True, exist_ok=True)
     (args.out / "versions.json").write_text(json.dumps({"versions": versions(), "args": vars(args) | {"out": str(args.out)}},
                                                        indent=2, default=str))

@@ -63,3 +63,15 @@ def test_table_marks_a_run_cut_short_and_plots_it_beside_a_finished_one(tmp_path
     assert "| walker2d | 30 | 2 | 7 +- 1 (partial: 20 steps) | 4 +- 1 | 3776 | 1679 |" in table
     assert (tmp_path / "curves-walker2d.png").stat().st_size > 0
     assert "walker2d,zospi,1,20,8.000" in (tmp_path / "returns.csv").read_text()
+
+
+def test_num_envs_keeps_one_update_per_interaction():
+    from experiments import locomotion
+
+    args = locomotion.argparse.Namespace(steps=300_000, eval_every=0, smoke=False, num_envs=0)
+    default = locomotion.config_for("hopper", "zospi", args)
+    assert (default.num_envs, default.updates_per_step) == (8, 8)
+    wide = locomotion.config_for("hopper", "td3", locomotion.argparse.Namespace(**{**vars(args), "num_envs": 32}))
+    assert (wide.num_envs, wide.updates_per_step, wide.batch_size) == (32, 32, default.batch_size)
+    with pytest.raises(SystemExit):  # 30,000-step evaluation interval is not a multiple of 32 envs
+        locomotion.main(["--out", "/tmp/unused-loco", "--tasks", "hopper", "--num-envs", "32"])
