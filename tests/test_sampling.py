@@ -45,14 +45,15 @@ def test_argmax_matches_numpy_brute_force_on_random_critics():
     current = jax.random.uniform(jax.random.PRNGKey(5), (batch, action_size), minval=-1, maxval=1)
     calls = []
 
-    def score(o, a):
-        calls.append(o.shape)
-        return apply_critics(critic, params, o, a)[0]
+    def score(o, candidates):
+        calls.append((o.shape, candidates.shape))
+        repeated = jnp.broadcast_to(o[:, None], candidates.shape[:2] + o.shape[-1:])
+        return apply_critics(critic, params, repeated, candidates)[0]
 
     kwargs = dict(n_local=10, n_global=20, local_std=jnp.float32(0.3), local_dist="gaussian",
                   action_low=-1.0, action_high=1.0)
     best, best_q = zeroth_order_targets(jax.random.PRNGKey(6), obs, current, score, **kwargs)
-    assert calls == [(batch * 31, obs_size)], "all candidates must be scored in ONE batched call"
+    assert calls == [((batch, obs_size), (batch, 31, action_size))], "all candidates must be scored in ONE call"
     assert best.shape == (batch, action_size) and best_q.shape == (batch,)
 
     # Brute force: regenerate the same candidates and score them one by one in numpy order.
@@ -84,7 +85,7 @@ def test_best_candidates_shapes_and_gradient_stopped():
 def test_bfloat16_scoring_keeps_float32_output_layer_and_picks_near_best():
     """score_dtype=bfloat16: hidden layers cast, output layer float32, a+ nearly as good as float32's."""
     from zospi_jax import Config
-    from zospi_jax.networks import apply_critics_in, low_precision_hidden
+    from zospi_jax.networks import low_precision_hidden, score_candidates
     from zospi_jax.training import make_trainer
 
     config = Config(batch_size=64, n_local=20, n_global=20, actor_hidden=(32, 32), critic_hidden=(32, 32),
@@ -116,14 +117,42 @@ def test_bfloat16_scoring_keeps_float32_output_layer_and_picks_near_best():
     kwargs = dict(n_local=20, n_global=20, local_std=hp.local_std, local_dist="gaussian",
                   action_low=-1.0, action_high=1.0)
     first = jax.tree.map(lambda p: p[:1], state.critic_params)
-    q32 = lambda o, a: apply_critics(critic, first, o, a)[0]
-    q16 = lambda o, a: apply_critics_in(jnp.bfloat16, critic, first, o, a)[0]
+    q32 = lambda o, candidates: score_candidates(jnp.float32, first, o, candidates)[0]
+    q16 = lambda o, candidates: score_candidates(jnp.bfloat16, first, o, candidates)[0]
     best32, _ = zeroth_order_targets(key, obs, current, q32, **kwargs)
     best16, _ = zeroth_order_targets(key, obs, current, q16, **kwargs)
     assert best16.dtype == jnp.float32
-    v32, v16 = q32(obs, best32), q32(obs, best16)
+    v32 = apply_critics(critic, first, obs, best32)[0]
+    v16 = apply_critics(critic, first, obs, best16)[0]
     keys = jax.random.split(key, 64)
     cands = jax.vmap(lambda k, a: sample_candidates(k, a, **kwargs))(keys, current)
-    spread = jnp.std(q32(jnp.repeat(obs, 41, axis=0), cands.reshape(-1, 2)).reshape(64, 41), axis=1)
+    spread = jnp.std(q32(obs, cands), axis=1)
     assert bool(jnp.all(v16 <= v32 + 1e-6))
     assert bool(jnp.all(v32 - v16 <= 0.05 * spread + 1e-4))
+
+
+@pytest.mark.parametrize("hidden", [(16, 16), ()])
+def test_candidate_scoring_is_the_critic_on_each_state_candidate_pair(hidden):
+    """score_candidates splits the first layer (state half once per state); the values must be the
+    critic's own on every (state, candidate) pair, for every member, in float32 and bfloat16."""
+    from zospi_jax.networks import low_precision_hidden, score_candidates
+
+    critic = Critic(hidden)
+    obs_size, action_size, batch, num = 5, 3, 6, 9
+    params = init_critics(critic, jax.random.PRNGKey(0), 2, jnp.zeros(obs_size), jnp.zeros(action_size))
+    obs = jax.random.normal(jax.random.PRNGKey(1), (batch, obs_size))
+    candidates = jax.random.uniform(jax.random.PRNGKey(2), (batch, num, action_size), minval=-1, maxval=1)
+    repeated = jnp.repeat(obs[:, None], num, axis=1)
+    expected = apply_critics(critic, params, repeated, candidates)
+    q = score_candidates(jnp.float32, params, obs, candidates)
+    assert q.shape == (2, batch, num) and q.dtype == jnp.float32
+    np.testing.assert_allclose(q, expected, rtol=1e-5, atol=1e-5)
+    assert not np.allclose(q[0], q[1])  # members stay apart
+
+    low = low_precision_hidden(params, jnp.bfloat16)
+    expected16 = apply_critics(critic, low, repeated.astype(jnp.bfloat16), candidates.astype(jnp.bfloat16))
+    q16 = score_candidates(jnp.bfloat16, params, obs, candidates)
+    assert q16.dtype == jnp.float32
+    np.testing.assert_allclose(q16, expected16.astype(jnp.float32), rtol=0.02, atol=0.02)
+    with pytest.raises(ValueError, match="not a Critic"):
+        score_candidates(jnp.float32, {"params": {"Dense_0": {"kernel": jnp.zeros((2, 8, 1))}}}, obs, candidates)

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 from zospi_jax.bootstrap import (masked_ensemble_loss, sampled_max_next_value, uniform_target_actions,
                                  upper_confidence_bound)
 from zospi_jax.config import Config, HyperParams
-from zospi_jax.networks import Actor, Critic, Params, apply_critics, apply_critics_in
+from zospi_jax.networks import Actor, Critic, Params, apply_critics, score_candidates
 from zospi_jax.sampling import zeroth_order_targets
 
 
@@ -152,8 +152,8 @@ def _make_zeroth_order_actor_loss(nets: Networks, config: Config,
         scoring_params = (jax.tree.map(lambda p: p[:1], critic_params)
                           if first_member_only else critic_params)
 
-        def score(o, a):
-            return reduce(apply_critics_in(config.score_dtype, nets.critic, scoring_params, o, a), hp)
+        def score(o, candidates):
+            return reduce(score_candidates(config.score_dtype, scoring_params, o, candidates), hp)
 
         best, best_q = zeroth_order_targets(
             key, obs, jax.lax.stop_gradient(current), score,

@@ -19,7 +19,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from zospi_jax.networks import Critic, Params
+from zospi_jax.networks import Critic, Params, candidates_q
 
 
 def draw_masks(key: jax.Array, mask_prob: jax.Array, num: int, ensemble_size: int) -> jax.Array:
@@ -82,6 +82,6 @@ def sampled_max_next_value(critic: Critic, target_params: Params, next_obs: jax.
         [K, B].
     """
     chex.assert_rank([next_obs, actions], [2, 4])
-    obs = jnp.broadcast_to(next_obs[None, :, None], actions.shape[:3] + next_obs.shape[-1:])
-    q = jax.vmap(critic.apply)(target_params, obs, actions)  # [K, B, n]
+    del critic  # candidates_q evaluates the Critic from its params (the first layer split: see there)
+    q = jax.vmap(candidates_q, in_axes=(0, None, 0))(target_params, next_obs, actions)  # [K, B, n]
     return jnp.max(q, axis=-1)

@@ -64,6 +64,46 @@ def apply_critics(critic: Critic, params: Params, obs: jax.Array, action: jax.Ar
     return jax.vmap(critic.apply, in_axes=(0, None, None))(params, obs, action)
 
 
+def _dense_layers(params: Params) -> list[dict]:
+    """One critic member's Dense layers in order (Critic = MLP_0 of Dense_0 .. Dense_n)."""
+    if set(params["params"]) != {"MLP_0"}:
+        raise ValueError(f"not a Critic's params: top-level modules {sorted(params['params'])}")
+    layers = params["params"]["MLP_0"]
+    return [layers[name] for name in sorted(layers, key=lambda name: int(name.rsplit("_", 1)[1]))]
+
+
+def candidates_q(params: Params, obs: jax.Array, candidates: jax.Array) -> jax.Array:
+    """ONE critic member on C candidate actions per state: obs [B, O], candidates [B, C, A] -> Q [B, C].
+
+    The same function as ``Critic.apply`` on (each state repeated C times, its candidates), up to
+    float rounding, at less cost: the first layer's kernel is split into its observation rows and
+    its action rows, so ``obs @ W_obs + b`` is computed once per state (B rows) and only
+    ``candidates @ W_act`` once per candidate (B * C rows), and the repeated observations are never
+    materialised. For humanoid (244 observation and 17 action dims, 256x256) this halves the
+    scoring FLOPs; for hopper (11 + 3) it saves little. Computes in the params' and inputs' promoted
+    dtype, as ``nn.Dense`` does (see ``low_precision_hidden``).
+    """
+    first, *rest = _dense_layers(params)
+    num_obs = obs.shape[-1]
+    h = (obs @ first["kernel"][:num_obs] + first["bias"])[:, None, :] + candidates @ first["kernel"][num_obs:]
+    for layer in rest:
+        h = nn.relu(h) @ layer["kernel"] + layer["bias"]
+    return h[..., 0]
+
+
+def score_candidates(dtype, params: Params, obs: jax.Array, candidates: jax.Array) -> jax.Array:
+    """All K members on every candidate of every state: obs [B, O], candidates [B, C, A] -> Q [K, B, C].
+
+    ``candidates_q`` vmapped over the stacked members; float32 Q whatever ``dtype`` the hidden
+    layers compute in (a lower one casts the inputs and every layer but the output layer, as
+    ``low_precision_hidden`` says).
+    """
+    if jnp.dtype(dtype) != jnp.float32:
+        params, obs, candidates = low_precision_hidden(params, dtype), obs.astype(dtype), candidates.astype(dtype)
+    q = jax.vmap(candidates_q, in_axes=(0, None, None))(params, obs, candidates)
+    return q.astype(jnp.float32)
+
+
 def low_precision_hidden(params: Params, dtype) -> Params:
     """Critic (or ensemble) params with every Dense layer but the LAST cast to ``dtype``.
 
@@ -76,15 +116,3 @@ def low_precision_hidden(params: Params, dtype) -> Params:
     cast = {name: (layer if name == last else jax.tree.map(lambda p: p.astype(dtype), layer))
             for name, layer in layers.items()}
     return {**params, "params": {**params["params"], "MLP_0": cast}}
-
-
-def apply_critics_in(dtype, critic: Critic, params: Params, obs: jax.Array, action: jax.Array) -> jax.Array:
-    """``apply_critics`` with the hidden layers computed in ``dtype``; Q is returned in float32.
-
-    float32 is plain ``apply_critics``. A lower ``dtype`` casts the inputs and every layer's
-    params but the output layer's (``low_precision_hidden``).
-    """
-    if jnp.dtype(dtype) == jnp.float32:
-        return apply_critics(critic, params, obs, action)
-    q = apply_critics(critic, low_precision_hidden(params, dtype), obs.astype(dtype), action.astype(dtype))
-    return q.astype(jnp.float32)

@@ -80,21 +80,20 @@ def zeroth_order_targets(
         key: PRNG key.
         obs: [B, O] states.
         current_actions: [B, A] pi(s).
-        score_fn: (obs [N, O], actions [N, A]) -> scores [N]; called ONCE with N = B * C.
+        score_fn: (obs [B, O], candidates [B, C, A]) -> scores [B, C]; called ONCE for all
+            B * C candidates (``networks.score_candidates`` evaluates a critic this way without
+            repeating the observations).
         **sample_kwargs: forwarded to ``sample_candidates``.
 
     Returns:
         (a+ [B, A] with its gradient stopped, the best scores [B]).
     """
-    batch, num_obs = obs.shape
+    batch = obs.shape[0]
     keys = jax.random.split(key, batch)
     candidates = jax.vmap(lambda k, a: sample_candidates(k, a, **sample_kwargs))(
         keys, current_actions
     )
-    num_candidates, action_size = candidates.shape[1:]
-    flat_obs = jnp.broadcast_to(obs[:, None], (batch, num_candidates, num_obs))
-    scores = score_fn(
-        flat_obs.reshape(-1, num_obs), candidates.reshape(-1, action_size)
-    ).reshape(batch, num_candidates)
+    scores = score_fn(obs, candidates)
+    chex.assert_shape(scores, candidates.shape[:2])
     targets = best_candidates(candidates, scores)
     return jax.lax.stop_gradient(targets), jnp.max(scores, axis=1)
