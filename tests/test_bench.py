@@ -69,3 +69,19 @@ def test_end_to_end_reports_a_missing_peer_and_compares_per_agent_time(monkeypat
     assert bench.main(["--skip", "overhead", "compile", "profile", "--e2e-methods", "rejax",
                        "--e2e-population", "1"]) == 0
     assert "td3 (rejax) pop=  1 skipped: ModuleNotFoundError" in capsys.readouterr().out
+
+
+def test_scoring_benchmark_times_both_paths_and_prints_the_ratio(tmp_path, capsys):
+    from experiments import bench_scoring
+
+    out = tmp_path / "scoring.json"
+    assert bench_scoring.main(["--tasks", "maze", "humanoid", "--batch", "4", "--candidates", "5", "--hidden", "8",
+                               "--dtype", "float32", "bfloat16", "--calls", "2", "--repeats", "1",
+                               "--out", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [(r["task"], r["obs_size"], r["dtype"]) for r in rows] == [
+        ("maze", 2, "float32"), ("humanoid", 244, "float32"), ("maze", 2, "bfloat16"), ("humanoid", 244, "bfloat16")]
+    for r in rows:
+        assert r["repeated_ms"] > 0 and r["split_ms"] > 0
+        np.testing.assert_allclose(r["repeated_over_split"], r["repeated_ms"] / r["split_ms"])
+    assert "| humanoid | 244 | 17 | bfloat16 |" in capsys.readouterr().out

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The GPU benchmark pass behind docs/benchmarks.md, one call on one card. Writes logs and
 # JSON under $OUT (default ./bench-out). Usage: bash experiments/gpu/bench_all.sh [part ...]
-# parts: updates scoring overhead profile e2e maze locomotion population (default: updates overhead)
+# parts: updates scoring split overhead profile e2e maze locomotion population (default: updates overhead)
 # Wheels for the GPU machine (once per checkout): bash experiments/gpu/wheels.sh
 set -u
 OUT=${OUT:-bench-out}; mkdir -p "$OUT"
@@ -28,6 +28,10 @@ for part in $parts; do
         --score-dtype float32 bfloat16 --population 1 --updates 50 --repeats 3 --out "$OUT/updates_scoring.json" \
         > "$OUT/updates_scoring.log" 2>&1
       tail -n 9 "$OUT/updates_scoring.log" ;;
+    split)
+      timeout $(cap ${SPLIT_TIMEOUT:-150}) python3 experiments/bench_scoring.py --dtype float32 bfloat16 \
+        --out "$OUT/scoring_split.json" > "$OUT/scoring_split.log" 2>&1
+      tail -n 12 "$OUT/scoring_split.log" ;;
     locomotion)
       timeout $(cap ${LOCO_TIMEOUT:-560}) python3 experiments/locomotion.py --out "$OUT/locomotion" --tasks ${LOCO_TASKS:-hopper} \
         --algos ${LOCO_ALGOS:-zospi td3} --seeds ${LOCO_SEEDS:-5} \
