@@ -64,12 +64,17 @@ def apply_critics(critic: Critic, params: Params, obs: jax.Array, action: jax.Ar
     return jax.vmap(critic.apply, in_axes=(0, None, None))(params, obs, action)
 
 
+def _layer_names(layers: dict) -> list[str]:
+    """An MLP's Dense layer names in the order they apply (Dense_0 .. Dense_n, numerically)."""
+    return sorted(layers, key=lambda name: int(name.rsplit("_", 1)[1]))
+
+
 def _dense_layers(params: Params) -> list[dict]:
     """One critic member's Dense layers in order (Critic = MLP_0 of Dense_0 .. Dense_n)."""
     if set(params["params"]) != {"MLP_0"}:
         raise ValueError(f"not a Critic's params: top-level modules {sorted(params['params'])}")
     layers = params["params"]["MLP_0"]
-    return [layers[name] for name in sorted(layers, key=lambda name: int(name.rsplit("_", 1)[1]))]
+    return [layers[name] for name in _layer_names(layers)]
 
 
 def candidates_q(params: Params, obs: jax.Array, candidates: jax.Array) -> jax.Array:
@@ -112,7 +117,7 @@ def low_precision_hidden(params: Params, dtype) -> Params:
     params stay float32, in float32: the Q values keep float32's resolution for ranking.
     """
     layers = params["params"]["MLP_0"]
-    last = max(layers, key=lambda name: int(name.rsplit("_", 1)[1]))
+    last = _layer_names(layers)[-1]
     cast = {name: (layer if name == last else jax.tree.map(lambda p: p.astype(dtype), layer))
             for name, layer in layers.items()}
     return {**params, "params": {**params["params"], "MLP_0": cast}}
