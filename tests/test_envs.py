@@ -96,3 +96,63 @@ def test_normalize_obs_run_tracks_every_observation():
     std = np.sqrt(np.asarray(result.state.obs_stats.m2) / 800)
     assert np.all(std > 0.2) and np.all(std < 0.9)
     assert np.isfinite(result.metrics["eval_return"]).all()
+
+
+class _Countdown:
+    """Episodes of a random length in [1, 9] (drawn at reset), reward 1 per step: the return of
+    an episode is its length, and an evaluation that stops with the last episode runs
+    max(lengths) steps."""
+
+    def reset(self, rng):
+        from brax.envs.base import State
+
+        left = jax.random.randint(rng, (), 1, 10).astype(np.float32)
+        zero = jax.numpy.zeros((), np.float32)
+        return State(pipeline_state=None, obs=left[None], reward=zero, done=zero, metrics={}, info={})
+
+    def step(self, state, action):
+        left = state.obs[0] - 1.0
+        return state.replace(obs=left[None], reward=jax.numpy.ones((), np.float32) + 0.0 * action[0],
+                             done=(left <= 0).astype(np.float32))
+
+
+def test_evaluation_stops_with_the_last_episode_and_masks_rewards_after_each_end():
+    from zospi_jax.training import greedy_episodes
+
+    env = _Countdown()
+    run = jax.jit(lambda keys, cap: greedy_episodes(env, lambda obs: obs * 0.0, jax.vmap(env.reset)(keys), cap),
+                  static_argnums=1)
+    keys = jax.random.split(jax.random.PRNGKey(3), 6)
+    lengths = np.asarray(jax.vmap(env.reset)(keys).obs[:, 0])
+    assert lengths.max() < 20 and len(set(lengths)) > 1
+    returns, steps = run(keys, 20)
+    np.testing.assert_array_equal(returns, lengths)  # nothing counted after an episode ended
+    assert int(steps) == lengths.max()  # stopped with the last one, not at the cap of 20
+    returns, steps = run(keys, 3)  # the cap cuts longer episodes
+    np.testing.assert_array_equal(returns, np.minimum(lengths, 3))
+    assert int(steps) == 3
+    # A population (vmap over members) runs until every member's episodes have ended.
+    member_keys = jax.random.split(jax.random.PRNGKey(4), 12).reshape(2, 6, 2)
+    member_returns, member_steps = jax.vmap(lambda k: run(k, 20))(member_keys)
+    member_lengths = np.asarray(jax.vmap(jax.vmap(env.reset))(member_keys).obs[..., 0])
+    np.testing.assert_array_equal(member_returns, member_lengths)
+    np.testing.assert_array_equal(member_steps, member_lengths.max(axis=1))
+
+
+def test_trainer_evaluation_equals_a_fixed_length_rollout_of_the_greedy_policy():
+    config = Config(maze_size=8, num_envs=2, eval_every=8, total_steps=8, start_steps=10_000, batch_size=4,
+                    eval_episodes=5, actor_hidden=(8,), critic_hidden=(8,), n_local=1, n_global=1)
+    trainer, hp = make_trainer(config), config.hyperparams()
+    env, length = trainer.env_info.env, trainer.env_info.episode_length
+    for seed in range(2):
+        state = trainer.init(jax.random.PRNGKey(seed), hp)
+        key = jax.random.PRNGKey(10 + seed)
+        returns = jax.jit(trainer.evaluate)(state.actor_params, key, state.obs_stats)
+        # Reference: every episode stepped the full time limit, rewards masked after its end.
+        s = jax.vmap(env.reset)(jax.random.split(key, config.eval_episodes))
+        expected, alive = np.zeros(config.eval_episodes), np.ones(config.eval_episodes)
+        for _ in range(length):
+            s = jax.vmap(env.step)(s, trainer.policy(state.actor_params, state.obs_stats, s.obs))
+            expected += alive * np.asarray(s.reward)
+            alive *= 1.0 - np.asarray(s.done)
+        np.testing.assert_allclose(returns, expected, rtol=1e-5, atol=1e-5)

@@ -6,7 +6,8 @@
 * ``train_chunk(state, hp) -> (state, ChunkMetrics)``: ``config.iterations_per_chunk``
   iterations of [step ``num_envs`` envs -> add to replay -> ``updates_per_step`` gradient
   updates (``lax.cond``: none during warm-up)], then one greedy evaluation.
-* ``evaluate(actor_params, key) -> returns [eval_episodes]``
+* ``evaluate(actor_params, key) -> returns [eval_episodes]`` (``greedy_episodes``: stops when
+  every episode has ended)
 
 ``make_train(config)`` composes them into ``train(key, hp) -> (state, metrics)``, one
 function that ``jax.jit`` compiles whole and ``jax.vmap`` batches over seeds and over the
@@ -113,6 +114,32 @@ def population_axes(state: TrainState) -> TrainState:
 def trainer_population_axes(trainer: "Trainer", hp: HyperParams) -> TrainState:
     """``population_axes`` of the state ``trainer.init`` builds (traced abstractly, no compute)."""
     return population_axes(jax.eval_shape(trainer.init, jax.random.PRNGKey(0), hp))
+
+
+def greedy_episodes(env, act, states, max_steps: int) -> tuple[jax.Array, jax.Array]:
+    """Steps the batched episodes ``states`` [N] with ``act(obs [N, O]) -> actions [N, A]``
+    until every one has ended (``done``) or ``max_steps`` steps have run; returns each
+    episode's undiscounted return [N] and the number of steps run.
+
+    A ``lax.while_loop``, not a fixed-length scan: the loop stops with the last episode (as
+    rejax's evaluation does), so evaluations of policies that fall early cost a few steps of
+    physics instead of ``max_steps``. Rewards after an episode's end are masked out either way.
+    Under ``vmap`` (a population) the loop runs until every member's episodes have ended.
+    """
+    n = states.done.shape[0]
+
+    def running(carry):
+        steps, _, _, alive = carry
+        return (steps < max_steps) & jnp.any(alive > 0)
+
+    def step(carry):
+        steps, s, ret, alive = carry
+        s = jax.vmap(env.step)(s, act(s.obs))
+        return steps + 1, s, ret + alive * s.reward, alive * (1.0 - s.done)
+
+    init = (jnp.zeros((), jnp.int32), states, jnp.zeros(n), jnp.ones(n))
+    steps, _, returns, _ = jax.lax.while_loop(running, step, init)
+    return returns, steps
 
 
 def _adam_step(optimizer, params, opt_state, grads, lr):
@@ -311,14 +338,8 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
     def evaluate(actor_params: Params, key: jax.Array, obs_stats: RunningStats) -> jax.Array:
         """Undiscounted returns of ``eval_episodes`` greedy episodes run in parallel."""
         states = jax.vmap(env.reset)(jax.random.split(key, config.eval_episodes))
-
-        def body(carry, _):
-            s, ret, alive = carry
-            s = jax.vmap(env.step)(s, nets.actor.apply(actor_params, norm(obs_stats, s.obs)))
-            return (s, ret + alive * s.reward, alive * (1.0 - s.done)), None
-
-        init = (states, jnp.zeros(config.eval_episodes), jnp.ones(config.eval_episodes))
-        (_, returns, _), _ = jax.lax.scan(body, init, None, length=env_info.episode_length)
+        returns, _ = greedy_episodes(env, lambda obs: nets.actor.apply(actor_params, norm(obs_stats, obs)), states,
+                                     env_info.episode_length)
         return returns
 
     def iterate(state: TrainState, hp: HyperParams, length: int):
