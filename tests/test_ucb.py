@@ -47,7 +47,7 @@ def test_vmapped_ensemble_equals_a_loop_over_members():
 
     # The target's per-member samples: member k scores only actions[k], in one vmapped call.
     actions = uniform_target_actions(jax.random.PRNGKey(3), K, B, N_SAMPLES, ACT, -1.0, 1.0)
-    value = jax.jit(sampled_max_next_value, static_argnums=0)(critic, params, obs, actions)
+    value = jax.jit(sampled_max_next_value)(params, obs, actions)
     by_hand = jax.jit(lambda p: jnp.stack([
         jnp.max(jnp.stack([critic.apply(_member(p, k), obs, actions[k, :, i]) for i in range(N_SAMPLES)]), axis=0)
         for k in range(K)]))(params)
@@ -99,7 +99,7 @@ def test_masks_drop_exactly_the_masked_transitions_from_each_critics_loss():
     loss = jax.jit(loss_fn)(params, params, actor_params, batch, key, hp)[0]
     q = apply_critics(nets.critic, params, batch.obs, batch.action)
     actions = uniform_target_actions(key, K, B, config.target_samples, ACT, -1.0, 1.0)
-    target = batch.reward + hp.gamma * sampled_max_next_value(nets.critic, params, batch.next_obs, actions)
+    target = batch.reward + hp.gamma * sampled_max_next_value(params, batch.next_obs, actions)
     by_hand = sum(float(jnp.mean(((q[k] - target[k]) ** 2)[mask[:, k] > 0])) for k in range(K))
     assert float(loss) == pytest.approx(by_hand, rel=1e-5)
 
@@ -108,7 +108,7 @@ def test_global_max_target_is_at_least_the_target_of_any_single_sampled_action()
     critic, params = Critic((8,)), _ensemble(7)
     next_obs = jax.random.normal(jax.random.PRNGKey(8), (B, OBS))
     actions = uniform_target_actions(jax.random.PRNGKey(9), K, B, N_SAMPLES, ACT, -1.0, 1.0)
-    best = jax.jit(sampled_max_next_value, static_argnums=0)(critic, params, next_obs, actions)  # [K, B]
+    best = jax.jit(sampled_max_next_value)(params, next_obs, actions)  # [K, B]
     singles = jax.jit(lambda p: jnp.stack([
         jax.vmap(critic.apply)(p, jnp.broadcast_to(next_obs, (K, B, OBS)), actions[:, :, i])
         for i in range(N_SAMPLES)]))(params)  # [n, K, B]

@@ -88,7 +88,7 @@ def make_sampled_max_next_value(nets: Networks, config: Config, spec: "Algorithm
         del actor_target, hp
         actions = uniform_target_actions(key, spec.num_critics, next_obs.shape[0], config.target_samples,
                                          nets.actor.action_size, nets.action_low, nets.action_high)
-        return sampled_max_next_value(nets.critic, critic_target, next_obs, actions)
+        return sampled_max_next_value(critic_target, next_obs, actions)
 
     return sampled_max
 

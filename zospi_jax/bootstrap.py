@@ -19,7 +19,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from zospi_jax.networks import Critic, Params, candidates_q
+from zospi_jax.networks import Params, candidates_q
 
 
 def draw_masks(key: jax.Array, mask_prob: jax.Array, num: int, ensemble_size: int) -> jax.Array:
@@ -65,16 +65,15 @@ def uniform_target_actions(key: jax.Array, ensemble_size: int, batch: int, num_s
                               minval=action_low, maxval=action_high)
 
 
-def sampled_max_next_value(critic: Critic, target_params: Params, next_obs: jax.Array,
-                           actions: jax.Array) -> jax.Array:
+def sampled_max_next_value(target_params: Params, next_obs: jax.Array, actions: jax.Array) -> jax.Array:
     """max_i Q'_k(s', a_i) for every critic k and next state: the target's bootstrap term.
 
     Critic k scores its own samples ``actions[k]``: member k's parameters, observations and
     actions are vmapped together, so all K * B * n evaluations are one batched call.
 
     Args:
-        critic: the critic module.
-        target_params: target ensemble parameters, leading axis K.
+        target_params: target ensemble parameters of a ``Critic``, leading axis K
+            (``networks.candidates_q`` evaluates them with the first layer split).
         next_obs: [B, O].
         actions: [K, B, n, A] sampled actions (``uniform_target_actions``).
 
@@ -82,6 +81,5 @@ def sampled_max_next_value(critic: Critic, target_params: Params, next_obs: jax.
         [K, B].
     """
     chex.assert_rank([next_obs, actions], [2, 4])
-    del critic  # candidates_q evaluates the Critic from its params (the first layer split: see there)
     q = jax.vmap(candidates_q, in_axes=(0, None, 0))(target_params, next_obs, actions)  # [K, B, n]
     return jnp.max(q, axis=-1)

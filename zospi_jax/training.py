@@ -338,7 +338,7 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
     def evaluate(actor_params: Params, key: jax.Array, obs_stats: RunningStats) -> jax.Array:
         """Undiscounted returns of ``eval_episodes`` greedy episodes run in parallel."""
         states = jax.vmap(env.reset)(jax.random.split(key, config.eval_episodes))
-        returns, _ = greedy_episodes(env, lambda obs: nets.actor.apply(actor_params, norm(obs_stats, obs)), states,
+        returns, _ = greedy_episodes(env, lambda obs: policy(actor_params, obs_stats, obs), states,
                                      env_info.episode_length)
         return returns
 
