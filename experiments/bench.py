@@ -8,8 +8,8 @@ Measures, side by side in one process:
    on the same env and batch, both timed as one compiled ``lax.scan`` of ``--iterations``
    steps after a warm-up call (``Trainer.iterate``: no evaluation inside).
 2. compile: first-call (trace + compile) time of the full training chunk per env.
-3. end to end: wall time of ``--e2e-steps`` env steps of hopper with ZOSPI (this project) and
-   TD3 (rejax, if installed) at matched settings: 1 env, batch 256, one update per env step,
+3. end to end: wall time of ``--e2e-steps`` env steps of hopper with ZOSPI (this project),
+   TD3 (this project, the same trainer) and TD3 (rejax, if installed) at matched settings: 1 env, batch 256, one update per env step,
    256x256 networks, 10k random steps first, 128 greedy evaluation episodes (rejax evaluates
    before training too); population 1
    and ``--e2e-population`` agents vmapped in one call.
@@ -155,8 +155,10 @@ def compile_time(env_name: str, backend: str, num_envs: int, sizes: dict = NETWO
     return dict(env=env_name, compile_s=time.perf_counter() - start)
 
 
-def e2e_zospi(steps: int, population: int, backend: str) -> dict:
-    config = Config(env="hopper", backend=backend, algo="zospi", num_envs=1, total_steps=steps, eval_every=steps,
+def e2e_this_project(steps: int, population: int, backend: str, algo: str = "zospi") -> dict:
+    """``steps`` env steps of hopper with ``algo`` in this project at the matched settings, as one
+    ``jit(vmap(make_train))`` call over ``population`` seeds."""
+    config = Config(env="hopper", backend=backend, algo=algo, num_envs=1, total_steps=steps, eval_every=steps,
                     eval_episodes=128, batch_size=256, updates_per_step=1, start_steps=min(10_000, steps // 2),
                     actor_hidden=(256, 256), critic_hidden=(256, 256), actor_lr=3e-4, critic_lr=3e-4)
     train = jax.jit(jax.vmap(make_train(config)))
@@ -166,8 +168,18 @@ def e2e_zospi(steps: int, population: int, backend: str) -> dict:
     compiled = train.lower(keys, hp).compile()
     compile_s = time.perf_counter() - start
     run_s, (_, metrics) = _timed(compiled, keys, hp)
-    return dict(method="zospi (zospi-jax)", population=population, steps=steps, compile_s=compile_s, run_s=run_s,
+    return dict(method=f"{algo} (zospi-jax)", population=population, steps=steps, compile_s=compile_s, run_s=run_s,
                 run_s_per_agent=run_s / population, final_return=float(jnp.mean(metrics.eval_return[:, -1])))
+
+
+def e2e_zospi(steps: int, population: int, backend: str) -> dict:
+    return e2e_this_project(steps, population, backend, "zospi")
+
+
+def e2e_td3(steps: int, population: int, backend: str) -> dict:
+    """This project's TD3 on the same trainer: beside rejax's TD3 it separates what the framework
+    costs from what ZOSPI's candidate scoring costs."""
+    return e2e_this_project(steps, population, backend, "td3")
 
 
 def rejax_td3_class():
@@ -210,19 +222,24 @@ def e2e_rejax_td3(steps: int, population: int, backend: str) -> dict:
                 run_s_per_agent=run_s / population, final_return=float(jnp.mean(returns[1][..., -1, :])))
 
 
-E2E_METHODS = {"zospi": e2e_zospi, "rejax": e2e_rejax_td3}
+E2E_METHODS = {"zospi": e2e_zospi, "td3": e2e_td3, "rejax": e2e_rejax_td3}
 
 
 def e2e_comparisons(rows: list[dict]) -> list[dict]:
     """Per population and step budget with both sides timed: ZOSPI's per-agent run time over rejax
-    TD3's (target 3: at most 1, i.e. this project's ZOSPI trains hopper faster per agent)."""
+    TD3's (target 3: at most 1, i.e. this project's ZOSPI trains hopper faster per agent), and, where
+    this project's TD3 ran too, its time over rejax TD3's (the framework alone: same algorithm)."""
     timed = {(r["population"], r["steps"], r["method"]): r for r in rows if "skipped" not in r}
     out = []
     for (population, steps, method), ours in timed.items():
         peer = timed.get((population, steps, "td3 (rejax)"))
         if method == "zospi (zospi-jax)" and peer is not None:
             ratio = ours["run_s_per_agent"] / peer["run_s_per_agent"]
-            out.append(dict(population=population, steps=steps, zospi_over_rejax_time=ratio, target_met=ratio <= 1.0))
+            row = dict(population=population, steps=steps, zospi_over_rejax_time=ratio, target_met=ratio <= 1.0)
+            td3 = timed.get((population, steps, "td3 (zospi-jax)"))
+            if td3 is not None:
+                row["td3_over_rejax_time"] = td3["run_s_per_agent"] / peer["run_s_per_agent"]
+            out.append(row)
     return out
 
 
@@ -296,7 +313,8 @@ def main(argv=None) -> int:
               f"({r['run_s_per_agent']:.2f} s/agent)  compile {r['compile_s']:.1f} s  return {r['final_return']:.0f}")
     for c in results.get("e2e_comparison", []):
         print(f"e2e       ZOSPI/rejax TD3 time per agent, pop={c['population']:>3} {c['steps']} steps: "
-              f"{c['zospi_over_rejax_time']:.2f} (target <= 1: {'met' if c['target_met'] else 'MISSED'})")
+              f"{c['zospi_over_rejax_time']:.2f} (target <= 1: {'met' if c['target_met'] else 'MISSED'})"
+              + (f"; this project's TD3/rejax TD3: {c['td3_over_rejax_time']:.2f}" if "td3_over_rejax_time" in c else ""))
     return 0
 
 

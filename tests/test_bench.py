@@ -62,10 +62,12 @@ def test_end_to_end_reports_a_missing_peer_and_compares_per_agent_time(monkeypat
 
     rows = [row("zospi (zospi-jax)", 1, 46.9), row("td3 (rejax)", 1, 50.8),
             row("zospi (zospi-jax)", 64, 3.0), row("td3 (rejax)", 64, 2.0), skipped | {"population": 8},
-            row("zospi (zospi-jax)", 8, 1.0)]
+            row("zospi (zospi-jax)", 8, 1.0), row("td3 (zospi-jax)", 64, 1.0)]
     comparisons = bench.e2e_comparisons(rows)
     assert [(c["population"], c["target_met"]) for c in comparisons] == [(1, True), (64, False)]
     np.testing.assert_allclose([c["zospi_over_rejax_time"] for c in comparisons], [46.9 / 50.8, 1.5])
+    assert "td3_over_rejax_time" not in comparisons[0]  # this project's TD3 did not run at population 1
+    np.testing.assert_allclose(comparisons[1]["td3_over_rejax_time"], 0.5)
     assert bench.main(["--skip", "overhead", "compile", "profile", "--e2e-methods", "rejax",
                        "--e2e-population", "1"]) == 0
     assert "td3 (rejax) pop=  1 skipped: ModuleNotFoundError" in capsys.readouterr().out
