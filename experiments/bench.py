@@ -155,31 +155,39 @@ def compile_time(env_name: str, backend: str, num_envs: int, sizes: dict = NETWO
     return dict(env=env_name, compile_s=time.perf_counter() - start)
 
 
-def e2e_this_project(steps: int, population: int, backend: str, algo: str = "zospi") -> dict:
+def e2e_this_project(steps: int, population: int, backend: str, algo: str = "zospi",
+                     time_evaluation: bool = False, env: str = "hopper", sizes: dict = NETWORKS) -> dict:
     """``steps`` env steps of hopper with ``algo`` in this project at the matched settings, as one
-    ``jit(vmap(make_train))`` call over ``population`` seeds."""
-    config = Config(env="hopper", backend=backend, algo=algo, num_envs=1, total_steps=steps, eval_every=steps,
-                    eval_episodes=128, batch_size=256, updates_per_step=1, start_steps=min(10_000, steps // 2),
-                    actor_hidden=(256, 256), critic_hidden=(256, 256), actor_lr=3e-4, critic_lr=3e-4)
+    ``jit(vmap(make_train))`` call over ``population`` seeds. ``time_evaluation`` also times the
+    final greedy evaluation again on its own (``eval_s``: the 128 episodes of the trained
+    policies, best of two calls after a warm-up), the part of ``run_s`` that is not training."""
+    config = Config(env=env, backend=backend, algo=algo, num_envs=1, total_steps=steps, eval_every=steps,
+                    eval_episodes=128, updates_per_step=1, start_steps=min(10_000, steps // 2),
+                    actor_lr=3e-4, critic_lr=3e-4, **sizes)
     train = jax.jit(jax.vmap(make_train(config)))
     keys = jax.random.split(jax.random.PRNGKey(0), population)
     hp = jax.tree.map(lambda x: jnp.broadcast_to(x, (population,)), config.hyperparams())
     start = time.perf_counter()
     compiled = train.lower(keys, hp).compile()
     compile_s = time.perf_counter() - start
-    run_s, (_, metrics) = _timed(compiled, keys, hp)
-    return dict(method=f"{algo} (zospi-jax)", population=population, steps=steps, compile_s=compile_s, run_s=run_s,
-                run_s_per_agent=run_s / population, final_return=float(jnp.mean(metrics.eval_return[:, -1])))
+    run_s, (state, metrics) = _timed(compiled, keys, hp)
+    row = dict(method=f"{algo} (zospi-jax)", population=population, steps=steps, compile_s=compile_s, run_s=run_s,
+               run_s_per_agent=run_s / population, final_return=float(jnp.mean(metrics.eval_return[:, -1])))
+    if time_evaluation:
+        evaluate = jax.jit(jax.vmap(make_trainer(config).evaluate))
+        eval_keys = jax.random.split(jax.random.PRNGKey(1), population)
+        row["eval_s"] = _best_time(evaluate, state.actor_params, eval_keys, state.obs_stats, repeats=2)
+    return row
 
 
-def e2e_zospi(steps: int, population: int, backend: str) -> dict:
-    return e2e_this_project(steps, population, backend, "zospi")
+def e2e_zospi(steps: int, population: int, backend: str, **options) -> dict:
+    return e2e_this_project(steps, population, backend, "zospi", **options)
 
 
-def e2e_td3(steps: int, population: int, backend: str) -> dict:
+def e2e_td3(steps: int, population: int, backend: str, **options) -> dict:
     """This project's TD3 on the same trainer: beside rejax's TD3 it separates what the framework
     costs from what ZOSPI's candidate scoring costs."""
-    return e2e_this_project(steps, population, backend, "td3")
+    return e2e_this_project(steps, population, backend, "td3", **options)
 
 
 def rejax_td3_class():
@@ -254,6 +262,8 @@ def main(argv=None) -> int:
     parser.add_argument("--e2e-population", type=int, nargs="+", default=[1, 64])
     parser.add_argument("--e2e-methods", nargs="+", default=list(E2E_METHODS), choices=list(E2E_METHODS),
                         help="which side(s) of the end-to-end comparison to run")
+    parser.add_argument("--e2e-time-evaluation", action="store_true",
+                        help="also time this project's final evaluation on its own (eval_s; rejax's is not separable)")
     parser.add_argument("--profile-algos", nargs="+", default=["zospi", "td3"])
     parser.add_argument("--profile-envs", type=int, default=8, help="envs per agent (the locomotion table's 8)")
     parser.add_argument("--profile-updates", type=int, default=8, help="updates per iteration (the table's 8)")
@@ -287,7 +297,8 @@ def main(argv=None) -> int:
     if "e2e" not in args.skip:
         for population in args.e2e_population:
             for method in args.e2e_methods:
-                results["e2e"].append(E2E_METHODS[method](args.e2e_steps, population, args.backend))
+                extra = {"time_evaluation": True} if args.e2e_time_evaluation and method != "rejax" else {}
+                results["e2e"].append(E2E_METHODS[method](args.e2e_steps, population, args.backend, **extra))
                 print(json.dumps(results["e2e"][-1]), flush=True)
                 results["e2e_comparison"] = e2e_comparisons(results["e2e"])
                 save()
@@ -310,7 +321,8 @@ def main(argv=None) -> int:
             print(f"e2e       {r['method']:>18} pop={r['population']:>3} skipped: {r['skipped']}")
             continue
         print(f"e2e       {r['method']:>18} pop={r['population']:>3} {r['steps']} steps  run {r['run_s']:.1f} s "
-              f"({r['run_s_per_agent']:.2f} s/agent)  compile {r['compile_s']:.1f} s  return {r['final_return']:.0f}")
+              f"({r['run_s_per_agent']:.2f} s/agent)  compile {r['compile_s']:.1f} s  return {r['final_return']:.0f}"
+              + (f"  (evaluation alone {r['eval_s']:.1f} s)" if "eval_s" in r else ""))
     for c in results.get("e2e_comparison", []):
         print(f"e2e       ZOSPI/rejax TD3 time per agent, pop={c['population']:>3} {c['steps']} steps: "
               f"{c['zospi_over_rejax_time']:.2f} (target <= 1: {'met' if c['target_met'] else 'MISSED'})"

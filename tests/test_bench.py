@@ -73,6 +73,16 @@ def test_end_to_end_reports_a_missing_peer_and_compares_per_agent_time(monkeypat
     assert "td3 (rejax) pop=  1 skipped: ModuleNotFoundError" in capsys.readouterr().out
 
 
+def test_end_to_end_of_this_project_times_its_evaluation_apart():
+    from experiments import bench
+
+    row = bench.e2e_td3(64, 2, "mjx", time_evaluation=True, env="four_solution_maze", sizes=bench.SMALL_NETWORKS)
+    assert row["method"] == "td3 (zospi-jax)" and row["population"] == 2 and row["steps"] == 64
+    assert row["run_s"] > 0 and row["eval_s"] > 0 and np.isfinite(row["final_return"])
+    np.testing.assert_allclose(row["run_s_per_agent"], row["run_s"] / 2)
+    assert "eval_s" not in bench.e2e_td3(64, 1, "mjx", env="four_solution_maze", sizes=bench.SMALL_NETWORKS)
+
+
 def test_scoring_benchmark_times_both_paths_and_prints_the_ratio(tmp_path, capsys):
     from experiments import bench_scoring
 
