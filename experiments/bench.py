@@ -157,7 +157,7 @@ def compile_time(env_name: str, backend: str, num_envs: int, sizes: dict = NETWO
 
 def e2e_this_project(steps: int, population: int, backend: str, algo: str = "zospi",
                      time_evaluation: bool = False, env: str = "hopper", sizes: dict = NETWORKS) -> dict:
-    """``steps`` env steps of hopper with ``algo`` in this project at the matched settings, as one
+    """``steps`` env steps of ``env`` (hopper; the maze in tests) with ``algo`` in this project at the matched settings, as one
     ``jit(vmap(make_train))`` call over ``population`` seeds. ``time_evaluation`` also times the
     final greedy evaluation again on its own (``eval_s``: the 128 episodes of the trained
     policies, best of two calls after a warm-up), the part of ``run_s`` that is not training."""
