@@ -9,10 +9,10 @@ Measures, side by side in one process:
    steps after a warm-up call (``Trainer.iterate``: no evaluation inside).
 2. compile: first-call (trace + compile) time of the full training chunk per env.
 3. end to end: wall time of ``--e2e-steps`` env steps of hopper with ZOSPI (this project),
-   TD3 (this project, the same trainer) and TD3 (rejax, if installed) at matched settings: 1 env, batch 256, one update per env step,
-   256x256 networks, 10k random steps first, 128 greedy evaluation episodes (rejax evaluates
-   before training too); population 1
-   and ``--e2e-population`` agents vmapped in one call.
+   TD3 (this project, the same trainer) and TD3 (rejax, if installed) at matched settings:
+   1 env, batch 256, one update per env step, 256x256 networks, 10k random steps first, 128
+   greedy evaluation episodes (rejax evaluates before training too); population 1 and
+   ``--e2e-population`` agents vmapped in one call.
 4. profile: where one training iteration's time goes at the locomotion table's settings
    (``--profile-envs`` envs, ``--profile-updates`` updates per iteration, batch 256, 256x256
    networks, ``--profile-population`` seeds vmapped): bare env physics, acting + auto-reset +
@@ -157,10 +157,11 @@ def compile_time(env_name: str, backend: str, num_envs: int, sizes: dict = NETWO
 
 def e2e_this_project(steps: int, population: int, backend: str, algo: str = "zospi",
                      time_evaluation: bool = False, env: str = "hopper", sizes: dict = NETWORKS) -> dict:
-    """``steps`` env steps of ``env`` (hopper; the maze in tests) with ``algo`` in this project at the matched settings, as one
-    ``jit(vmap(make_train))`` call over ``population`` seeds. ``time_evaluation`` also times the
-    final greedy evaluation again on its own (``eval_s``: the 128 episodes of the trained
-    policies, best of two calls after a warm-up), the part of ``run_s`` that is not training."""
+    """``steps`` env steps of ``env`` (hopper; the maze in tests) with ``algo`` in this project at
+    the matched settings, as one ``jit(vmap(make_train))`` call over ``population`` seeds.
+    ``time_evaluation`` also times the final greedy evaluation again on its own (``eval_s``: the
+    128 episodes of the trained policies, best of two calls after a warm-up), the part of
+    ``run_s`` that is not training."""
     config = Config(env=env, backend=backend, algo=algo, num_envs=1, total_steps=steps, eval_every=steps,
                     eval_episodes=128, updates_per_step=1, start_steps=min(10_000, steps // 2),
                     actor_lr=3e-4, critic_lr=3e-4, **sizes)
@@ -210,7 +211,10 @@ def rejax_td3_class():
     return TD3Matched
 
 
-def e2e_rejax_td3(steps: int, population: int, backend: str) -> dict:
+def e2e_rejax_td3(steps: int, population: int, backend: str, time_evaluation: bool = False) -> dict:
+    """rejax's TD3 at the matched settings. ``time_evaluation`` is accepted for a uniform call and
+    has no effect: rejax's ``train`` runs its evaluations inside, where they cannot be timed apart."""
+    del time_evaluation
     try:
         td3 = rejax_td3_class()
     except ImportError as error:  # say why, loudly: a silent skip cost a GPU call once (a wheel was missing)
@@ -297,8 +301,8 @@ def main(argv=None) -> int:
     if "e2e" not in args.skip:
         for population in args.e2e_population:
             for method in args.e2e_methods:
-                extra = {"time_evaluation": True} if args.e2e_time_evaluation and method != "rejax" else {}
-                results["e2e"].append(E2E_METHODS[method](args.e2e_steps, population, args.backend, **extra))
+                results["e2e"].append(E2E_METHODS[method](args.e2e_steps, population, args.backend,
+                                                          time_evaluation=args.e2e_time_evaluation))
                 print(json.dumps(results["e2e"][-1]), flush=True)
                 results["e2e_comparison"] = e2e_comparisons(results["e2e"])
                 save()
@@ -326,7 +330,8 @@ def main(argv=None) -> int:
     for c in results.get("e2e_comparison", []):
         print(f"e2e       ZOSPI/rejax TD3 time per agent, pop={c['population']:>3} {c['steps']} steps: "
               f"{c['zospi_over_rejax_time']:.2f} (target <= 1: {'met' if c['target_met'] else 'MISSED'})"
-              + (f"; this project's TD3/rejax TD3: {c['td3_over_rejax_time']:.2f}" if "td3_over_rejax_time" in c else ""))
+              + (f"; this project's TD3/rejax TD3: {c['td3_over_rejax_time']:.2f}"
+                 if "td3_over_rejax_time" in c else ""))
     return 0
 
 
