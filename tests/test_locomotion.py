@@ -75,3 +75,27 @@ def test_num_envs_keeps_one_update_per_interaction():
     assert (wide.num_envs, wide.updates_per_step, wide.batch_size) == (32, 32, default.batch_size)
     with pytest.raises(SystemExit):  # 30,000-step evaluation interval is not a multiple of 32 envs
         locomotion.main(["--out", "/tmp/unused-loco", "--tasks", "hopper", "--num-envs", "32"])
+
+
+def test_committed_table_rows_rebuild_from_their_run_files(tmp_path):
+    """docs/locomotion.md's table is what ``report`` makes of the committed run files, and those
+    runs used the script's settings (so the doc's description of them holds)."""
+    import shutil
+
+    from experiments import locomotion
+
+    data = ROOT / "docs" / "data" / "locomotion-cpu"
+    shutil.copytree(data / "runs", tmp_path / "runs")
+    table = locomotion.report(tmp_path)
+    assert table == (data / "table.md").read_text()
+    assert (tmp_path / "returns.csv").read_text() == (data / "returns.csv").read_text()
+    doc = (ROOT / "docs" / "locomotion.md").read_text()
+    for row in table.splitlines()[2:]:
+        assert row in doc
+    for path in (data / "runs").glob("*.json"):
+        run = json.loads(path.read_text())
+        expected = locomotion.config_for(run["task"], run["algo"], locomotion.argparse.Namespace(
+            steps=300_000, eval_every=0, smoke=False, num_envs=0))
+        assert run["complete"] and run["steps"][-1] == 300_000 and len(run["returns"]) == 5
+        for field in ("num_envs", "updates_per_step", "batch_size", "start_steps", "eval_episodes", "backend"):
+            assert run["config"][field] == getattr(expected, field), field
