@@ -5,7 +5,9 @@ Compiling MJX's step for one task costs 40-100 s on this 2-core CPU (humanoid 10
 MJX backend (the default) is exercised end to end on hopper by the locomotion script's test.
 """
 
+import argparse
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -18,6 +20,11 @@ import pytest
 from envs import BRAX_ENVS, make_env
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def _script_args(**overrides) -> argparse.Namespace:
+    """experiments/locomotion.py's arguments as ``config_for`` reads them: the 300k defaults."""
+    return argparse.Namespace(**{**dict(steps=300_000, eval_every=0, smoke=False, num_envs=0), **overrides})
 
 
 @pytest.mark.slow
@@ -68,10 +75,9 @@ def test_table_marks_a_run_cut_short_and_plots_it_beside_a_finished_one(tmp_path
 def test_num_envs_keeps_one_update_per_interaction():
     from experiments import locomotion
 
-    args = locomotion.argparse.Namespace(steps=300_000, eval_every=0, smoke=False, num_envs=0)
-    default = locomotion.config_for("hopper", "zospi", args)
+    default = locomotion.config_for("hopper", "zospi", _script_args())
     assert (default.num_envs, default.updates_per_step) == (8, 8)
-    wide = locomotion.config_for("hopper", "td3", locomotion.argparse.Namespace(**{**vars(args), "num_envs": 32}))
+    wide = locomotion.config_for("hopper", "td3", _script_args(num_envs=32))
     assert (wide.num_envs, wide.updates_per_step, wide.batch_size) == (32, 32, default.batch_size)
     with pytest.raises(SystemExit):  # 30,000-step evaluation interval is not a multiple of 32 envs
         locomotion.main(["--out", "/tmp/unused-loco", "--tasks", "hopper", "--num-envs", "32"])
@@ -80,8 +86,6 @@ def test_num_envs_keeps_one_update_per_interaction():
 def test_committed_table_rows_rebuild_from_their_run_files(tmp_path):
     """docs/locomotion.md's table is what ``report`` makes of the committed run files, and those
     runs used the script's settings (so the doc's description of them holds)."""
-    import shutil
-
     from experiments import locomotion
 
     data = ROOT / "docs" / "data" / "locomotion-cpu"
@@ -94,8 +98,7 @@ def test_committed_table_rows_rebuild_from_their_run_files(tmp_path):
         assert row in doc
     for path in (data / "runs").glob("*.json"):
         run = json.loads(path.read_text())
-        expected = locomotion.config_for(run["task"], run["algo"], locomotion.argparse.Namespace(
-            steps=300_000, eval_every=0, smoke=False, num_envs=0))
+        expected = locomotion.config_for(run["task"], run["algo"], _script_args())
         assert run["complete"] and run["steps"][-1] == 300_000 and len(run["returns"]) == 5
         for field in ("num_envs", "updates_per_step", "batch_size", "start_steps", "eval_episodes", "backend"):
             assert run["config"][field] == getattr(expected, field), field
