@@ -12,7 +12,8 @@ identical for ZOSPI and TD3 except the policy-improvement rule (see ``SETTINGS``
 Writes ``runs/<task>-<algo>.json`` after every chunk (``eval_every`` steps; a call cut short keeps
 the curve so far, marked ``complete: false`` and shown as partial in the table), then ``returns.csv`` (task, algo, seed, env_steps, eval_return), ``table.md``
 (final return mean +- std beside the paper's numbers) and ``curves-<task>.png``.
-``--report-only`` rebuilds the report from ``runs/``.
+Each run file records the versions and device it trained on; ``versions.json`` records the last
+training call's. ``--report-only`` rebuilds the report from ``runs/`` and leaves ``versions.json`` alone.
 """
 
 from __future__ import annotations
@@ -78,8 +79,8 @@ def run(task: str, algo: str, args, save=lambda result: None) -> dict:
     chunk = jax.jit(jax.vmap(trainer.train_chunk, in_axes=(axes, None), out_axes=(axes, 0)), donate_argnums=0)
     chunk = chunk.lower(state, hp).compile()
     compile_s = time.perf_counter() - start
-    result = dict(task=task, algo=algo, config=config.to_dict(), compile_s=compile_s, run_s=0.0, steps=[],
-                  returns=[[] for _ in range(args.seeds)], complete=False, num_chunks=config.num_chunks)
+    result = dict(task=task, algo=algo, config=config.to_dict(), versions=versions(), compile_s=compile_s, run_s=0.0,
+                  steps=[], returns=[[] for _ in range(args.seeds)], complete=False, num_chunks=config.num_chunks)
     for i in range(config.num_chunks):
         state, metrics = jax.block_until_ready(chunk(state, hp))
         result["run_s"] = time.perf_counter() - start - compile_s
@@ -156,9 +157,9 @@ def main(argv=None) -> int:
                 parser.error(f"{task}/{algo}: the evaluation interval ({c.eval_every} steps) must be a multiple of "
                              f"num_envs ({c.num_envs}) and divide --steps ({c.total_steps})")
     (args.out / "runs").mkdir(parents=True, exist_ok=True)
-    (args.out / "versions.json").write_text(json.dumps({"versions": versions(), "args": vars(args) | {"out": str(args.out)}},
-                                                       indent=2, default=str))
-    if not args.report_only:
+    if not args.report_only:  # a rebuilt report keeps the record of the machine that trained (each run file has its own)
+        (args.out / "versions.json").write_text(json.dumps({"versions": versions(), "args": vars(args) | {"out": str(args.out)}},
+                                                           indent=2, default=str))
         for task in args.tasks:
             for algo in args.algos:
                 path = args.out / "runs" / f"{task}-{algo}.json"

@@ -52,6 +52,7 @@ def test_locomotion_script_smallest_setting(tmp_path):
     run = json.loads((tmp_path / "runs" / "hopper-zospi.json").read_text())
     assert np.asarray(run["returns"]).shape == (2, 2) and run["steps"] == [16, 32]
     assert run["config"]["backend"] == "mjx"
+    assert run["versions"]["jax"] == jax.__version__ and run["versions"]["device"]
     assert "| hopper | 32 | 2 |" in (tmp_path / "table.md").read_text()
     assert "not run" in (tmp_path / "table.md").read_text()  # TD3 was not asked for
     assert (tmp_path / "curves-hopper.png").stat().st_size > 0
@@ -70,6 +71,19 @@ def test_table_marks_a_run_cut_short_and_plots_it_beside_a_finished_one(tmp_path
     assert "| walker2d | 30 | 2 | 7 +- 1 (partial: 20 steps) | 4 +- 1 | 3776 | 1679 |" in table
     assert (tmp_path / "curves-walker2d.png").stat().st_size > 0
     assert "walker2d,zospi,1,20,8.000" in (tmp_path / "returns.csv").read_text()
+
+
+def test_report_only_keeps_the_training_machines_versions_record(tmp_path):
+    from experiments import locomotion
+
+    (tmp_path / "runs").mkdir()
+    run = dict(task="hopper", algo="td3", steps=[10], returns=[[1.0], [3.0]], complete=True)
+    (tmp_path / "runs" / "hopper-td3.json").write_text(json.dumps(run))
+    record = '{"versions": {"device": "NVIDIA H200"}}'
+    (tmp_path / "versions.json").write_text(record)
+    assert locomotion.main(["--out", str(tmp_path), "--report-only"]) == 0
+    assert (tmp_path / "versions.json").read_text() == record
+    assert "| hopper | 10 | 2 | not run | 2 +- 1 |" in (tmp_path / "table.md").read_text()
 
 
 def test_num_envs_keeps_one_update_per_interaction():
