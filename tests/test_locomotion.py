@@ -97,12 +97,14 @@ def test_num_envs_keeps_one_update_per_interaction():
         locomotion.main(["--out", "/tmp/unused-loco", "--tasks", "hopper", "--num-envs", "32"])
 
 
-def test_committed_table_rows_rebuild_from_their_run_files(tmp_path):
-    """docs/locomotion.md's table is what ``report`` makes of the committed run files, and those
-    runs used the script's settings (so the doc's description of them holds)."""
+@pytest.mark.parametrize("folder, num_envs", [("locomotion-cpu", 0), ("locomotion-40envs", 40)])
+def test_committed_table_rows_rebuild_from_their_run_files(tmp_path, folder, num_envs):
+    """docs/locomotion.md's tables are what ``report`` makes of the committed run files, and those
+    runs used the script's settings at the folder's width (so the doc's description of them holds);
+    each run's device and versions are on record, and a run cut short is one the table marks."""
     from experiments import locomotion
 
-    data = ROOT / "docs" / "data" / "locomotion-cpu"
+    data = ROOT / "docs" / "data" / folder
     shutil.copytree(data / "runs", tmp_path / "runs")
     table = locomotion.report(tmp_path)
     assert table == (data / "table.md").read_text()
@@ -112,7 +114,13 @@ def test_committed_table_rows_rebuild_from_their_run_files(tmp_path):
         assert row in doc
     for path in (data / "runs").glob("*.json"):
         run = json.loads(path.read_text())
-        expected = locomotion.config_for(run["task"], run["algo"], _script_args())
-        assert run["complete"] and run["steps"][-1] == 300_000 and len(run["returns"]) == 5
+        expected = locomotion.config_for(run["task"], run["algo"], _script_args(num_envs=num_envs))
+        assert len(run["returns"]) == 5 and run["steps"][-1] <= 300_000
+        assert run["complete"] == (run["steps"][-1] == 300_000)
+        if not run["complete"]:
+            assert f"(partial: {run['steps'][-1]} steps)" in table
+        record = data / f"versions-{path.stem}.json"
+        record = record if record.exists() else data / "versions.json"
+        assert json.loads(record.read_text())["versions"]["device"]
         for field in ("num_envs", "updates_per_step", "batch_size", "start_steps", "eval_episodes", "backend"):
             assert run["config"][field] == getattr(expected, field), field
