@@ -119,8 +119,10 @@ def test_committed_table_rows_rebuild_from_their_run_files(tmp_path, folder, num
         assert run["complete"] == (run["steps"][-1] == 300_000)
         if not run["complete"]:
             assert f"(partial: {run['steps'][-1]} steps)" in table
-        record = data / f"versions-{path.stem}.json"
-        record = record if record.exists() else data / "versions.json"
-        assert json.loads(record.read_text())["versions"]["device"]
+        if "versions" not in run:  # runs before 66a7298 carry no record: the call's versions file beside them
+            record = data / f"versions-{path.stem}.json"
+            record = record if record.exists() else data / "versions.json"
+            run["versions"] = json.loads(record.read_text())["versions"]
+        assert run["versions"]["device"]
         for field in ("num_envs", "updates_per_step", "batch_size", "start_steps", "eval_episodes", "backend"):
             assert run["config"][field] == getattr(expected, field), field
