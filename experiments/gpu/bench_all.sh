@@ -44,7 +44,7 @@ for part in $parts; do
       tail -n 8 "$OUT/overhead.log" ;;
     profile)
       timeout $(cap ${PROFILE_TIMEOUT:-300}) python3 experiments/bench.py --envs ${PROFILE_ENVS:-hopper} --iterations 20 \
-        --profile-envs ${PROFILE_NUM_ENVS:-8} --profile-updates ${PROFILE_NUM_ENVS:-8} --profile-algos ${PROFILE_ALGOS:-zospi td3} \
+        --profile-envs ${PROFILE_NUM_ENVS:-8} --profile-updates ${PROFILE_NUM_ENVS:-8} ${PROFILE_ALGOS:+--profile-algos $PROFILE_ALGOS} \
         --skip overhead compile e2e --out "$OUT/profile.json" > "$OUT/profile.log" 2>&1
       tail -n 3 "$OUT/profile.log" ;;
     e2e)
