@@ -60,8 +60,19 @@ def _best_time(fn, *args, repeats: int = 3) -> float:
     return min(_timed(fn, *args)[0] for _ in range(repeats))
 
 
-def overhead(env_name: str, num_envs: int, iterations: int, backend: str, sizes: dict = NETWORKS) -> dict:
-    """Env-steps/s of the training step with no updates vs bare batched env stepping."""
+OVERHEAD_TARGET = 1.10  # issue 6, target 2: at most 10% over bare stepping ...
+OVERHEAD_TARGET_MIN_ENVS = 1024  # ... at 1024 envs and more
+
+
+def overhead(env_name: str, num_envs: int, iterations: int, backend: str, sizes: dict = NETWORKS,
+             parts: bool = False) -> dict:
+    """Env-steps/s of the training step with no updates vs bare batched env stepping.
+
+    ``added_ms_per_step`` is the difference in milliseconds per vectorised step. With ``parts``
+    two more compiled scans split it: ``autoreset`` (the trainer's env step, physics plus the
+    select from the reset pool, with the pool never redrawn) and ``autoreset_refresh`` (the
+    same with the pool redrawn every ``reset_refresh`` steps, as in training); the rest of the
+    training step (acting, replay insert, bookkeeping, the skipped-update cond) is what remains."""
     config = Config(env=env_name, backend=backend, num_envs=num_envs, eval_every=num_envs, total_steps=num_envs,
                     start_steps=10**9, eval_episodes=1, buffer_size=max(num_envs * (iterations + 1), 256), **sizes)
     trainer = make_trainer(config)
@@ -71,8 +82,44 @@ def overhead(env_name: str, num_envs: int, iterations: int, backend: str, sizes:
     train_iter = _best_time(steps, state) / iterations
 
     bare_iter = bare_step_time(env_name, backend, num_envs, iterations)
-    return dict(env=env_name, num_envs=num_envs, train_step_env_steps_per_s=num_envs / train_iter,
-                bare_env_steps_per_s=num_envs / bare_iter, overhead_ratio=train_iter / bare_iter)
+    ratio = train_iter / bare_iter
+    row = dict(env=env_name, num_envs=num_envs, train_step_env_steps_per_s=num_envs / train_iter,
+               bare_env_steps_per_s=num_envs / bare_iter, overhead_ratio=ratio,
+               added_ms_per_step=1e3 * (train_iter - bare_iter),
+               target_met=bool(ratio <= OVERHEAD_TARGET) if num_envs >= OVERHEAD_TARGET_MIN_ENVS else None)
+    if parts:
+        step_ms = {"physics": 1e3 * bare_iter, "train_step": 1e3 * train_iter}
+        for name, refresh in (("autoreset", False), ("autoreset_refresh", True)):
+            step_ms[name] = 1e3 * autoreset_step_time(trainer, state, iterations, refresh)
+        row["step_ms"] = step_ms
+    return row
+
+
+def autoreset_step_time(trainer, state, iterations: int, refresh: bool) -> float:
+    """Seconds per batched step of ``autoreset_steps``."""
+    run = jax.jit(autoreset_steps(trainer, iterations, refresh))
+    return _best_time(run, state.env_state, state.reset_pool, jax.random.PRNGKey(1)) / iterations
+
+
+def autoreset_steps(trainer, iterations: int, refresh: bool):
+    """``(env_state, reset_pool, key) -> (env_state, reset_pool)``: ``iterations`` of the
+    trainer's auto-resetting env step, uniform actions in [-1, 1] as in ``bare_step_time``;
+    ``refresh=False`` holds the iteration counter where the pool is never redrawn (with
+    ``reset_refresh`` > 1)."""
+    num_envs, action_size = trainer.config.num_envs, trainer.env_info.env.action_size
+
+    def run(env_state, reset_pool, key):
+        def body(carry, k):
+            env_state, reset_pool, i = carry
+            k_action, k_reset = jax.random.split(k)
+            action = jax.random.uniform(k_action, (num_envs, action_size), minval=-1, maxval=1)
+            env_state, reset_pool, _, _ = trainer.env_step(env_state, reset_pool, action, k_reset, i)
+            return (env_state, reset_pool, i + 1 if refresh else i), ()
+
+        carry = (env_state, reset_pool, jnp.zeros((), jnp.int32))
+        return jax.lax.scan(body, carry, jax.random.split(key, iterations))[0][:2]
+
+    return run
 
 
 def bare_step_time(env_name: str, backend: str, num_envs: int, iterations: int, population: int = 1) -> float:
@@ -261,6 +308,9 @@ def main(argv=None) -> int:
     parser.add_argument("--backend", default="mjx")
     parser.add_argument("--num-envs", type=int, nargs="+", default=[1024])
     parser.add_argument("--iterations", type=int, default=50)
+    parser.add_argument("--overhead-parts", action="store_true",
+                        help="also split the overhead: the auto-reset env step with and without the pool "
+                             "redraw (two more compiles per row)")
     parser.add_argument("--skip", nargs="*", default=[], choices=["overhead", "compile", "e2e", "profile"])
     parser.add_argument("--e2e-steps", type=int, default=20_000)
     parser.add_argument("--e2e-population", type=int, nargs="+", default=[1, 64])
@@ -285,7 +335,8 @@ def main(argv=None) -> int:
     for env_name in args.envs:
         if "overhead" not in args.skip:
             for n in args.num_envs:
-                results["overhead"].append(overhead(env_name, n, args.iterations, args.backend, sizes))
+                results["overhead"].append(overhead(env_name, n, args.iterations, args.backend, sizes,
+                                                    parts=args.overhead_parts))
                 print(json.dumps(results["overhead"][-1]), flush=True)
                 save()
         if "compile" not in args.skip:
@@ -311,7 +362,16 @@ def main(argv=None) -> int:
     print(f"\ndevice: {v['device']}  jax {v['jax']}  brax {v['brax']}  mujoco {v['mujoco']}  backend {args.backend}")
     for r in results["overhead"]:
         print(f"overhead  {r['env']:>12} envs={r['num_envs']:>5}  train step {r['train_step_env_steps_per_s']:>11.0f} "
-              f"steps/s  bare {r['bare_env_steps_per_s']:>11.0f} steps/s  ratio {r['overhead_ratio']:.3f}")
+              f"steps/s  bare {r['bare_env_steps_per_s']:>11.0f} steps/s  ratio {r['overhead_ratio']:.3f} "
+              f"(+{r['added_ms_per_step']:.3f} ms/step)"
+              + ("" if r["target_met"] is None else
+                 f"  target <= {OVERHEAD_TARGET:.2f}: {'met' if r['target_met'] else 'MISSED'}"))
+        if "step_ms" in r:
+            ms = r["step_ms"]
+            print(f"          {'':>12} ms/step: physics {ms['physics']:.3f}, + reset-pool select "
+                  f"{ms['autoreset'] - ms['physics']:+.3f}, + pool redraw {ms['autoreset_refresh'] - ms['autoreset']:+.3f}, "
+                  f"+ acting/insert/bookkeeping {ms['train_step'] - ms['autoreset_refresh']:+.3f} "
+                  f"= training step {ms['train_step']:.3f}")
     for r in results["compile"]:
         print(f"compile   {r['env']:>12}  {r['compile_s']:.1f} s")
     for r in results["profile"]:

@@ -28,6 +28,43 @@ def test_training_step_benchmark_overhead_compile_and_profile_on_the_maze(tmp_pa
     assert "overhead  four_solution_maze envs=    8" in printed and "profile   four_solution_maze    td3" in printed
 
 
+def test_overhead_row_splits_the_added_time_and_judges_the_target_from_1024_envs(tmp_path, capsys):
+    from experiments import bench
+
+    out = tmp_path / "bench.json"
+    assert bench.main(["--envs", "four_solution_maze", "--num-envs", "8", "1024", "--iterations", "3",
+                       "--skip", "e2e", "compile", "profile", "--small", "--overhead-parts", "--out", str(out)]) == 0
+    small, large = json.loads(out.read_text())["overhead"]
+    assert small["target_met"] is None  # the target is set at 1024+ envs only
+    assert large["target_met"] == (large["overhead_ratio"] <= bench.OVERHEAD_TARGET)
+    for row in (small, large):
+        ms = row["step_ms"]
+        assert set(ms) == {"physics", "autoreset", "autoreset_refresh", "train_step"} and all(v > 0 for v in ms.values())
+        np.testing.assert_allclose(row["added_ms_per_step"], ms["train_step"] - ms["physics"])
+        np.testing.assert_allclose(row["overhead_ratio"], ms["train_step"] / ms["physics"])
+    printed = capsys.readouterr().out
+    verdict = "met" if large["target_met"] else "MISSED"
+    assert "envs= 1024" in printed and f"target <= 1.10: {verdict}" in printed
+    assert printed.count("target <= 1.10") == 1 and printed.count("+ pool redraw") == 2
+
+
+def test_overhead_parts_redraw_the_reset_pool_only_when_asked():
+    import jax
+
+    from experiments import bench
+    from zospi_jax import Config
+    from zospi_jax.training import make_trainer
+
+    trainer = make_trainer(Config(env="four_solution_maze", num_envs=4, reset_refresh=2, **bench.SMALL_NETWORKS))
+    state = trainer.init(jax.random.PRNGKey(0), trainer.config.hyperparams())
+    before = jax.tree.leaves(state.reset_pool)
+    for refresh in (False, True):
+        _, pool = jax.jit(bench.autoreset_steps(trainer, 4, refresh))(state.env_state, state.reset_pool,
+                                                                       jax.random.PRNGKey(1))
+        same = all(np.array_equal(a, b) for a, b in zip(before, jax.tree.leaves(pool)))
+        assert same != refresh
+
+
 def test_update_benchmark_prints_the_ratio_and_the_scoring_share(tmp_path, capsys):
     from experiments import bench_updates
 

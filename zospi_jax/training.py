@@ -94,6 +94,9 @@ class Trainer(NamedTuple):
     iterate: Any
     """``(state, hp, length) -> (state, outputs)``: ``length`` iterations without evaluation
     (``length`` static; exposed for benchmarks)."""
+    env_step: Any
+    """``(env_state, reset_pool, action, key, iteration) -> (env_state, reset_pool, transition,
+    done)``: one batched env step with the pool auto-reset (exposed for benchmarks)."""
 
 
 def population_axes(state: TrainState) -> TrainState:
@@ -364,7 +367,7 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
         )
         return state, metrics
 
-    return Trainer(config, env_info, nets, spec, init, train_chunk, evaluate, update, policy, iterate)
+    return Trainer(config, env_info, nets, spec, init, train_chunk, evaluate, update, policy, iterate, env_step)
 
 
 def make_train(config: Config):
