@@ -363,7 +363,7 @@ def main(argv=None) -> int:
     for r in results["overhead"]:
         print(f"overhead  {r['env']:>12} envs={r['num_envs']:>5}  train step {r['train_step_env_steps_per_s']:>11.0f} "
               f"steps/s  bare {r['bare_env_steps_per_s']:>11.0f} steps/s  ratio {r['overhead_ratio']:.3f} "
-              f"(+{r['added_ms_per_step']:.3f} ms/step)"
+              f"({r['added_ms_per_step']:+.3f} ms/step)"
               + ("" if r["target_met"] is None else
                  f"  target <= {OVERHEAD_TARGET:.2f}: {'met' if r['target_met'] else 'MISSED'}"))
         if "step_ms" in r:
