@@ -12,7 +12,9 @@ identical for ZOSPI and TD3 except the policy-improvement rule (see ``SETTINGS``
 Writes ``runs/<task>-<algo>.json`` after every chunk (``eval_every`` steps; a call cut short keeps
 the curve so far, marked ``complete: false`` and shown as partial in the table), then ``returns.csv`` (task, algo, seed, env_steps, eval_return), ``table.md``
 (final return mean +- std beside the paper's numbers) and ``curves-<task>.png``.
-Each run file records the versions and device it trained on; ``versions.json`` records the last
+``--reward-terms`` adds ``final_terms`` to a finished run's file: one more evaluation of the
+final policies taken apart into episode length, brax's reward terms and forward distance (is a
+return survival or progress?). Each run file records the versions and device it trained on; ``versions.json`` records the last
 training call's. ``--report-only`` rebuilds the report from ``runs/`` and leaves ``versions.json`` alone.
 """
 
@@ -33,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from zospi_jax import Config  # noqa: E402
 from zospi_jax.runner import versions  # noqa: E402
-from zospi_jax.training import make_trainer, trainer_population_axes  # noqa: E402
+from zospi_jax.training import greedy_episode_terms, make_trainer, trainer_population_axes  # noqa: E402
 
 TASKS = ("hopper", "walker2d", "halfcheetah", "ant", "humanoid")
 # ../shared/REFERENCE.md, read from the paper's figure at 300k interactions (gym MuJoCo -v2).
@@ -91,7 +93,29 @@ def run(task: str, algo: str, args, save=lambda result: None) -> dict:
         save(result)
         print(f"{task:>12} {algo:>6}: {result['steps'][-1]:>8} steps  return {np.mean(metrics.eval_return):8.1f}  "
               f"{result['run_s']:6.0f} s", flush=True)
+    if getattr(args, "reward_terms", False) and result["complete"]:
+        result["final_terms"] = final_terms(trainer, state, axes, args.seeds)
+        save(result)
+        for name, per_seed in result["final_terms"].items():
+            print(f"{task:>12} {algo:>6}: final {name:>16} per seed " + " ".join(f"{v:9.1f}" for v in per_seed),
+                  flush=True)
     return result
+
+
+def final_terms(trainer, state, axes, seeds: int) -> dict[str, list[float]]:
+    """One more greedy evaluation of every seed's final policy (``eval_episodes`` episodes from
+    fresh resets), taken apart by ``greedy_episode_terms``: per seed, the mean over episodes of
+    the return, the episode length, each reward term and the forward distance."""
+    env, info, config = trainer.env_info.env, trainer.env_info, trainer.config
+
+    def terms(s, key):
+        starts = jax.vmap(env.reset)(jax.random.split(key, config.eval_episodes))
+        act = lambda obs: trainer.policy(s.actor_params, s.obs_stats, obs)  # noqa: E731
+        return {k: jnp.mean(v) for k, v in greedy_episode_terms(env, act, starts, info.episode_length).items()}
+
+    keys = jax.random.split(jax.random.PRNGKey(10**6), seeds)  # not any training seed's key
+    out = jax.jit(jax.vmap(terms, in_axes=(axes, 0)))(state, keys)
+    return {k: np.asarray(v).tolist() for k, v in out.items()}
 
 
 def _cell(run: dict) -> str:
@@ -148,6 +172,10 @@ def main(argv=None) -> int:
                              "at 1 env and 14 ms at 1024, docs/benchmarks.md), so wider runs take fewer sequential "
                              "steps; it must divide the evaluation interval (e.g. 8, 40, 48 at 300k steps)")
     parser.add_argument("--smoke", action="store_true", help="tiny networks and 8-step episodes (tests)")
+    parser.add_argument("--reward-terms", action="store_true",
+                        help="after a finished run, one more evaluation of the final policies taken apart: episode "
+                             "length, each brax reward term (survival, forward, control...) and forward distance, "
+                             "saved as final_terms in the run file (one more compile)")
     parser.add_argument("--report-only", action="store_true")
     args = parser.parse_args(argv)
     if not args.report_only:  # the curve's x-axis is the chunk grid: it must land exactly on --steps

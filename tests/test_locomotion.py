@@ -46,10 +46,22 @@ def test_every_brax_task_resets_and_steps_in_batch(name):
 def test_locomotion_script_smallest_setting(tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "locomotion.py"), "--out", str(tmp_path),
                            "--tasks", "hopper", "--algos", "zospi", "--steps", "32", "--eval-every", "16", "--seeds",
-                           "2", "--smoke"],
+                           "2", "--smoke", "--reward-terms"],
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     run = json.loads((tmp_path / "runs" / "hopper-zospi.json").read_text())
+    # The final policies taken apart: brax hopper's reward is forward + healthy + ctrl (ctrl <= 0).
+    terms = {k: np.asarray(v) for k, v in run["final_terms"].items()}
+    assert set(terms) == {"return", "length", "reward_forward", "reward_healthy", "reward_ctrl", "x_distance"}
+    assert all(v.shape == (2,) for v in terms.values())
+    np.testing.assert_allclose(terms["return"], terms["reward_forward"] + terms["reward_healthy"] + terms["reward_ctrl"],
+                               rtol=1e-4, atol=1e-4)
+    assert np.all((terms["length"] >= 1) & (terms["length"] <= 8)) and np.all(terms["reward_ctrl"] <= 0)
+    assert "final   reward_healthy per seed" in proc.stdout
+    # Forward reward is weight 1 x velocity, so its sum times dt is the distance (up to the reset noise).
+    from envs import make_env
+
+    np.testing.assert_allclose(terms["reward_forward"] * make_env("hopper").raw.dt, terms["x_distance"], atol=0.02)
     assert np.asarray(run["returns"]).shape == (2, 2) and run["steps"] == [16, 32]
     assert run["config"]["backend"] == "mjx"
     assert run["versions"]["jax"] == jax.__version__ and run["versions"]["device"]

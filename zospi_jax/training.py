@@ -129,20 +129,47 @@ def greedy_episodes(env, act, states, max_steps: int) -> tuple[jax.Array, jax.Ar
     physics instead of ``max_steps``. Rewards after an episode's end are masked out either way.
     Under ``vmap`` (a population) the loop runs until every member's episodes have ended.
     """
+    returns, steps, _ = _greedy_loop(env, act, states, max_steps, terms=False)
+    return returns, steps
+
+
+def greedy_episode_terms(env, act, states, max_steps: int) -> dict[str, jax.Array]:
+    """``greedy_episodes`` that also takes each episode apart, every entry [N]: ``return``,
+    ``length`` (steps until its end), the sum over the episode of every term the env reports in
+    ``state.metrics`` under a name containing "reward" (brax's locomotion tasks: forward,
+    survival, control...), and ``x_distance``, ``x_position`` at its end less the value the
+    reset reports (brax reports 0 there; its starts sit at the origin up to the reset noise),
+    where the env reports one. Says which part of a return is staying alive and which is progress."""
+    returns, _, terms = _greedy_loop(env, act, states, max_steps, terms=True)
+    return {"return": returns, **terms}
+
+
+def _greedy_loop(env, act, states, max_steps: int, terms: bool):
     n = states.done.shape[0]
+    names = sorted(k for k in states.metrics if "reward" in k) if terms else []
+    track_x = terms and "x_position" in states.metrics
+    zeros = jnp.zeros(n)
+    sums = {"length": zeros, **{k: zeros for k in names}}
+    if track_x:
+        sums["x_last"] = states.metrics["x_position"]
 
     def running(carry):
-        steps, _, _, alive = carry
+        steps, _, _, alive, _ = carry
         return (steps < max_steps) & jnp.any(alive > 0)
 
     def step(carry):
-        steps, s, ret, alive = carry
+        steps, s, ret, alive, sums = carry
         s = jax.vmap(env.step)(s, act(s.obs))
-        return steps + 1, s, ret + alive * s.reward, alive * (1.0 - s.done)
+        if terms:
+            sums = {**{k: sums[k] + alive * s.metrics[k] for k in names}, "length": sums["length"] + alive,
+                    **({"x_last": jnp.where(alive > 0, s.metrics["x_position"], sums["x_last"])} if track_x else {})}
+        return steps + 1, s, ret + alive * s.reward, alive * (1.0 - s.done), sums
 
-    init = (jnp.zeros((), jnp.int32), states, jnp.zeros(n), jnp.ones(n))
-    steps, _, returns, _ = jax.lax.while_loop(running, step, init)
-    return returns, steps
+    init = (jnp.zeros((), jnp.int32), states, zeros, jnp.ones(n), sums if terms else {})
+    steps, _, returns, _, sums = jax.lax.while_loop(running, step, init)
+    if track_x:
+        sums["x_distance"] = sums.pop("x_last") - states.metrics["x_position"]
+    return returns, steps, sums
 
 
 def _adam_step(optimizer, params, opt_state, grads, lr):

@@ -35,7 +35,8 @@ for part in $parts; do
     locomotion)
       timeout $(cap ${LOCO_TIMEOUT:-560}) python3 experiments/locomotion.py --out "$OUT/locomotion" --tasks ${LOCO_TASKS:-hopper} \
         --algos ${LOCO_ALGOS:-zospi td3} --seeds ${LOCO_SEEDS:-5} \
-        --steps ${LOCO_STEPS:-300000} --num-envs ${LOCO_NUM_ENVS:-0} > "$OUT/locomotion.log" 2>&1
+        --steps ${LOCO_STEPS:-300000} --num-envs ${LOCO_NUM_ENVS:-0} ${LOCO_REWARD_TERMS:+--reward-terms} \
+        > "$OUT/locomotion.log" 2>&1
       tail -n 12 "$OUT/locomotion.log" ;;
     overhead)
       timeout $(cap ${OVERHEAD_TIMEOUT:-300}) python3 experiments/bench.py --envs ${OVERHEAD_ENVS:-hopper halfcheetah} \
