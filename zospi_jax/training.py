@@ -161,8 +161,9 @@ def _greedy_loop(env, act, states, max_steps: int, terms: bool):
         steps, s, ret, alive, sums = carry
         s = jax.vmap(env.step)(s, act(s.obs))
         if terms:
-            sums = {**{k: sums[k] + alive * s.metrics[k] for k in names}, "length": sums["length"] + alive,
-                    **({"x_last": jnp.where(alive > 0, s.metrics["x_position"], sums["x_last"])} if track_x else {})}
+            sums = {**sums, "length": sums["length"] + alive, **{k: sums[k] + alive * s.metrics[k] for k in names}}
+            if track_x:  # the position after the episode's last step
+                sums["x_last"] = jnp.where(alive > 0, s.metrics["x_position"], sums["x_last"])
         return steps + 1, s, ret + alive * s.reward, alive * (1.0 - s.done), sums
 
     init = (jnp.zeros((), jnp.int32), states, zeros, jnp.ones(n), sums if terms else {})
