@@ -12,9 +12,11 @@ identical for ZOSPI and TD3 except the policy-improvement rule (see ``SETTINGS``
 Writes ``runs/<task>-<algo>.json`` after every chunk (``eval_every`` steps; a call cut short keeps
 the curve so far, marked ``complete: false`` and shown as partial in the table), then ``returns.csv`` (task, algo, seed, env_steps, eval_return), ``table.md``
 (final return mean +- std beside the paper's numbers) and ``curves-<task>.png``.
-``--reward-terms`` adds ``final_terms`` to a finished run's file: one more evaluation of the
-final policies taken apart into episode length, brax's reward terms and forward distance (is a
-return survival or progress?). Each run file records the versions and device it trained on; ``versions.json`` records the last
+A finished run also saves its final policies (every seed's actor parameters and observation
+statistics, orbax) in ``runs/<task>-<algo>-policy/``. ``--reward-terms`` adds ``final_terms`` to a
+finished run's file: one more evaluation of the final policies taken apart into episode length,
+brax's reward terms and forward distance (is a return survival or progress?);
+``--terms-from-policies`` computes them afterwards, on any machine, from the saved policies. Each run file records the versions and device it trained on; ``versions.json`` records the last
 training call's. ``--report-only`` rebuilds the report from ``runs/`` and leaves ``versions.json`` alone.
 """
 
@@ -65,7 +67,7 @@ def config_for(task: str, algo: str, args) -> Config:
                   **settings)
 
 
-def run(task: str, algo: str, args, save=lambda result: None) -> dict:
+def run(task: str, algo: str, args, save=lambda result: None, save_policies=lambda trainer, state: None) -> dict:
     """All seeds of one (task, algo), vmapped, chunk by chunk (one chunk = ``eval_every`` steps
     and an evaluation). The same computation as ``jax.vmap(make_train(config))``, whose scan
     over chunks is unrolled here into a Python loop so that progress is printed and the result so
@@ -93,13 +95,48 @@ def run(task: str, algo: str, args, save=lambda result: None) -> dict:
         save(result)
         print(f"{task:>12} {algo:>6}: {result['steps'][-1]:>8} steps  return {np.mean(metrics.eval_return):8.1f}  "
               f"{result['run_s']:6.0f} s", flush=True)
+    if result["complete"]:
+        save_policies(trainer, state)
     if getattr(args, "reward_terms", False) and result["complete"]:
         result["final_terms"] = final_terms(trainer, state, axes, args.seeds)
         save(result)
-        for name, per_seed in result["final_terms"].items():
-            print(f"{task:>12} {algo:>6}: final {name:>16} per seed " + " ".join(f"{v:9.1f}" for v in per_seed),
-                  flush=True)
+        _print_terms(task, algo, result["final_terms"])
     return result
+
+
+def _print_terms(task: str, algo: str, terms: dict[str, list[float]]) -> None:
+    for name, per_seed in terms.items():
+        print(f"{task:>12} {algo:>6}: final {name:>16} per seed " + " ".join(f"{v:9.1f}" for v in per_seed),
+              flush=True)
+
+
+def _policies(state) -> dict:
+    return {"actor": state.actor_params, "obs_stats": state.obs_stats}
+
+
+def save_policies(path: Path, state) -> None:
+    """Every seed's final actor parameters and observation statistics (orbax, stacked over seeds)."""
+    import orbax.checkpoint as ocp
+
+    with ocp.Checkpointer(ocp.StandardCheckpointHandler()) as checkpointer:
+        checkpointer.save(path.resolve(), args=ocp.args.StandardSave(jax.device_get(_policies(state))), force=True)
+
+
+def terms_from_policies(run_file: Path, policy_dir: Path) -> dict[str, list[float]]:
+    """``final_terms`` of a finished run, from its saved policies: the trainer is rebuilt from the
+    run file's config and the policies are read into the structure of its (vmapped) state."""
+    import orbax.checkpoint as ocp
+
+    result = json.loads(run_file.read_text())
+    trainer = make_trainer(Config.from_dict(result["config"]))
+    seeds, hp = len(result["returns"]), trainer.config.hyperparams()
+    axes = trainer_population_axes(trainer, hp)
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(seeds))
+    abstract = jax.eval_shape(jax.vmap(trainer.init, in_axes=(0, None), out_axes=axes), keys, hp)
+    with ocp.Checkpointer(ocp.StandardCheckpointHandler()) as checkpointer:
+        saved = checkpointer.restore(policy_dir.resolve(), args=ocp.args.StandardRestore(_policies(abstract)))
+    state = abstract.replace(actor_params=saved["actor"], obs_stats=saved["obs_stats"])
+    return final_terms(trainer, state, axes, seeds)
 
 
 def final_terms(trainer, state, axes, seeds: int) -> dict[str, list[float]]:
@@ -116,6 +153,20 @@ def final_terms(trainer, state, axes, seeds: int) -> dict[str, list[float]]:
     keys = jax.random.split(jax.random.PRNGKey(10**6), seeds)  # not any training seed's key
     out = jax.jit(jax.vmap(terms, in_axes=(axes, 0)))(state, keys)
     return {k: np.asarray(v).tolist() for k, v in out.items()}
+
+
+def add_terms_from_policies(out: Path) -> None:
+    """``final_terms`` (with this machine's versions as ``final_terms_versions``) for each
+    finished run file that has a policy folder and no terms."""
+    for run_file in sorted((out / "runs").glob("*.json")):
+        result = json.loads(run_file.read_text())
+        policies = run_file.with_name(run_file.stem + "-policy")
+        if not result.get("complete") or "final_terms" in result or not policies.is_dir():
+            continue
+        result["final_terms"] = terms_from_policies(run_file, policies)
+        result["final_terms_versions"] = versions()
+        run_file.write_text(json.dumps(result))
+        _print_terms(result["task"], result["algo"], result["final_terms"])
 
 
 def _cell(run: dict) -> str:
@@ -176,8 +227,14 @@ def main(argv=None) -> int:
                         help="after a finished run, one more evaluation of the final policies taken apart: episode "
                              "length, each brax reward term (survival, forward, control...) and forward distance, "
                              "saved as final_terms in the run file (one more compile)")
+    parser.add_argument("--terms-from-policies", action="store_true",
+                        help="compute final_terms (as --reward-terms does) for every finished run in --out/runs that "
+                             "has saved policies and no terms yet, on this machine, then rebuild the report")
     parser.add_argument("--report-only", action="store_true")
     args = parser.parse_args(argv)
+    if args.terms_from_policies:
+        add_terms_from_policies(args.out)
+        args.report_only = True
     if not args.report_only:  # the curve's x-axis is the chunk grid: it must land exactly on --steps
         for task, algo in ((t, a) for t in args.tasks for a in args.algos):
             c = config_for(task, algo, args)
@@ -191,7 +248,9 @@ def main(argv=None) -> int:
         for task in args.tasks:
             for algo in args.algos:
                 path = args.out / "runs" / f"{task}-{algo}.json"
-                result = run(task, algo, args, save=lambda r, path=path: path.write_text(json.dumps(r)))
+                policies = args.out / "runs" / f"{task}-{algo}-policy"
+                result = run(task, algo, args, save=lambda r, path=path: path.write_text(json.dumps(r)),
+                             save_policies=lambda t, s, policies=policies: save_policies(policies, s))
                 print(f"{task:>12} {algo:>6}: final {np.mean([c[-1] for c in result['returns']]):8.1f}  "
                       f"compile {result['compile_s']:.0f} s  run {result['run_s']:.0f} s", flush=True)
     print(report(args.out))

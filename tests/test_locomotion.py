@@ -68,6 +68,18 @@ def test_locomotion_script_smallest_setting(tmp_path):
     assert "| hopper | 32 | 2 |" in (tmp_path / "table.md").read_text()
     assert "not run" in (tmp_path / "table.md").read_text()  # TD3 was not asked for
     assert (tmp_path / "curves-hopper.png").stat().st_size > 0
+    # The final policies were saved: the same terms come back from them in a later call (on any machine).
+    assert (tmp_path / "runs" / "hopper-zospi-policy").is_dir()
+    del run["final_terms"]
+    (tmp_path / "runs" / "hopper-zospi.json").write_text(json.dumps(run))
+    again = subprocess.run([sys.executable, str(ROOT / "experiments" / "locomotion.py"), "--out", str(tmp_path),
+                            "--terms-from-policies"], capture_output=True, text=True, timeout=900)
+    assert again.returncode == 0, again.stderr[-3000:]
+    rerun = json.loads((tmp_path / "runs" / "hopper-zospi.json").read_text())
+    for name, values in terms.items():
+        np.testing.assert_allclose(rerun["final_terms"][name], values, rtol=1e-5, atol=1e-5, err_msg=name)
+    assert rerun["final_terms_versions"]["jax"] == jax.__version__
+    assert rerun["returns"] == run["returns"] and "| hopper | 32 | 2 |" in again.stdout
 
 
 def test_table_marks_a_run_cut_short_and_plots_it_beside_a_finished_one(tmp_path):
