@@ -67,7 +67,7 @@ def config_for(task: str, algo: str, args) -> Config:
                   **settings)
 
 
-def run(task: str, algo: str, args, save=lambda result: None, save_policies=lambda trainer, state: None) -> dict:
+def run(task: str, algo: str, args, save=lambda result: None, save_policies=lambda state: None) -> dict:
     """All seeds of one (task, algo), vmapped, chunk by chunk (one chunk = ``eval_every`` steps
     and an evaluation). The same computation as ``jax.vmap(make_train(config))``, whose scan
     over chunks is unrolled here into a Python loop so that progress is printed and the result so
@@ -96,9 +96,9 @@ def run(task: str, algo: str, args, save=lambda result: None, save_policies=lamb
         print(f"{task:>12} {algo:>6}: {result['steps'][-1]:>8} steps  return {np.mean(metrics.eval_return):8.1f}  "
               f"{result['run_s']:6.0f} s", flush=True)
     if result["complete"]:
-        save_policies(trainer, state)
+        save_policies(state)
     if getattr(args, "reward_terms", False) and result["complete"]:
-        result["final_terms"] = final_terms(trainer, state, axes, args.seeds)
+        result["final_terms"] = final_terms(trainer, state.actor_params, state.obs_stats, args.seeds)
         save(result)
         _print_terms(task, algo, result["final_terms"])
     return result
@@ -124,7 +124,7 @@ def save_policies(path: Path, state) -> None:
 
 def terms_from_policies(run_file: Path, policy_dir: Path) -> dict[str, list[float]]:
     """``final_terms`` of a finished run, from its saved policies: the trainer is rebuilt from the
-    run file's config and the policies are read into the structure of its (vmapped) state."""
+    run file's config and the policies are read into the structure of its (vmapped) state's."""
     import orbax.checkpoint as ocp
 
     result = json.loads(run_file.read_text())
@@ -135,23 +135,22 @@ def terms_from_policies(run_file: Path, policy_dir: Path) -> dict[str, list[floa
     abstract = jax.eval_shape(jax.vmap(trainer.init, in_axes=(0, None), out_axes=axes), keys, hp)
     with ocp.Checkpointer(ocp.StandardCheckpointHandler()) as checkpointer:
         saved = checkpointer.restore(policy_dir.resolve(), args=ocp.args.StandardRestore(_policies(abstract)))
-    state = abstract.replace(actor_params=saved["actor"], obs_stats=saved["obs_stats"])
-    return final_terms(trainer, state, axes, seeds)
+    return final_terms(trainer, saved["actor"], saved["obs_stats"], seeds)
 
 
-def final_terms(trainer, state, axes, seeds: int) -> dict[str, list[float]]:
+def final_terms(trainer, actor_params, obs_stats, seeds: int) -> dict[str, list[float]]:
     """One more greedy evaluation of every seed's final policy (``eval_episodes`` episodes from
     fresh resets), taken apart by ``greedy_episode_terms``: per seed, the mean over episodes of
     the return, the episode length, each reward term and the forward distance."""
     env, info, config = trainer.env_info.env, trainer.env_info, trainer.config
 
-    def terms(s, key):
+    def terms(actor, stats, key):
         starts = jax.vmap(env.reset)(jax.random.split(key, config.eval_episodes))
-        act = lambda obs: trainer.policy(s.actor_params, s.obs_stats, obs)  # noqa: E731
+        act = lambda obs: trainer.policy(actor, stats, obs)  # noqa: E731
         return {k: jnp.mean(v) for k, v in greedy_episode_terms(env, act, starts, info.episode_length).items()}
 
     keys = jax.random.split(jax.random.PRNGKey(10**6), seeds)  # not any training seed's key
-    out = jax.jit(jax.vmap(terms, in_axes=(axes, 0)))(state, keys)
+    out = jax.jit(jax.vmap(terms))(actor_params, obs_stats, keys)  # every leaf stacked over seeds
     return {k: np.asarray(v).tolist() for k, v in out.items()}
 
 
@@ -250,7 +249,7 @@ def main(argv=None) -> int:
                 path = args.out / "runs" / f"{task}-{algo}.json"
                 policies = args.out / "runs" / f"{task}-{algo}-policy"
                 result = run(task, algo, args, save=lambda r, path=path: path.write_text(json.dumps(r)),
-                             save_policies=lambda t, s, policies=policies: save_policies(policies, s))
+                             save_policies=lambda s, policies=policies: save_policies(policies, s))
                 print(f"{task:>12} {algo:>6}: final {np.mean([c[-1] for c in result['returns']]):8.1f}  "
                       f"compile {result['compile_s']:.0f} s  run {result['run_s']:.0f} s", flush=True)
     print(report(args.out))
