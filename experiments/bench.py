@@ -68,7 +68,9 @@ def overhead(env_name: str, num_envs: int, iterations: int, backend: str, sizes:
              parts: bool = False) -> dict:
     """Env-steps/s of the training step with no updates vs bare batched env stepping.
 
-    ``added_ms_per_step`` is the difference in milliseconds per vectorised step. With ``parts``
+    ``added_ms_per_step`` is the difference in milliseconds per vectorised step;
+    ``env_state_arrays`` and ``env_state_bytes_per_env`` size the env state that every step's
+    auto-reset selects over (leaf by leaf, from the reset pool). With ``parts``
     two more compiled scans split it: ``autoreset`` (the trainer's env step, physics plus the
     select from the reset pool, with the pool never redrawn) and ``autoreset_refresh`` (the
     same with the pool redrawn every ``reset_refresh`` steps, as in training); the rest of the
@@ -86,7 +88,9 @@ def overhead(env_name: str, num_envs: int, iterations: int, backend: str, sizes:
     row = dict(env=env_name, num_envs=num_envs, train_step_env_steps_per_s=num_envs / train_iter,
                bare_env_steps_per_s=num_envs / bare_iter, overhead_ratio=ratio,
                added_ms_per_step=1e3 * (train_iter - bare_iter),
-               target_met=bool(ratio <= OVERHEAD_TARGET) if num_envs >= OVERHEAD_TARGET_MIN_ENVS else None)
+               target_met=bool(ratio <= OVERHEAD_TARGET) if num_envs >= OVERHEAD_TARGET_MIN_ENVS else None,
+               env_state_arrays=len(jax.tree.leaves(state.env_state)),
+               env_state_bytes_per_env=sum(x.nbytes for x in jax.tree.leaves(state.env_state)) // num_envs)
     if parts:
         step_ms = {"physics": 1e3 * bare_iter, "train_step": 1e3 * train_iter}
         for name, refresh in (("autoreset", False), ("autoreset_refresh", True)):

@@ -36,6 +36,13 @@ def test_overhead_row_splits_the_added_time_and_judges_the_target_from_1024_envs
                        "--skip", "e2e", "compile", "profile", "--small", "--overhead-parts", "--out", str(out)]) == 0
     small, large = json.loads(out.read_text())["overhead"]
     assert small["target_met"] is None  # the target is set at 1024+ envs only
+    import jax
+
+    from envs import make_env
+
+    reset = make_env("four_solution_maze").env.reset(jax.random.PRNGKey(0))
+    assert small["env_state_arrays"] == large["env_state_arrays"] == len(jax.tree.leaves(reset))
+    assert small["env_state_bytes_per_env"] == sum(x.nbytes for x in jax.tree.leaves(reset))
     assert large["target_met"] == (large["overhead_ratio"] <= bench.OVERHEAD_TARGET)
     for row in (small, large):
         ms = row["step_ms"]
