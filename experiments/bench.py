@@ -74,7 +74,8 @@ def overhead(env_name: str, num_envs: int, iterations: int, backend: str, sizes:
     two more compiled scans split it: ``autoreset`` (the trainer's env step, physics plus the
     select from the reset pool, with the pool never redrawn) and ``autoreset_refresh`` (the
     same with the pool redrawn every ``reset_refresh`` steps, as in training); the rest of the
-    training step (acting, replay insert, bookkeeping, the skipped-update cond) is what remains."""
+    training step (acting, replay insert, bookkeeping, the skipped-update cond) is what remains.
+    ``pool_draw_ms`` times one redraw's batched reset of ``num_envs`` envs on its own."""
     config = Config(env=env_name, backend=backend, num_envs=num_envs, eval_every=num_envs, total_steps=num_envs,
                     start_steps=10**9, eval_episodes=1, buffer_size=max(num_envs * (iterations + 1), 256), **sizes)
     trainer = make_trainer(config)
@@ -96,6 +97,11 @@ def overhead(env_name: str, num_envs: int, iterations: int, backend: str, sizes:
         for name, refresh in (("autoreset", False), ("autoreset_refresh", True)):
             step_ms[name] = 1e3 * autoreset_step_time(trainer, state, iterations, refresh)
         row["step_ms"] = step_ms
+        # What one redraw computes, timed alone: the redraw's share of a step would be a
+        # reset_refresh-th of it if the cond around it cost nothing.
+        draw = jax.jit(jax.vmap(trainer.env_info.env.reset))
+        row["pool_draw_ms"] = 1e3 * _best_time(draw, jax.random.split(jax.random.PRNGKey(2), num_envs))
+        row["reset_refresh"] = config.reset_refresh
     return row
 
 
@@ -376,6 +382,8 @@ def main(argv=None) -> int:
                   f"{ms['autoreset'] - ms['physics']:+.3f}, + pool redraw {ms['autoreset_refresh'] - ms['autoreset']:+.3f}, "
                   f"+ acting/insert/bookkeeping {ms['train_step'] - ms['autoreset_refresh']:+.3f} "
                   f"= training step {ms['train_step']:.3f}")
+            print(f"          {'':>12} one pool draw alone: {r['pool_draw_ms']:.3f} ms, every {r['reset_refresh']} "
+                  f"steps = {r['pool_draw_ms'] / r['reset_refresh']:.3f} ms/step")
     for r in results["compile"]:
         print(f"compile   {r['env']:>12}  {r['compile_s']:.1f} s")
     for r in results["profile"]:

@@ -49,10 +49,12 @@ def test_overhead_row_splits_the_added_time_and_judges_the_target_from_1024_envs
         assert set(ms) == {"physics", "autoreset", "autoreset_refresh", "train_step"} and all(v > 0 for v in ms.values())
         np.testing.assert_allclose(row["added_ms_per_step"], ms["train_step"] - ms["physics"])
         np.testing.assert_allclose(row["overhead_ratio"], ms["train_step"] / ms["physics"])
+        assert row["pool_draw_ms"] > 0 and row["reset_refresh"] == 16
     printed = capsys.readouterr().out
     verdict = "met" if large["target_met"] else "MISSED"
     assert "envs= 1024" in printed and f"target <= 1.10: {verdict}" in printed
     assert printed.count("target <= 1.10") == 1 and printed.count("+ pool redraw") == 2
+    assert printed.count("one pool draw alone") == 2
 
 
 def test_overhead_parts_redraw_the_reset_pool_only_when_asked():
