@@ -124,15 +124,14 @@ def save_policies(path: Path, state) -> None:
 
 def terms_from_policies(run_file: Path, policy_dir: Path) -> dict[str, list[float]]:
     """``final_terms`` of a finished run, from its saved policies: the trainer is rebuilt from the
-    run file's config and the policies are read into the structure of its (vmapped) state's."""
+    run file's config and the policies are read into the shapes of its state's, stacked over seeds."""
     import orbax.checkpoint as ocp
 
     result = json.loads(run_file.read_text())
     trainer = make_trainer(Config.from_dict(result["config"]))
-    seeds, hp = len(result["returns"]), trainer.config.hyperparams()
-    axes = trainer_population_axes(trainer, hp)
+    seeds = len(result["returns"])
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(seeds))
-    abstract = jax.eval_shape(jax.vmap(trainer.init, in_axes=(0, None), out_axes=axes), keys, hp)
+    abstract = jax.eval_shape(jax.vmap(trainer.init, in_axes=(0, None)), keys, trainer.config.hyperparams())
     with ocp.Checkpointer(ocp.StandardCheckpointHandler()) as checkpointer:
         saved = checkpointer.restore(policy_dir.resolve(), args=ocp.args.StandardRestore(_policies(abstract)))
     return final_terms(trainer, saved["actor"], saved["obs_stats"], seeds)

@@ -149,7 +149,7 @@ def _greedy_loop(env, act, states, max_steps: int, terms: bool):
     names = sorted(k for k in states.metrics if "reward" in k) if terms else []
     track_x = terms and "x_position" in states.metrics
     zeros = jnp.zeros(n)
-    sums = {"length": zeros, **{k: zeros for k in names}}
+    sums = {"length": zeros, **{k: zeros for k in names}} if terms else {}
     if track_x:
         sums["x_last"] = states.metrics["x_position"]
 
@@ -166,7 +166,7 @@ def _greedy_loop(env, act, states, max_steps: int, terms: bool):
                 sums["x_last"] = jnp.where(alive > 0, s.metrics["x_position"], sums["x_last"])
         return steps + 1, s, ret + alive * s.reward, alive * (1.0 - s.done), sums
 
-    init = (jnp.zeros((), jnp.int32), states, zeros, jnp.ones(n), sums if terms else {})
+    init = (jnp.zeros((), jnp.int32), states, zeros, jnp.ones(n), sums)
     steps, _, returns, _, sums = jax.lax.while_loop(running, step, init)
     if track_x:
         sums["x_distance"] = sums.pop("x_last") - states.metrics["x_position"]
