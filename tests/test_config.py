@@ -88,6 +88,7 @@ CLI_BAD = [
     (["train", "--total-steps", "abc"], None),
     (["train", "--no-such-flag", "1"], None),
     (["train", "--algo", "sac"], None),
+    (["train", "--reset-redraw", "nope"], None),
     (["train", "--eps-uniform", "2"], "eps_uniform is a probability"),
     (["train", "--config-file", "missing.yaml"], "does not exist"),
     (["train", "--config-file", "bad.yaml"], "not valid YAML/JSON"),

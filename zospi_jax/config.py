@@ -152,7 +152,7 @@ class Config:
     """Vectorised steps between redraws of the pool of reset states that finished envs restart
     from (static). One batched reset per this many steps instead of one on nearly every step;
     an env that finishes twice within it restarts from the same initial state. 1: fresh every step."""
-    reset_redraw: str = "cond"
+    reset_redraw: Literal["cond", "blocked"] = "cond"
     """How the reset pool's redraw is scheduled (static): cond (a ``lax.cond`` on the global step
     counter inside every iteration, the default) or blocked (a nested scan: blocks of
     reset_refresh iterations with no redraw, then one unconditional redraw; no cond per step).
