@@ -41,6 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from envs import make_env  # noqa: E402
 from zospi_jax import Config  # noqa: E402
+from zospi_jax.config import RESET_REDRAWS  # noqa: E402
 from zospi_jax.replay import make_replay  # noqa: E402
 from zospi_jax.runner import versions  # noqa: E402
 from zospi_jax.training import make_train, make_trainer, trainer_population_axes  # noqa: E402
@@ -372,7 +373,7 @@ def main(argv=None) -> int:
     parser.add_argument("--overhead-parts", action="store_true",
                         help="also split the overhead: the auto-reset env step with and without the pool "
                              "redraw (two more compiles per row)")
-    parser.add_argument("--reset-redraw", nargs="+", default=["cond"], choices=["cond", "blocked"],
+    parser.add_argument("--reset-redraw", nargs="+", default=["cond"], choices=RESET_REDRAWS,
                         help="overhead: the reset pool's redraw schedule(s) to time the training step with, "
                              "one row each against one bare figure (Config.reset_redraw); --overhead-parts "
                              "splits the cond row only")

@@ -31,7 +31,7 @@ from envs import BRAX_BACKENDS, ENV_NAMES
 ALGOS = ("zospi", "td3", "ddpg", "zospi_ucb")
 LOCAL_DISTS = ("gaussian", "uniform")
 ZO_SCORES = ("first", "min", "mean")
-RESET_REDRAWS = ("cond", "blocked")
+RESET_REDRAWS = ("cond", "blocked")  # Config.reset_redraw's choices (its Literal)
 
 
 class ConfigError(ValueError):
@@ -152,7 +152,7 @@ class Config:
     """Vectorised steps between redraws of the pool of reset states that finished envs restart
     from (static). One batched reset per this many steps instead of one on nearly every step;
     an env that finishes twice within it restarts from the same initial state. 1: fresh every step."""
-    reset_redraw: Literal["cond", "blocked"] = "cond"
+    reset_redraw: Literal[RESET_REDRAWS] = "cond"
     """How the reset pool's redraw is scheduled (static): cond (a ``lax.cond`` on the global step
     counter inside every iteration, the default) or blocked (a nested scan: blocks of
     reset_refresh iterations with no redraw, then one unconditional redraw; no cond per step).
@@ -315,8 +315,6 @@ def validate(config: Config) -> None:
         raise ConfigError(f"algo must be one of {', '.join(ALGOS)}; got {c.algo!r}")
     if c.backend not in BRAX_BACKENDS:
         raise ConfigError(f"backend must be one of {', '.join(BRAX_BACKENDS)}; got {c.backend!r}")
-    if c.reset_redraw not in RESET_REDRAWS:
-        raise ConfigError(f"reset_redraw must be one of {', '.join(RESET_REDRAWS)}; got {c.reset_redraw!r}")
     positive = ("total_steps", "num_envs", "eval_every", "eval_episodes", "batch_size",
                 "updates_per_step", "policy_delay", "maze_size", "keep_checkpoints", "ensemble_size",
                 "reset_refresh")
