@@ -7,8 +7,10 @@ trainer does its own auto-reset so that it can keep the true final observation.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
+import jax
 from brax.envs.base import Env
 from brax.envs.wrappers.training import EpisodeWrapper
 
@@ -36,6 +38,13 @@ class EnvInfo:
     action_low: float
     action_high: float
 
+    @functools.cached_property
+    def observation_size(self) -> int:
+        """Length of an observation. Found by tracing ``reset`` (``jax.eval_shape``), not by
+        brax's ``env.observation_size``, which runs a reset op by op: hundreds of small compiles,
+        over a minute for MJX hopper on 2 CPU cores."""
+        return jax.eval_shape(self.env.reset, jax.random.PRNGKey(0)).obs.shape[-1]
+
 
 def make_env(
     name: str, *, maze_size: int = 32, maze_step_penalty: float = 0.1, backend: str = "mjx",
@@ -61,8 +70,9 @@ def make_env(
     else:
         raise ValueError(f"unknown env {name!r}; choose one of {', '.join(ENV_NAMES)}")
     length = episode_length or length
+    env = EpisodeWrapper(raw, episode_length=getattr(raw, "train_episode_length", length), action_repeat=1)
     return EnvInfo(
-        env=EpisodeWrapper(raw, episode_length=getattr(raw, "train_episode_length", length), action_repeat=1),
+        env=env,
         raw=raw,
         episode_length=length,
         action_low=-1.0,

@@ -37,7 +37,7 @@ def filled_state(trainer, key, fill: int):
     """A training state whose replay holds ``fill`` random transitions."""
     config = trainer.config
     state = trainer.init(key, config.hyperparams())
-    obs_size, action_size = trainer.env_info.env.observation_size, trainer.env_info.env.action_size
+    obs_size, action_size = trainer.env_info.observation_size, trainer.env_info.env.action_size
     k1, k2, k3, k4 = jax.random.split(key, 4)
     batch = Transition(
         obs=jax.random.uniform(k1, (fill, obs_size), minval=-1, maxval=1),
@@ -63,7 +63,7 @@ def time_scoring(batch: int, candidates: int, updates: int, repeats: int, hidden
     hp = config.hyperparams()
     state = trainer.init(jax.random.PRNGKey(0), hp)
     actor_loss = trainer.spec.make_actor_loss(trainer.nets, config)
-    obs_size = trainer.env_info.env.observation_size
+    obs_size = trainer.env_info.observation_size
 
     def many(key):
         def body(carry, k):

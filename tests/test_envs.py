@@ -59,7 +59,7 @@ def test_brax_task_steps_inside_the_scan_and_bootstraps_through_the_time_limit(e
                     batch_size=4, eval_episodes=1, actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=2,
                     backend="positional" if env == "halfcheetah" else "mjx")
     tr, state = _collect(config)
-    assert tr.obs.shape[-1] == make_trainer(config).env_info.env.observation_size
+    assert tr.obs.shape[-1] == make_trainer(config).env_info.observation_size
     assert np.all(np.isfinite(tr.next_obs))
     # halfcheetah never terminates: the cut at step 3 is truncation, stored with terminated=0
     # and a final obs that is not the reset obs of the next episode.
@@ -156,3 +156,13 @@ def test_trainer_evaluation_equals_a_fixed_length_rollout_of_the_greedy_policy()
             expected += alive * np.asarray(s.reward)
             alive *= 1.0 - np.asarray(s.done)
         np.testing.assert_allclose(returns, expected, rtol=1e-5, atol=1e-5)
+
+
+def test_env_info_observation_size_is_the_one_brax_reports():
+    # EnvInfo traces reset for the size; brax's property runs one. Same answer (cheap envs here;
+    # the brax tasks' observations are checked against it in test_locomotion.py).
+    from envs import MAZE, PROBE_ENVS, make_env
+
+    for name in (MAZE, *PROBE_ENVS):
+        info = make_env(name)
+        assert info.observation_size == info.env.observation_size == info.raw.observation_size, name

@@ -36,7 +36,7 @@ def test_every_brax_task_resets_and_steps_in_batch(name):
     step = jax.jit(jax.vmap(env.step))
     for _ in range(2):
         states = step(states, jnp.zeros((2, env.action_size)))
-    assert states.obs.shape == (2, env.observation_size)
+    assert states.obs.shape == (2, info.observation_size)
     assert np.all(np.isfinite(np.asarray(states.obs)))
     assert np.all(np.asarray(states.info["steps"]) == 2)
     assert info.episode_length == 1000

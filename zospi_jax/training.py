@@ -193,7 +193,7 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
     )
     env = env_info.env
     low, high = env_info.action_low, env_info.action_high
-    obs_size, action_size = env.observation_size, env.action_size
+    obs_size, action_size = env_info.observation_size, env.action_size
     nets = Networks(
         actor=Actor(config.actor_hidden, action_size, low, high),
         critic=Critic(config.critic_hidden),
