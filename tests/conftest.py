@@ -1,4 +1,27 @@
 import os
+import shutil
+import tempfile
 
 # Tests run on the CPU with deterministic float32 matmuls.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+# One persistent compilation cache for the whole run, shared by both xdist workers and by every
+# subprocess a test starts (they inherit the environment): many tests build the same programs
+# (the same trainer at the same tiny sizes, the same MJX env step, a script run twice), and on 2
+# cores compiling them is most of the suite's time. The cache is keyed by the program, the
+# compiler options and the jax version, so a hit runs the executable a fresh compile would give.
+# The controller process (imported first, before xdist starts the workers) makes a new empty
+# folder, so every run, CI's included, starts cold; set JAX_COMPILATION_CACHE_DIR yourself to
+# keep one between runs. A size cap turns on jax's file lock, so the two workers never read an
+# entry while the other is writing it.
+_OWN_CACHE = "JAX_COMPILATION_CACHE_DIR" not in os.environ
+if _OWN_CACHE:
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="zospi-tests-jax-cache-")
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(8 << 30))
+
+
+def pytest_unconfigure(config):
+    # Only the process that made the folder removes it, after the workers are done.
+    if _OWN_CACHE and not hasattr(config, "workerinput"):
+        shutil.rmtree(os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)
