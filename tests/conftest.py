@@ -14,11 +14,18 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # folder, so every run, CI's included, starts cold; set JAX_COMPILATION_CACHE_DIR yourself to
 # keep one between runs. A size cap turns on jax's file lock, so the two workers never read an
 # entry while the other is writing it.
-_OWN_CACHE = "JAX_COMPILATION_CACHE_DIR" not in os.environ
+# Without filelock (installed by the `test` extra) the cache stays off: jax refuses a size cap
+# without it, and unlocked entries could be read half-written.
+try:
+    import filelock  # noqa: F401
+except ImportError:
+    filelock = None
+_OWN_CACHE = filelock is not None and "JAX_COMPILATION_CACHE_DIR" not in os.environ
 if _OWN_CACHE:
     os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="zospi-tests-jax-cache-")
-os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
-os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(8 << 30))
+if filelock is not None:
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+    os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(8 << 30))
 
 
 def pytest_unconfigure(config):
