@@ -70,9 +70,8 @@ def make_env(
     else:
         raise ValueError(f"unknown env {name!r}; choose one of {', '.join(ENV_NAMES)}")
     length = episode_length or length
-    env = EpisodeWrapper(raw, episode_length=getattr(raw, "train_episode_length", length), action_repeat=1)
     return EnvInfo(
-        env=env,
+        env=EpisodeWrapper(raw, episode_length=getattr(raw, "train_episode_length", length), action_repeat=1),
         raw=raw,
         episode_length=length,
         action_low=-1.0,
