@@ -226,8 +226,11 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
         dummy_action = jnp.zeros((action_size,))
         actor_params = nets.actor.init(k_actor, dummy_obs)
         critic_params = init_critics(nets.critic, k_critic, spec.num_critics, dummy_obs, dummy_action)
-        k_env, k_pool = jax.random.split(k_env)
-        env_state = draw_reset_pool(k_env)
+        # The training envs' first states and the reset pool, from one compiled batched reset
+        # (lax.map over the two keys): inlined twice, an MJX reset is compiled twice, which
+        # costs tens of seconds on a CPU.
+        pools = jax.lax.map(draw_reset_pool, jax.random.split(k_env))
+        env_state, reset_pool = (jax.tree.map(lambda x, i=i: x[i], pools) for i in range(2))
         example = Transition(
             obs=dummy_obs, action=dummy_action, reward=jnp.zeros(()),
             next_obs=dummy_obs, terminated=jnp.zeros(()),
@@ -242,7 +245,7 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
             critic_opt=optimizer.init(critic_params),
             replay=replay.init(example),
             env_state=env_state,
-            reset_pool=draw_reset_pool(k_pool),
+            reset_pool=reset_pool,
             episode_return=jnp.zeros((num_envs,)),
             key=key,
             env_steps=jnp.zeros((), jnp.int32),
