@@ -9,11 +9,12 @@ from zospi_jax.training import make_trainer
 
 
 def _collect(config: Config):
-    """One chunk of random-action steps; returns the replay's transitions in insertion order."""
+    """One chunk's training iterations with random actions (``iterate``: the chunk's scan, without
+    the evaluation that ends a chunk); returns the replay's transitions in insertion order."""
     trainer = make_trainer(config)
     hp = config.hyperparams()
-    state = trainer.init(jax.random.PRNGKey(0), hp)
-    state, _ = jax.jit(trainer.train_chunk)(state, hp)
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0), hp)
+    state, _ = jax.jit(lambda s, h: trainer.iterate(s, h, config.iterations_per_chunk))(state, hp)
     exp = jax.device_get(state.replay.experience)
     steps = config.iterations_per_chunk
     # flashbax stores [1, capacity, ...]: insertion t holds envs t*E .. t*E+E-1.

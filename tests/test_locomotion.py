@@ -32,10 +32,16 @@ def _script_args(**overrides) -> argparse.Namespace:
 def test_every_brax_task_resets_and_steps_in_batch(name):
     info = make_env(name, backend="positional")
     env = info.env
-    states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), 2))
-    step = jax.jit(jax.vmap(env.step))
-    for _ in range(2):
-        states = step(states, jnp.zeros((2, env.action_size)))
+
+    # One program, so one compile: a batched reset, then two batched steps in a loop as the
+    # trainer's scan takes them (a jitted step called on a reset's output would be compiled a
+    # second time for the step's own output: brax returns some fields weakly typed).
+    @jax.jit
+    def reset_and_step(keys):
+        step = lambda _, s: jax.vmap(env.step)(s, jnp.zeros((2, env.action_size)))  # noqa: E731
+        return jax.lax.fori_loop(0, 2, step, jax.vmap(env.reset)(keys))
+
+    states = reset_and_step(jax.random.split(jax.random.PRNGKey(0), 2))
     assert states.obs.shape == (2, info.observation_size)
     assert np.all(np.isfinite(np.asarray(states.obs)))
     assert np.all(np.asarray(states.info["steps"]) == 2)
