@@ -6,9 +6,7 @@ MJX backend (the default) is exercised end to end on hopper by the locomotion sc
 """
 
 import argparse
-import functools
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -22,10 +20,6 @@ import pytest
 from envs import BRAX_ENVS, make_env
 
 ROOT = Path(__file__).resolve().parents[1]
-# XLA's CPU backend with LLVM at -O0: the same programs in less optimised machine code (a third
-# less compile time; results may differ in the last bits), for tests whose time is compiling
-# programs that then run a few steps.
-XLA_O0 = {"xla_backend_optimization_level": 0}
 
 
 def _script_args(**overrides) -> argparse.Namespace:
@@ -41,9 +35,8 @@ def test_every_brax_task_resets_and_steps_in_batch(name):
 
     # One program, so one compile: a batched reset, then two batched steps in a loop as the
     # trainer's scan takes them (a jitted step called on a reset's output would be compiled a
-    # second time for the step's own output: brax returns some fields weakly typed). The test is
-    # compile-bound: XLA_O0.
-    @functools.partial(jax.jit, compiler_options=XLA_O0)
+    # second time for the step's own output: brax returns some fields weakly typed).
+    @jax.jit
     def reset_and_step(keys):
         step = lambda _, s: jax.vmap(env.step)(s, jnp.zeros((2, env.action_size)))  # noqa: E731
         return jax.lax.fori_loop(0, 2, step, jax.vmap(env.reset)(keys))
@@ -57,13 +50,10 @@ def test_every_brax_task_resets_and_steps_in_batch(name):
 
 @pytest.mark.slow
 def test_locomotion_script_smallest_setting(tmp_path):
-    # Compiling MJX programs is this test's time, so both calls compile as XLA_O0 does (the first
-    # call's compile 123 -> 88 s alone on 2 cores).
-    o0 = {**os.environ, "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0"}
     proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "locomotion.py"), "--out", str(tmp_path),
                            "--tasks", "hopper", "--algos", "zospi", "--steps", "32", "--eval-every", "16", "--seeds",
                            "2", "--smoke", "--reward-terms"],
-                          capture_output=True, text=True, timeout=900, env=o0)
+                          capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     run = json.loads((tmp_path / "runs" / "hopper-zospi.json").read_text())
     # The final policies taken apart: brax hopper's reward is forward + healthy + ctrl (ctrl <= 0).
@@ -89,7 +79,7 @@ def test_locomotion_script_smallest_setting(tmp_path):
     del run["final_terms"]
     (tmp_path / "runs" / "hopper-zospi.json").write_text(json.dumps(run))
     again = subprocess.run([sys.executable, str(ROOT / "experiments" / "locomotion.py"), "--out", str(tmp_path),
-                            "--terms-from-policies"], capture_output=True, text=True, timeout=900, env=o0)
+                            "--terms-from-policies"], capture_output=True, text=True, timeout=900)
     assert again.returncode == 0, again.stderr[-3000:]
     rerun = json.loads((tmp_path / "runs" / "hopper-zospi.json").read_text())
     for name, values in terms.items():
