@@ -7,9 +7,10 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 # Most of the suite's time is compiling programs that then run a few steps, so XLA's CPU backend
 # runs LLVM at -O0 (--xla_backend_optimization_level=0): the same programs in less optimised
-# machine code, results equal up to the last bits. On 2 cores the suite took 924 s instead of
-# 1,144 s (docs/benchmarks.md), though the learning tests run 1.2-2.5x slower. Workers and the
-# subprocesses tests start inherit it; an XLA_FLAGS of yours that sets the level is kept.
+# machine code (results may differ from -O2's in the last bits). On 2 cores the suite took 924 s
+# instead of 1,144 s (docs/benchmarks.md), though the learning tests ran 1.2-2.5x slower.
+# Workers and the subprocesses tests start inherit it; an XLA_FLAGS of yours that sets the
+# level is kept.
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
 
