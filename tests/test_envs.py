@@ -13,10 +13,10 @@ def _collect(config: Config):
     the evaluation that ends a chunk); returns the replay's transitions in insertion order."""
     trainer = make_trainer(config)
     hp = config.hyperparams()
-    state = jax.jit(trainer.init)(jax.random.PRNGKey(0), hp)
-    state, _ = jax.jit(lambda s, h: trainer.iterate(s, h, config.iterations_per_chunk))(state, hp)
-    exp = jax.device_get(state.replay.experience)
     steps = config.iterations_per_chunk
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0), hp)
+    state, _ = jax.jit(lambda s, h: trainer.iterate(s, h, steps))(state, hp)
+    exp = jax.device_get(state.replay.experience)
     # flashbax stores [1, capacity, ...]: insertion t holds envs t*E .. t*E+E-1.
     take = lambda x: x[0, : steps * config.num_envs].reshape(steps, config.num_envs, *x.shape[2:])
     return jax.tree.map(take, exp), state

@@ -230,7 +230,8 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
         # (lax.map over the two keys): inlined twice, an MJX reset is compiled twice, which
         # costs tens of seconds on a CPU.
         pools = jax.lax.map(draw_reset_pool, jax.random.split(k_env))
-        env_state, reset_pool = (jax.tree.map(lambda x, i=i: x[i], pools) for i in range(2))
+        env_state = jax.tree.map(lambda x: x[0], pools)
+        reset_pool = jax.tree.map(lambda x: x[1], pools)
         example = Transition(
             obs=dummy_obs, action=dummy_action, reward=jnp.zeros(()),
             next_obs=dummy_obs, terminated=jnp.zeros(()),
