@@ -28,9 +28,7 @@ import jax.numpy as jnp
 
 from envs import BRAX_BACKENDS, ENV_NAMES
 
-ALGOS = ("zospi", "td3", "ddpg", "zospi_ucb")
-LOCAL_DISTS = ("gaussian", "uniform")
-ZO_SCORES = ("first", "min", "mean")
+ALGOS = ("zospi", "td3", "ddpg", "zospi_ucb")  # Config.algo's choices (its Literal)
 RESET_REDRAWS = ("cond", "blocked")  # Config.reset_redraw's choices (its Literal)
 
 
@@ -47,7 +45,7 @@ class Config:
     """Environment: four_solution_maze, probe_two_peak, probe_quadratic, probe_constant,
     probe_nan (NaN reward at a known step, to test the guards), or a brax task (hopper,
     walker2d, halfcheetah, ant, humanoid)."""
-    algo: Literal["zospi", "td3", "ddpg", "zospi_ucb"] = "zospi"
+    algo: Literal[ALGOS] = "zospi"
     """Policy-improvement rule: zospi (zeroth-order regression onto the best sampled action),
     td3 (deterministic policy gradient, twin critics, delayed updates), ddpg, or zospi_ucb
     (zospi over the upper bound of a bootstrapped critic ensemble, Algorithm 4)."""
