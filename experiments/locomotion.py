@@ -89,7 +89,10 @@ def run(task: str, algo: str, args, save=lambda result: None, save_policies=lamb
     and the result so far are also saved there after every chunk; with ``args.resume`` a run
     whose ``state_dir`` holds a checkpoint continues from it (its config must be this one) and
     records the call in ``result["resumes"]``. ``args.max_chunks`` (0: no limit) stops after that
-    many chunks of this call. The state folder is removed once the run is complete."""
+    many chunks of this call. The state folder is removed once the run is complete.
+
+    ``result["run_s"]`` sums the time spent in finished training chunks over all calls: compiles,
+    restores, saves and a chunk cut off by a call's time limit are not in it."""
     config = config_for(task, algo, args)
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(args.seeds))
     hp = config.hyperparams()
@@ -119,12 +122,13 @@ def run(task: str, algo: str, args, save=lambda result: None, save_policies=lamb
         if not resumed and state_dir.exists():  # a fresh start: no stale state to mix in
             shutil.rmtree(state_dir)
         store = checkpointing.Checkpointer(state_dir, keep=1)
-    done_before, run_s_before = len(result["steps"]), result["run_s"]
+    done_before = len(result["steps"])
     for i in range(done_before, config.num_chunks):
         if getattr(args, "max_chunks", 0) and i - done_before >= args.max_chunks:
             break
+        chunk_start = time.perf_counter()
         state, metrics = jax.block_until_ready(chunk(state, hp))
-        result["run_s"] = run_s_before + time.perf_counter() - start - compile_s
+        result["run_s"] += time.perf_counter() - chunk_start  # the chunks only: not restoring, nor saving
         result["steps"].append(int(np.asarray(metrics.env_steps)[0]))
         for seed, value in enumerate(np.asarray(metrics.eval_return).tolist()):
             result["returns"][seed].append(value)

@@ -10,6 +10,7 @@ import json
 import shutil
 import subprocess
 import sys
+import types
 from pathlib import Path
 
 import jax
@@ -170,6 +171,20 @@ def test_a_run_stopped_between_chunks_resumes_exactly(tmp_path, monkeypatch, cap
                       eval_episodes=1, actor_hidden=(8,), critic_hidden=(8,))
 
     monkeypatch.setattr(locomotion, "config_for", tiny)
+    # A clock that ticks once per reading, and 1000 times while a checkpoint is saved or restored:
+    # run_s must count the chunks alone (one tick each), however long the checkpoints take.
+    ticks = iter(range(10**9))
+    clock = types.SimpleNamespace(now=0)
+    monkeypatch.setattr(locomotion, "time", types.SimpleNamespace(perf_counter=lambda: clock.now + next(ticks)))
+
+    def slow(method):
+        def wrapped(*args, **kwargs):
+            clock.now += 1000
+            return method(*args, **kwargs)
+        return wrapped
+
+    monkeypatch.setattr(locomotion.checkpointing, "load", slow(locomotion.checkpointing.load))
+    monkeypatch.setattr(locomotion.checkpointing.Checkpointer, "save", slow(locomotion.checkpointing.Checkpointer.save))
 
     def call(out, *extra):
         return locomotion.main(["--out", str(out), "--tasks", "hopper", "--algos", "td3", "--steps", "48",
@@ -196,7 +211,8 @@ def test_a_run_stopped_between_chunks_resumes_exactly(tmp_path, monkeypatch, cap
     # The same run as the unbroken one, every evaluation bit for bit (the same keys and chunks).
     assert resumed["complete"] and resumed["steps"] == straight["steps"] and resumed["returns"] == straight["returns"]
     assert [r["at_env_steps"] for r in resumed["resumes"]] == [12, 36]
-    assert resumed["versions"] == straight["versions"] and resumed["run_s"] > first["run_s"]
+    assert resumed["versions"] == straight["versions"]
+    assert first["run_s"] == 1 and resumed["run_s"] == straight["run_s"] == 4  # one tick per chunk
     assert not state_dir.exists() and (broken / "runs" / "hopper-td3-policy").is_dir()
     capsys.readouterr()
     assert call(broken, "--resume") == 0  # finished: skipped, its file untouched
