@@ -39,8 +39,9 @@ def test_bad_arguments_are_refused_with_the_argument_named():
 
 @pytest.mark.slow
 def test_smallest_setting_runs_every_method_and_writes_every_file(tmp_path):
-    args = mx.Args(out=tmp_path / "maze", total_steps=2000, eval_every=1000, seeds=2, smoke=True,
-                   compilation_cache=tmp_path / "cache")
+    # No --compilation-cache: it would repoint this worker's jax config for every later test
+    # (the suite's shared cache is set up by conftest.py).
+    args = mx.Args(out=tmp_path / "maze", total_steps=2000, eval_every=1000, seeds=2, smoke=True)
     runs = mx.main(args)
     assert set(runs) == set(mx.METHODS)
     for name in ("returns.csv", "learning_curves.png", "policies.png", "table.md", "versions.json"):
