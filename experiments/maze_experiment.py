@@ -364,11 +364,15 @@ def _write_figures(out: Path, runs: dict[str, dict[str, Any]], maze: FourSolutio
 def main(args: Args) -> dict[str, dict[str, Any]]:
     """Trains ``args.methods`` (unless ``report_only``) and rebuilds the report in ``args.out``."""
     check_args(args)
-    jax.config.update("jax_default_matmul_precision", args.matmul_precision)
     if args.compilation_cache is not None:
         jax.config.update("jax_compilation_cache_dir", str(args.compilation_cache))
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    with jax.default_matmul_precision(args.matmul_precision):  # for this call only, not the caller's later work
+        return _train_and_report(args)
+
+
+def _train_and_report(args: Args) -> dict[str, dict[str, Any]]:
     maze = make_maze(args)
     args.out.mkdir(parents=True, exist_ok=True)
     if not args.report_only:

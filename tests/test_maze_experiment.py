@@ -37,6 +37,20 @@ def test_bad_arguments_are_refused_with_the_argument_named():
         mx.check_args(mx.Args(seeds=0))
 
 
+def test_matmul_precision_holds_inside_the_call_only(tmp_path, monkeypatch):
+    seen = []
+
+    def stop(args):  # the first thing the training does: record the precision and stop there
+        seen.append(jax.config.jax_default_matmul_precision)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(mx, "make_maze", stop)
+    before = jax.config.jax_default_matmul_precision
+    with pytest.raises(KeyboardInterrupt):
+        mx.main(mx.Args(out=tmp_path / "maze", matmul_precision="highest"))
+    assert seen == ["highest"] and jax.config.jax_default_matmul_precision == before != "highest"
+
+
 @pytest.mark.slow
 def test_smallest_setting_runs_every_method_and_writes_every_file(tmp_path):
     # No --compilation-cache: it would repoint this worker's jax config for every later test
