@@ -40,13 +40,16 @@ def test_bad_arguments_are_refused_with_the_argument_named():
 def test_matmul_precision_holds_inside_the_call_only(tmp_path, monkeypatch):
     seen = []
 
+    class Stop(Exception):
+        pass
+
     def stop(args):  # the first thing the training does: record the precision and stop there
         seen.append(jax.config.jax_default_matmul_precision)
-        raise KeyboardInterrupt
+        raise Stop
 
     monkeypatch.setattr(mx, "make_maze", stop)
     before = jax.config.jax_default_matmul_precision
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(Stop):
         mx.main(mx.Args(out=tmp_path / "maze", matmul_precision="highest"))
     assert seen == ["highest"] and jax.config.jax_default_matmul_precision == before != "highest"
 
