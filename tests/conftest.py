@@ -1,6 +1,12 @@
+import json
 import os
 import shutil
+import subprocess
+import sys
 import tempfile
+from pathlib import Path
+
+import pytest
 
 # Tests run on the CPU with deterministic float32 matmuls.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
@@ -8,11 +14,14 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # Most of the suite's time is compiling programs that then run a few steps, so XLA's CPU backend
 # runs LLVM at -O0 (--xla_backend_optimization_level=0): the same programs in less optimised
 # machine code (results may differ from -O2's in the last bits). On 2 cores the suite took 924 s
-# instead of 1,144 s (docs/benchmarks.md), though the learning tests ran 1.2-2.5x slower.
+# instead of 1,144 s (docs/benchmarks.md), though the learning tests ran 1.2-2.5x slower; the two
+# maze learning tests therefore train at -O2 in a fresh process (the `optimised` fixture below).
 # Workers and the subprocesses tests start inherit it; an XLA_FLAGS of yours that sets the
 # level is kept.
+_O0 = "--xla_backend_optimization_level=0"
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_O0}".strip()
+    os.environ["ZOSPI_TESTS_SET_O0"] = "1"  # so that workers know the flag is the suite's, not yours
 
 # One persistent compilation cache for the whole run, shared by both xdist workers and by every
 # subprocess a test starts (they inherit the environment): many tests build the same programs
@@ -41,3 +50,19 @@ def pytest_unconfigure(config):
     # Only the process that made the folder removes it, after the workers are done.
     if _OWN_CACHE and not hasattr(config, "workerinput"):
         shutil.rmtree(os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)
+
+
+@pytest.fixture
+def optimised():
+    """Runs a Python snippet in a fresh process at XLA's default LLVM level and returns the JSON it
+    prints last. For the learning tests, whose time is running, not compiling: at the suite's -O0
+    they ran about 2.5x slower (docs/benchmarks.md). An optimisation level you set yourself is kept."""
+    def run(code: str):
+        env = dict(os.environ)
+        if env.pop("ZOSPI_TESTS_SET_O0", None):
+            env["XLA_FLAGS"] = env.get("XLA_FLAGS", "").replace(_O0, "").strip()
+        done = subprocess.run([sys.executable, "-c", code], env=env, cwd=Path(__file__).parent.parent,
+                              capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr[-4000:]
+        return json.loads(done.stdout.strip().splitlines()[-1])
+    return run

@@ -50,12 +50,18 @@ MAZE = dict(total_steps=16_000, eval_every=4000, start_steps=4000, eval_episodes
 
 
 @pytest.mark.slow
-def test_zospi_learns_the_maze():
-    result = train(Config(algo="zospi", **MAZE), progress=False)
-    random_return = result.metrics["eval_return"][0]  # before any update: the initial policy
+def test_zospi_learns_the_maze(optimised):
+    result = optimised(f"""
+import json
+from zospi_jax import Config, train
+result = train(Config(algo="zospi", **{MAZE!r}), progress=False)
+print(json.dumps(dict(eval_return=result.metrics["eval_return"].tolist(),
+                      optimal_return=float(result.summary["optimal_return"]))))
+""")
+    random_return = result["eval_return"][0]  # before any update: the initial policy
     assert random_return < 60
-    assert result.metrics["eval_return"][-1] > 400
-    assert result.summary["optimal_return"] > 540
+    assert result["eval_return"][-1] > 400
+    assert result["optimal_return"] > 540
 
 
 @pytest.mark.parametrize("algo", ["td3", "ddpg"])

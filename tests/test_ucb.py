@@ -220,16 +220,21 @@ def test_ucb_chunk_traces_once_and_stores_a_mask_per_transition():
 
 
 @pytest.mark.slow
-def test_zospi_ucb_learns_the_maze():
-    config = Config(algo="zospi_ucb", maze_size=16, total_steps=8000, eval_every=2000, start_steps=2000,
+def test_zospi_ucb_learns_the_maze(optimised):
+    settings = dict(algo="zospi_ucb", maze_size=16, total_steps=8000, eval_every=2000, start_steps=2000,
                     eval_episodes=32, batch_size=64, n_local=16, n_global=16, actor_hidden=(32, 32),
                     critic_hidden=(32, 32))
+    config = Config(**settings)
     # Two seeds in one vmapped call: a single seed's final return moves by tens with any change of
     # float rounding (splitting the critic's first layer took seed 0 from 227 to 186, seed 1 from
     # 265 to 269), so the claim is the seeds' mean, with a floor for each.
-    from zospi_jax.population import member_metrics, train_population
-
-    returns = np.stack([m["eval_return"] for m in member_metrics(train_population(config, seeds=[0, 1])).values()])
+    returns = np.array(optimised(f"""
+import json
+from zospi_jax import Config
+from zospi_jax.population import member_metrics, train_population
+metrics = member_metrics(train_population(Config(**{settings!r}), seeds=[0, 1]))
+print(json.dumps([m["eval_return"].tolist() for m in metrics.values()]))
+"""))
     assert returns.shape == (2, 4)
     assert np.all(returns[:, 0] < 100)  # after 2000 steps, still the untrained policy
     assert returns[:, -1].mean() > 200 and np.all(returns[:, -1] > 150), returns
