@@ -56,7 +56,8 @@ def pytest_unconfigure(config):
 def optimised():
     """Runs a Python snippet in a fresh process at XLA's default LLVM level and returns the JSON it
     prints last. For the learning tests, whose time is running, not compiling: at the suite's -O0
-    they ran about 2.5x slower (docs/benchmarks.md). An optimisation level you set yourself is kept."""
+    the ZOSPI one ran 2.3x slower alone (115 s against 49 s, docs/benchmarks.md). An optimisation
+    level you set yourself is kept."""
     def run(code: str):
         env = dict(os.environ)
         if env.pop("ZOSPI_TESTS_SET_O0", None):
