@@ -67,3 +67,21 @@ def optimised():
         assert done.returncode == 0, done.stderr[-4000:]
         return json.loads(done.stdout.strip().splitlines()[-1])
     return run
+
+
+@pytest.fixture
+def chunk_traced_once():
+    """For a config, returns its trainer's `train_chunk` jitted so that a second trace fails the test,
+    with the initial state and hyperparameters: `chunk, state, hp = chunk_traced_once(config)`."""
+    import chex
+    import jax
+
+    from zospi_jax.training import make_trainer
+
+    def build(config):
+        trainer = make_trainer(config)
+        hp = config.hyperparams()
+        chex.clear_trace_counter()
+        chunk = jax.jit(chex.assert_max_traces(trainer.train_chunk, n=1))
+        return chunk, trainer.init(jax.random.PRNGKey(0), hp), hp
+    return build

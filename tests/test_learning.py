@@ -86,13 +86,8 @@ def test_same_seed_same_result_and_different_seed_differs():
 
 
 @pytest.mark.parametrize("algo", ["zospi", "td3", "ddpg"])
-def test_training_chunk_traces_once(algo):
-    config = Config(algo=algo, **SMALL)
-    trainer = make_trainer(config)
-    hp = config.hyperparams()
-    chex.clear_trace_counter()
-    chunk = jax.jit(chex.assert_max_traces(trainer.train_chunk, n=1))
-    state = trainer.init(jax.random.PRNGKey(0), hp)
+def test_training_chunk_traces_once(algo, chunk_traced_once):
+    chunk, state, hp = chunk_traced_once(Config(algo=algo, **SMALL))
     for _ in range(3):
         state, metrics = chunk(state, hp)
     assert int(state.env_steps) == 1200 and int(state.update_steps) > 0

@@ -201,13 +201,9 @@ SMALL = dict(total_steps=1200, eval_every=400, start_steps=400, eval_episodes=4,
              n_local=4, n_global=4, actor_hidden=(16,), critic_hidden=(16,), updates_per_step=1, ensemble_size=3)
 
 
-def test_ucb_chunk_traces_once_and_stores_a_mask_per_transition():
+def test_ucb_chunk_traces_once_and_stores_a_mask_per_transition(chunk_traced_once):
     config = Config(algo="zospi_ucb", mask_prob=0.6, **SMALL)
-    trainer = make_trainer(config)
-    hp = config.hyperparams()
-    chex.clear_trace_counter()
-    chunk = jax.jit(chex.assert_max_traces(trainer.train_chunk, n=1))
-    state = trainer.init(jax.random.PRNGKey(0), hp)
+    chunk, state, hp = chunk_traced_once(config)
     for _ in range(3):
         state, metrics = chunk(state, hp)
     # A new phi is a new traced value, not a new program.
