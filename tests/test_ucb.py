@@ -17,7 +17,6 @@ from zospi_jax.algorithms import (Networks, Transition, algorithm_spec, make_cri
 from zospi_jax.bootstrap import (draw_masks, masked_ensemble_loss, sampled_max_next_value, uniform_target_actions,
                                  upper_confidence_bound)
 from zospi_jax.networks import Actor, Critic, apply_critics, init_critics
-from zospi_jax.training import make_trainer
 
 K, B, N_SAMPLES, OBS, ACT = 4, 6, 5, 2, 2
 
@@ -220,18 +219,21 @@ def test_zospi_ucb_learns_the_maze(optimised):
     settings = dict(algo="zospi_ucb", maze_size=16, total_steps=8000, eval_every=2000, start_steps=2000,
                     eval_episodes=32, batch_size=64, n_local=16, n_global=16, actor_hidden=(32, 32),
                     critic_hidden=(32, 32))
-    config = Config(**settings)
     # Two seeds in one vmapped call: a single seed's final return moves by tens with any change of
     # float rounding (splitting the critic's first layer took seed 0 from 227 to 186, seed 1 from
     # 265 to 269), so the claim is the seeds' mean, with a floor for each.
-    returns = np.array(optimised(f"""
+    result = optimised(f"""
 import json
 from zospi_jax import Config
 from zospi_jax.population import member_metrics, train_population
-metrics = member_metrics(train_population(Config(**{settings!r}), seeds=[0, 1]))
-print(json.dumps([m["eval_return"].tolist() for m in metrics.values()]))
-"""))
+from zospi_jax.training import make_trainer
+config = Config(**{settings!r})
+metrics = member_metrics(train_population(config, seeds=[0, 1]))
+print(json.dumps(dict(returns=[m["eval_return"].tolist() for m in metrics.values()],
+                      optimal_return=float(make_trainer(config).env_info.raw.optimal_return()))))
+""")
+    returns = np.array(result["returns"])
     assert returns.shape == (2, 4)
     assert np.all(returns[:, 0] < 100)  # after 2000 steps, still the untrained policy
     assert returns[:, -1].mean() > 200 and np.all(returns[:, -1] > 150), returns
-    assert make_trainer(config).env_info.raw.optimal_return() == pytest.approx(292.1, abs=1.0)
+    assert result["optimal_return"] == pytest.approx(292.1, abs=1.0)
