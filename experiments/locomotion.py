@@ -4,9 +4,9 @@ Each (task, algorithm) trains all seeds as one vmapped population (seed i uses `
 one jitted chunk at a time (``run``). Settings are the authors' adapted to batched training and are
 identical for ZOSPI and TD3 except the policy-improvement rule (see ``SETTINGS``):
 
-    python experiments/locomotion.py --out results/locomotion                  # 5 tasks x 2 algos, 300k, 5 seeds
+    python experiments/locomotion.py --out results/locomotion                  # 5 tasks x 2 algos, 300k, 5 seeds, 40 envs
     python experiments/locomotion.py --out results/locomotion --tasks hopper --steps 100000 --seeds 3
-    python experiments/locomotion.py --out results/locomotion --tasks hopper --num-envs 40     # 40 envs, 40 updates/step
+    python experiments/locomotion.py --out results/locomotion --tasks hopper --num-envs 8      # 8 envs, 8 updates/step
     python experiments/locomotion.py --out /tmp/loco --tasks hopper --steps 64 --seeds 2 --smoke   # CI-sized
 
 Writes ``runs/<task>-<algo>.json`` after every chunk (``eval_every`` steps; a call cut short keeps
@@ -53,12 +53,13 @@ TASKS = ("hopper", "walker2d", "halfcheetah", "ant", "humanoid")
 # ../shared/REFERENCE.md, read from the paper's figure at 300k interactions (gym MuJoCo -v2).
 PAPER = {"hopper": (2784, 2317), "walker2d": (3776, 1679), "halfcheetah": (8334, 7014),
          "ant": (2131, 892), "humanoid": (3288, 663)}
-# The authors' settings (REFERENCE.md), adapted to batched envs: 8 envs with 8 updates per
-# vectorised step keep one update per interaction (TD3's ratio); batch 256 for both (the
-# authors' ZOSPI used batch 25 with 10 updates per step); 10k random steps instead of 25k at
-# this budget; ZOSPI: 50 local (uniform, +-0.25, the authors' code) + 50 global candidates,
+# The authors' settings (REFERENCE.md), adapted to batched envs: 40 envs with 40 updates per
+# vectorised step keep one update per interaction (TD3's ratio; 40 is the width of
+# docs/locomotion.md's complete table and the default since 2026-12-17, 8 before: --num-envs 8);
+# batch 256 for both (the authors' ZOSPI used batch 25 with 10 updates per step); 10k random
+# steps instead of 25k at this budget; ZOSPI: 50 local (uniform, +-0.25, the authors' code) + 50 global candidates,
 # eps_uniform 0.1 as in their code. TD3 keeps its defaults (no uniform exploration).
-SETTINGS = dict(num_envs=8, updates_per_step=8, batch_size=256, actor_hidden=(256, 256),
+SETTINGS = dict(num_envs=40, updates_per_step=40, batch_size=256, actor_hidden=(256, 256),
                 critic_hidden=(256, 256), actor_lr=3e-4, critic_lr=3e-4, start_steps=10_000,
                 buffer_size=1_000_000, eval_episodes=16, backend="mjx")
 ALGO_SETTINGS = {"zospi": dict(n_local=50, n_global=50, local_dist="uniform", local_std=0.25, eps_uniform=0.1),
@@ -263,7 +264,7 @@ def main(argv=None) -> int:
     parser.add_argument("--eval-every", type=int, default=0, help="default: steps / 10")
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--num-envs", type=int, default=0,
-                        help="envs per agent, with as many updates per vectorised step (default: SETTINGS' 8). "
+                        help="envs per agent, with as many updates per vectorised step (default: SETTINGS' 40). "
                              "MJX physics is latency-bound on a GPU (H100: a vectorised hopper step took about 8 ms "
                              "at 1 env and 14 ms at 1024, docs/benchmarks.md), so wider runs take fewer sequential "
                              "steps; it must divide the evaluation interval (e.g. 8, 40, 48 at 300k steps)")

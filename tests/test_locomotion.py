@@ -121,14 +121,14 @@ def test_num_envs_keeps_one_update_per_interaction():
     from experiments import locomotion
 
     default = locomotion.config_for("hopper", "zospi", _script_args())
-    assert (default.num_envs, default.updates_per_step) == (8, 8)
+    assert (default.num_envs, default.updates_per_step) == (40, 40)
     wide = locomotion.config_for("hopper", "td3", _script_args(num_envs=32))
     assert (wide.num_envs, wide.updates_per_step, wide.batch_size) == (32, 32, default.batch_size)
     with pytest.raises(SystemExit):  # 30,000-step evaluation interval is not a multiple of 32 envs
         locomotion.main(["--out", "/tmp/unused-loco", "--tasks", "hopper", "--num-envs", "32"])
 
 
-@pytest.mark.parametrize("folder, num_envs", [("locomotion-cpu", 0), ("locomotion-40envs", 40)])
+@pytest.mark.parametrize("folder, num_envs", [("locomotion-cpu", 8), ("locomotion-40envs", 0)])
 def test_committed_table_rows_rebuild_from_their_run_files(tmp_path, folder, num_envs):
     """docs/locomotion.md's tables are what ``report`` makes of the committed run files, and those
     runs used the script's settings at the folder's width (so the doc's description of them holds);
