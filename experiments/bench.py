@@ -388,7 +388,8 @@ def main(argv=None) -> int:
     parser.add_argument("--profile-envs", type=int, default=8,
                         help="envs per agent (8, the 8-env locomotion table's width; experiments/locomotion.py's "
                              "default is 40)")
-    parser.add_argument("--profile-updates", type=int, default=8, help="updates per iteration (one per interaction: as many as --profile-envs)")
+    parser.add_argument("--profile-updates", type=int, default=8,
+                        help="updates per iteration (one per interaction: as many as --profile-envs)")
     parser.add_argument("--profile-population", type=int, default=5, help="seeds vmapped (the table's 5)")
     parser.add_argument("--small", action="store_true", help="tiny networks and batches (tests)")
     parser.add_argument("--out", type=Path)

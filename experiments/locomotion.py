@@ -4,7 +4,7 @@ Each (task, algorithm) trains all seeds as one vmapped population (seed i uses `
 one jitted chunk at a time (``run``). Settings are the authors' adapted to batched training and are
 identical for ZOSPI and TD3 except the policy-improvement rule (see ``SETTINGS``):
 
-    python experiments/locomotion.py --out results/locomotion                  # 5 tasks x 2 algos, 300k, 5 seeds, 40 envs
+    python experiments/locomotion.py --out results/locomotion                 # 5 tasks x 2 algos, 300k, 5 seeds, 40 envs
     python experiments/locomotion.py --out results/locomotion --tasks hopper --steps 100000 --seeds 3
     python experiments/locomotion.py --out results/locomotion --tasks hopper --num-envs 8      # 8 envs, 8 updates/step
     python experiments/locomotion.py --out /tmp/loco --tasks hopper --steps 64 --seeds 2 --smoke   # CI-sized
