@@ -57,8 +57,8 @@ PAPER = {"hopper": (2784, 2317), "walker2d": (3776, 1679), "halfcheetah": (8334,
 # vectorised step keep one update per interaction (TD3's ratio; 40 is the width of
 # docs/locomotion.md's complete table and the default since 2026-12-17, 8 before: --num-envs 8);
 # batch 256 for both (the authors' ZOSPI used batch 25 with 10 updates per step); 10k random
-# steps instead of 25k at this budget; ZOSPI: 50 local (uniform, +-0.25, the authors' code) + 50 global candidates,
-# eps_uniform 0.1 as in their code. TD3 keeps its defaults (no uniform exploration).
+# steps instead of 25k at this budget; ZOSPI: 50 local (uniform, +-0.25, the authors' code) + 50
+# global candidates, eps_uniform 0.1 as in their code. TD3 keeps its defaults (no uniform exploration).
 SETTINGS = dict(num_envs=40, updates_per_step=40, batch_size=256, actor_hidden=(256, 256),
                 critic_hidden=(256, 256), actor_lr=3e-4, critic_lr=3e-4, start_steps=10_000,
                 buffer_size=1_000_000, eval_episodes=16, backend="mjx")
