@@ -388,8 +388,8 @@ def main(argv=None) -> int:
     parser.add_argument("--profile-envs", type=int, default=8,
                         help="envs per agent (8, the 8-env locomotion table's width; experiments/locomotion.py's "
                              "default is 40)")
-    parser.add_argument("--profile-updates", type=int, default=8,
-                        help="updates per iteration (one per interaction: as many as --profile-envs)")
+    parser.add_argument("--profile-updates", type=int, default=None,
+                        help="updates per iteration (default: one per interaction, as many as --profile-envs)")
     parser.add_argument("--profile-population", type=int, default=5, help="seeds vmapped (the table's 5)")
     parser.add_argument("--small", action="store_true", help="tiny networks and batches (tests)")
     parser.add_argument("--out", type=Path)
@@ -419,7 +419,8 @@ def main(argv=None) -> int:
             save()
         if "profile" not in args.skip:
             for algo in args.profile_algos:
-                results["profile"].append(profile(env_name, args.backend, algo, args.profile_envs, args.profile_updates,
+                updates = args.profile_updates or args.profile_envs
+                results["profile"].append(profile(env_name, args.backend, algo, args.profile_envs, updates,
                                                   args.profile_population, args.iterations, sizes))
                 print(json.dumps(results["profile"][-1]), flush=True)
                 save()

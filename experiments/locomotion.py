@@ -54,11 +54,11 @@ TASKS = ("hopper", "walker2d", "halfcheetah", "ant", "humanoid")
 PAPER = {"hopper": (2784, 2317), "walker2d": (3776, 1679), "halfcheetah": (8334, 7014),
          "ant": (2131, 892), "humanoid": (3288, 663)}
 # The authors' settings (REFERENCE.md), adapted to batched envs: 40 envs with 40 updates per
-# vectorised step keep one update per interaction (TD3's ratio; 40 is the width of
-# docs/locomotion.md's complete table and the default since 2026-12-17, 8 before: --num-envs 8);
-# batch 256 for both (the authors' ZOSPI used batch 25 with 10 updates per step); 10k random
-# steps instead of 25k at this budget; ZOSPI: 50 local (uniform, +-0.25, the authors' code) + 50
-# global candidates, eps_uniform 0.1 as in their code. TD3 keeps its defaults (no uniform exploration).
+# vectorised step keep one update per interaction (TD3's ratio; the width of docs/locomotion.md's
+# complete table); batch 256 for both (the authors' ZOSPI used batch 25 with 10 updates per
+# step); 10k random steps instead of 25k at this budget; ZOSPI: 50 local (uniform, +-0.25, the
+# authors' code) + 50 global candidates, eps_uniform 0.1 as in their code. TD3 keeps its
+# defaults (no uniform exploration).
 SETTINGS = dict(num_envs=40, updates_per_step=40, batch_size=256, actor_hidden=(256, 256),
                 critic_hidden=(256, 256), actor_lr=3e-4, critic_lr=3e-4, start_steps=10_000,
                 buffer_size=1_000_000, eval_episodes=16, backend="mjx")
@@ -264,7 +264,8 @@ def main(argv=None) -> int:
     parser.add_argument("--eval-every", type=int, default=0, help="default: steps / 10")
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--num-envs", type=int, default=0,
-                        help="envs per agent, with as many updates per vectorised step (default: SETTINGS' 40). "
+                        help="envs per agent, with as many updates per vectorised step "
+                             f"(default: SETTINGS' {SETTINGS['num_envs']}). "
                              "MJX physics is latency-bound on a GPU (H100: a vectorised hopper step took about 8 ms "
                              "at 1 env and 14 ms at 1024, docs/benchmarks.md), so wider runs take fewer sequential "
                              "steps; it must divide the evaluation interval (e.g. 8, 40, 48 at 300k steps)")
