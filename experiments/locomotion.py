@@ -1,53 +1,56 @@
 """The paper's MuJoCo table on Brax/MJX: ZOSPI and TD3 (this project), 300k steps, several seeds.
 
-Each (task, algorithm) trains all seeds as one vmapped population (seed i uses ``PRNGKey(i)``),
-one jitted chunk at a time (``run``). Settings are the authors' adapted to batched training and are
-identical for ZOSPI and TD3 except the policy-improvement rule (see ``SETTINGS``):
+Each (task, algorithm) trains all seeds as one vmapped population (seed i uses ``PRNGKey(i)``)
+through the run driver (``zospi_jax.driver.run``, in ``run``). Settings are the authors' adapted
+to batched training and are identical for ZOSPI and TD3 except the policy-improvement rule (see
+``SETTINGS``):
 
-    python experiments/locomotion.py --out results/locomotion                 # 5 tasks x 2 algos, 300k, 5 seeds, 40 envs
-    python experiments/locomotion.py --out results/locomotion --tasks hopper --steps 100000 --seeds 3
-    python experiments/locomotion.py --out results/locomotion --tasks hopper --num-envs 8      # 8 envs, 8 updates/step
-    python experiments/locomotion.py --out /tmp/loco --tasks hopper --steps 64 --seeds 2 --smoke   # CI-sized
+    python -m experiments.locomotion --out results/locomotion                 # 5 tasks x 2 algos, 300k, 5 seeds, 40 envs
+    python -m experiments.locomotion --out results/locomotion --tasks hopper --steps 100000 --seeds 3
+    python -m experiments.locomotion --out results/locomotion --tasks hopper --num-envs 8      # 8 envs, 8 updates/step
+    python -m experiments.locomotion --out /tmp/loco --tasks hopper --steps 64 --seeds 2 --smoke   # CI-sized
 
 Writes ``runs/<task>-<algo>.json`` after every chunk (``eval_every`` steps; a call cut short keeps
 the curve so far, marked ``complete: false`` and shown as partial in the table), then ``returns.csv`` (task, algo, seed, env_steps, eval_return), ``table.md``
 (final return mean +- std beside the paper's numbers) and ``curves-<task>.png``.
-A finished run also saves its final policies (every seed's actor parameters and observation
-statistics, orbax) in ``runs/<task>-<algo>-policy/``. ``--reward-terms`` adds ``final_terms`` to a
+Each run's driver folder ``runs/<task>-<algo>/`` holds its ``config.json`` and ``metrics.csv``;
+a finished run also saves its final policies there (every seed's actor parameters and observation
+statistics, orbax, in ``policy/``). ``--reward-terms`` adds ``final_terms`` to a
 finished run's file: one more evaluation of the final policies taken apart into episode length,
 brax's reward terms and forward distance (is a return survival or progress?);
 ``--terms-from-policies`` computes them afterwards, on any machine, from the saved policies. Each run file records the versions and device it trained on; ``versions.json`` records the last
 training call's. ``--report-only`` rebuilds the report from ``runs/`` and leaves ``versions.json`` alone.
 
 Runs longer than one call: ``--checkpoint`` saves every seed's whole training state (replay buffer
-included) after each chunk in ``runs/<task>-<algo>-state/`` (zospi_jax.checkpointing, one kept,
-removed when the run finishes); ``--resume`` continues each unfinished run from there, exactly (the
+included) after each chunk in ``runs/<task>-<algo>/checkpoints/`` (zospi_jax.checkpointing, one
+kept, removed when the run finishes); ``--resume`` continues each unfinished run from there, exactly (the
 same chunks, keys and returns as an unbroken run), and skips finished ones; ``--max-chunks N``
 stops each run after N chunks of this call::
 
-    python experiments/locomotion.py --out results/loco --tasks hopper --algos zospi --checkpoint --max-chunks 5
-    python experiments/locomotion.py --out results/loco --tasks hopper --algos zospi --resume
+    python -m experiments.locomotion --out results/loco --tasks hopper --algos zospi --checkpoint --max-chunks 5
+    python -m experiments.locomotion --out results/loco --tasks hopper --algos zospi --resume
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
+import dataclasses
 import json
 import shutil
 import sys
-import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import tyro
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from zospi_jax import Config, checkpointing  # noqa: E402
-from zospi_jax.runner import versions  # noqa: E402
-from zospi_jax.training import greedy_episode_terms, make_trainer, trainer_population_axes  # noqa: E402
+from experiments.common import ScriptError, exit_on_script_error, write_versions
+from zospi_jax import Config, checkpointing, driver, outputs
+from zospi_jax.provenance import versions
+from zospi_jax.training import greedy_episode_terms, make_trainer
 
 TASKS = ("hopper", "walker2d", "halfcheetah", "ant", "humanoid")
 # ../shared/REFERENCE.md, read from the paper's figure at 300k interactions (gym MuJoCo -v2).
@@ -68,6 +71,47 @@ SMOKE = dict(num_envs=2, updates_per_step=1, batch_size=16, actor_hidden=(8,), c
              buffer_size=256, eval_episodes=1, n_local=2, n_global=2, episode_length=8)
 
 
+@dataclass(frozen=True)
+class Args:
+    """The locomotion table's settings (every field a flag: --out, --tasks, --num-envs ...)."""
+
+    out: Path
+    """Results folder: runs/, returns.csv, table.md, curves-<task>.png, versions.json."""
+    tasks: tuple[Literal[TASKS], ...] = TASKS
+    """Brax tasks to train."""
+    algos: tuple[Literal[tuple(ALGO_SETTINGS)], ...] = ("zospi", "td3")
+    """Methods to train."""
+    steps: int = 300_000
+    """Environment interactions per seed."""
+    eval_every: int = 0
+    """Interactions between evaluations (0: steps / 10)."""
+    seeds: int = 5
+    """Seeds per (task, method), trained as one vmapped population (seed i: PRNGKey(i))."""
+    num_envs: int = 0
+    """Envs per agent, with as many updates per vectorised step (0: SETTINGS' 40). MJX physics is
+    latency-bound on a GPU, so wider runs take fewer sequential steps; it must divide the
+    evaluation interval (e.g. 8, 40, 48 at 300k steps)."""
+    smoke: bool = False
+    """Tiny networks and 8-step episodes (tests)."""
+    reward_terms: bool = False
+    """After a finished run, one more evaluation of the final policies taken apart: episode
+    length, each brax reward term and forward distance, saved as final_terms in the run file."""
+    terms_from_policies: bool = False
+    """Compute final_terms for every finished run in OUT/runs that has saved policies and no
+    terms yet, on this machine, then rebuild the report."""
+    checkpoint: bool = False
+    """After every chunk, save all seeds' whole training state (replay buffer included: about
+    0.1 GB per seed for hopper at the 1M buffer) in runs/<task>-<algo>/checkpoints, so that
+    --resume can continue the run if this call stops; removed when the run finishes."""
+    resume: bool = False
+    """Continue each unfinished run from its checkpoint (the same settings are required), start
+    the others, skip finished ones; keeps checkpointing."""
+    max_chunks: int = 0
+    """Stop each run after this many chunks of this call (0: no limit)."""
+    report_only: bool = False
+    """Rebuild the report from runs/ without training."""
+
+
 def config_for(task: str, algo: str, args) -> Config:
     settings = {**SETTINGS, **ALGO_SETTINGS[algo]}
     if args.smoke:
@@ -78,77 +122,50 @@ def config_for(task: str, algo: str, args) -> Config:
                   **settings)
 
 
-def run(task: str, algo: str, args, save=lambda result: None, save_policies=lambda state: None,
-        state_dir: Path | None = None) -> dict:
-    """All seeds of one (task, algo), vmapped, chunk by chunk (one chunk = ``eval_every`` steps
-    and an evaluation). The same computation as ``jax.vmap(make_train(config))``, whose scan
-    over chunks is unrolled here into a Python loop so that progress is printed and the result so
-    far is saved (``save``) after every chunk: a call that hits its time limit keeps the curve up
-    to the last finished chunk, marked ``complete: false``.
+def run(task: str, algo: str, args: Args, run_file: Path | None = None) -> dict:
+    """All seeds of one (task, algo) as one population through ``driver.run``; the run file
+    (``run_file``) is rewritten after every chunk, so a call that stops keeps the curve so far,
+    marked ``complete: false``. With ``args.checkpoint`` (or ``args.resume``) the driver keeps
+    the population's whole state in ``runs/<task>-<algo>/checkpoints`` after every chunk, and
+    ``args.resume`` continues from it; the checkpoints are removed once the run is complete.
 
-    With ``state_dir`` and ``args.checkpoint`` (or ``args.resume``) the whole population state
-    and the result so far are also saved there after every chunk; with ``args.resume`` a run
-    whose ``state_dir`` holds a checkpoint continues from it (its config must be this one) and
-    records the call in ``result["resumes"]``. ``args.max_chunks`` (0: no limit) stops after that
-    many chunks of this call. The state folder is removed once the run is complete.
-
-    ``result["run_s"]`` sums the time spent in finished training chunks over all calls: compiles,
-    restores, saves and a chunk cut off by a call's time limit are not in it."""
+    ``result["run_s"]`` sums the time spent in finished training chunks over all calls:
+    compiles, restores, saves and a chunk cut off by a call's time limit are not in it."""
     config = config_for(task, algo, args)
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(args.seeds))
-    hp = config.hyperparams()
-    trainer = make_trainer(config)
-    start = time.perf_counter()
-    axes = trainer_population_axes(trainer, hp)  # shared counters keep the conds
-    state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None), out_axes=axes))(keys, hp)
-    chunk = jax.jit(jax.vmap(trainer.train_chunk, in_axes=(axes, None), out_axes=(axes, 0)), donate_argnums=0)
-    chunk = chunk.lower(state, hp).compile()
-    compile_s = time.perf_counter() - start
-    result = dict(task=task, algo=algo, config=config.to_dict(), versions=versions(), compile_s=compile_s, run_s=0.0,
-                  steps=[], returns=[[] for _ in range(args.seeds)], complete=False, num_chunks=config.num_chunks)
-    resume = getattr(args, "resume", False) and state_dir is not None
-    resumed = resume and checkpointing.latest_step(state_dir) is not None
-    if resumed:
-        saved, meta = checkpointing.load(state_dir, jax.eval_shape(lambda: state))
-        if meta["result"]["config"] != result["config"]:
-            raise checkpointing.CheckpointError(
-                f"{str(state_dir)!r} holds a run of other settings; resume it with the settings it was started "
-                "with, or remove the folder to start again")
-        state = jax.device_put(saved, jax.tree.map(lambda x: x.sharding, state))
-        record = dict(at_env_steps=meta["result"]["steps"][-1], versions=result["versions"], compile_s=compile_s)
-        result = meta["result"] | {"resumes": meta["result"].get("resumes", []) + [record]}
-        print(f"{task:>12} {algo:>6}: resumed at {record['at_env_steps']} steps", flush=True)
-    store = None
-    if state_dir is not None and (getattr(args, "checkpoint", False) or resume):
-        if not resumed and state_dir.exists():  # a fresh start: no stale state to mix in
-            shutil.rmtree(state_dir)
-        store = checkpointing.Checkpointer(state_dir, keep=1)
-    done_before = len(result["steps"])
-    for i in range(done_before, config.num_chunks):
-        if getattr(args, "max_chunks", 0) and i - done_before >= args.max_chunks:
-            break
-        chunk_start = time.perf_counter()
-        state, metrics = jax.block_until_ready(chunk(state, hp))
-        result["run_s"] += time.perf_counter() - chunk_start  # the chunks only: not restoring, nor saving
-        result["steps"].append(int(np.asarray(metrics.env_steps)[0]))
-        for seed, value in enumerate(np.asarray(metrics.eval_return).tolist()):
-            result["returns"][seed].append(value)
-        result["complete"] = i + 1 == config.num_chunks
-        save(result)
-        if store is not None and not result["complete"]:
-            store.save(state, {"result": result})
-        print(f"{task:>12} {algo:>6}: {result['steps'][-1]:>8} steps  return {np.mean(metrics.eval_return):8.1f}  "
+    members = [config.replace(seed=s) for s in range(args.seeds)]
+    run_dir = args.out / "runs" / f"{task}-{algo}"
+    resume = args.resume and (run_dir / "config.json").is_file()
+    if not resume and run_dir.exists():  # a fresh start: no stale state to mix in
+        shutil.rmtree(run_dir)
+    previous = json.loads(run_file.read_text()) if resume and run_file is not None and run_file.is_file() else {}
+    result = dict(task=task, algo=algo, config=config.to_dict(), versions=previous.get("versions", versions()),
+                  run_s=0.0, steps=[], returns=[[] for _ in members], complete=False, num_chunks=config.num_chunks)
+    at = checkpointing.latest_step(run_dir) if resume else None
+    if at is not None:
+        result["resumes"] = [*previous.get("resumes", []), dict(at_env_steps=at, versions=versions())]
+        print(f"{task:>12} {algo:>6}: resumed at {at} steps", flush=True)
+
+    def on_chunk(report: driver.ChunkReport) -> None:
+        result["run_s"] = report.train_s
+        result["steps"] = [int(s) for s in report.history["env_steps"][0]]
+        result["returns"] = report.history["eval_return"].tolist()
+        result["complete"] = report.complete
+        if run_file is not None:
+            driver.write_json(run_file, result)
+        print(f"{task:>12} {algo:>6}: {result['steps'][-1]:>8} steps  return {np.mean(report.metrics['eval_return']):8.1f}  "
               f"{result['run_s']:6.0f} s", flush=True)
-    if store is not None:
-        store.close()
-    if result["complete"]:
-        save_policies(state)
-        if state_dir is not None and state_dir.exists():
-            shutil.rmtree(state_dir)
-    if getattr(args, "reward_terms", False) and result["complete"]:
-        result["final_terms"] = final_terms(trainer, state.actor_params, state.obs_stats, args.seeds)
-        save(result)
+
+    out = driver.run(members, run_dir=run_dir, resume=resume, progress=False, on_chunk=on_chunk,
+                     max_chunks=args.max_chunks, checkpoint=args.checkpoint or args.resume,
+                     checkpoint_every=config.eval_every, keep_checkpoints=1, remove_checkpoints_when_done=True,
+                     desc=f"{task} {algo}")
+    result["compile_s"] = out.compile_s
+    if out.complete and args.reward_terms:
+        result["final_terms"] = final_terms(out.program.trainer, out.state.actor_params, out.state.obs_stats,
+                                            args.seeds)
         _print_terms(task, algo, result["final_terms"])
+    if run_file is not None:
+        driver.write_json(run_file, result)
     return result
 
 
@@ -158,30 +175,24 @@ def _print_terms(task: str, algo: str, terms: dict[str, list[float]]) -> None:
               flush=True)
 
 
-def _policies(state) -> dict:
-    return {"actor": state.actor_params, "obs_stats": state.obs_stats}
+def policy_dir(run_file: Path) -> Path | None:
+    """The saved final policies of a run file: ``runs/<task>-<algo>/policy`` (the run driver's
+    folder), or ``runs/<task>-<algo>-policy`` (older runs); None if neither exists."""
+    for path in (run_file.with_suffix("") / "policy", run_file.with_name(run_file.stem + "-policy")):
+        if path.is_dir():
+            return path
+    return None
 
 
-def save_policies(path: Path, state) -> None:
-    """Every seed's final actor parameters and observation statistics (orbax, stacked over seeds)."""
-    import orbax.checkpoint as ocp
-
-    with ocp.Checkpointer(ocp.StandardCheckpointHandler()) as checkpointer:
-        checkpointer.save(path.resolve(), args=ocp.args.StandardSave(jax.device_get(_policies(state))), force=True)
-
-
-def terms_from_policies(run_file: Path, policy_dir: Path) -> dict[str, list[float]]:
+def terms_from_policies(run_file: Path, policies: Path) -> dict[str, list[float]]:
     """``final_terms`` of a finished run, from its saved policies: the trainer is rebuilt from the
     run file's config and the policies are read into the shapes of its state's, stacked over seeds."""
-    import orbax.checkpoint as ocp
-
     result = json.loads(run_file.read_text())
     trainer = make_trainer(Config.from_dict(result["config"]))
     seeds = len(result["returns"])
     keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(seeds))
     abstract = jax.eval_shape(jax.vmap(trainer.init, in_axes=(0, None)), keys, trainer.config.hyperparams())
-    with ocp.Checkpointer(ocp.StandardCheckpointHandler()) as checkpointer:
-        saved = checkpointer.restore(policy_dir.resolve(), args=ocp.args.StandardRestore(_policies(abstract)))
+    saved = outputs.load_policy_tree(policies, abstract)
     return final_terms(trainer, saved["actor"], saved["obs_stats"], seeds)
 
 
@@ -206,8 +217,8 @@ def add_terms_from_policies(out: Path) -> None:
     finished run file that has a policy folder and no terms."""
     for run_file in sorted((out / "runs").glob("*.json")):
         result = json.loads(run_file.read_text())
-        policies = run_file.with_name(run_file.stem + "-policy")
-        if not result.get("complete") or "final_terms" in result or not policies.is_dir():
+        policies = policy_dir(run_file)
+        if not result.get("complete") or "final_terms" in result or policies is None:
             continue
         result["final_terms"] = terms_from_policies(run_file, policies)
         result["final_terms_versions"] = versions()
@@ -255,68 +266,37 @@ def report(out: Path) -> str:
     return table
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)
-    parser.add_argument("--algos", nargs="+", default=["zospi", "td3"], choices=sorted(ALGO_SETTINGS))
-    parser.add_argument("--steps", type=int, default=300_000)
-    parser.add_argument("--eval-every", type=int, default=0, help="default: steps / 10")
-    parser.add_argument("--seeds", type=int, default=5)
-    parser.add_argument("--num-envs", type=int, default=0,
-                        help="envs per agent, with as many updates per vectorised step "
-                             f"(default: SETTINGS' {SETTINGS['num_envs']}). "
-                             "MJX physics is latency-bound on a GPU (H100: a vectorised hopper step took about 8 ms "
-                             "at 1 env and 14 ms at 1024, docs/benchmarks.md), so wider runs take fewer sequential "
-                             "steps; it must divide the evaluation interval (e.g. 8, 40, 48 at 300k steps)")
-    parser.add_argument("--smoke", action="store_true", help="tiny networks and 8-step episodes (tests)")
-    parser.add_argument("--reward-terms", action="store_true",
-                        help="after a finished run, one more evaluation of the final policies taken apart: episode "
-                             "length, each brax reward term (survival, forward, control...) and forward distance, "
-                             "saved as final_terms in the run file (one more compile)")
-    parser.add_argument("--terms-from-policies", action="store_true",
-                        help="compute final_terms (as --reward-terms does) for every finished run in --out/runs that "
-                             "has saved policies and no terms yet, on this machine, then rebuild the report")
-    parser.add_argument("--checkpoint", action="store_true",
-                        help="after every chunk, save all seeds' whole training state (replay buffer included: about "
-                             "0.1 GB per seed for hopper at the default 1M buffer) in runs/<task>-<algo>-state/, so "
-                             "that --resume can continue the run if this call stops; removed when the run finishes")
-    parser.add_argument("--resume", action="store_true",
-                        help="continue each unfinished run from its runs/<task>-<algo>-state/ checkpoint (exactly: the "
-                             "same settings are required), start the others, skip finished ones; keeps checkpointing")
-    parser.add_argument("--max-chunks", type=int, default=0,
-                        help="stop each run after this many chunks of this call (0: no limit); with --checkpoint "
-                             "a later --resume call goes on from there")
-    parser.add_argument("--report-only", action="store_true")
-    args = parser.parse_args(argv)
+def main(argv: list[str] | None = None) -> int:
+    args = tyro.cli(Args, args=argv, description=__doc__)
+    with exit_on_script_error("locomotion"):
+        return _main(args)
+
+
+def _main(args: Args) -> int:
     if args.max_chunks < 0:
-        parser.error(f"--max-chunks must be >= 0, got {args.max_chunks}")
+        raise ScriptError(f"--max-chunks must be >= 0, got {args.max_chunks}")
     if args.terms_from_policies:
         add_terms_from_policies(args.out)
-        args.report_only = True
+        args = dataclasses.replace(args, report_only=True)
     if not args.report_only:  # the curve's x-axis is the chunk grid: it must land exactly on --steps
         for task, algo in ((t, a) for t in args.tasks for a in args.algos):
             c = config_for(task, algo, args)
             if c.eval_every % c.num_envs or c.total_steps % c.eval_every:
-                parser.error(f"{task}/{algo}: the evaluation interval ({c.eval_every} steps) must be a multiple of "
-                             f"num_envs ({c.num_envs}) and divide --steps ({c.total_steps})")
+                raise ScriptError(f"{task}/{algo}: the evaluation interval ({c.eval_every} steps) must be a multiple "
+                                  f"of num_envs ({c.num_envs}) and divide --steps ({c.total_steps})")
     (args.out / "runs").mkdir(parents=True, exist_ok=True)
     if not args.report_only:  # a rebuilt report keeps the record of the machine that trained (each run file has its own)
-        (args.out / "versions.json").write_text(json.dumps({"versions": versions(), "args": vars(args) | {"out": str(args.out)}},
-                                                           indent=2, default=str))
+        write_versions(args.out, args)
         for task in args.tasks:
             for algo in args.algos:
                 path = args.out / "runs" / f"{task}-{algo}.json"
-                policies = args.out / "runs" / f"{task}-{algo}-policy"
                 if args.resume and path.is_file() and json.loads(path.read_text()).get("complete"):
                     print(f"{task:>12} {algo:>6}: finished before, skipped (--resume)", flush=True)
                     continue
                 try:
-                    result = run(task, algo, args, save=lambda r, path=path: path.write_text(json.dumps(r)),
-                                 save_policies=lambda s, policies=policies: save_policies(policies, s),
-                                 state_dir=args.out / "runs" / f"{task}-{algo}-state")
+                    result = run(task, algo, args, path)
                 except checkpointing.CheckpointError as err:
-                    parser.exit(2, f"{parser.prog}: error: {task}/{algo}: {err}\n")
+                    raise ScriptError(f"{task}/{algo}: {err}") from None
                 print(f"{task:>12} {algo:>6}: final {np.mean([c[-1] for c in result['returns']]):8.1f}  "
                       f"compile {result['compile_s']:.0f} s  run {result['run_s']:.0f} s", flush=True)
     print(report(args.out))

@@ -51,10 +51,10 @@ def test_every_brax_task_resets_and_steps_in_batch(name):
 
 @pytest.mark.slow
 def test_locomotion_script_smallest_setting(tmp_path):
-    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "locomotion.py"), "--out", str(tmp_path),
+    proc = subprocess.run([sys.executable, "-m", "experiments.locomotion", "--out", str(tmp_path),
                            "--tasks", "hopper", "--algos", "zospi", "--steps", "32", "--eval-every", "16", "--seeds",
                            "2", "--smoke", "--reward-terms"],
-                          capture_output=True, text=True, timeout=900)
+                          capture_output=True, text=True, timeout=900, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-3000:]
     run = json.loads((tmp_path / "runs" / "hopper-zospi.json").read_text())
     # The final policies taken apart: brax hopper's reward is forward + healthy + ctrl (ctrl <= 0).
@@ -76,11 +76,11 @@ def test_locomotion_script_smallest_setting(tmp_path):
     assert "not run" in (tmp_path / "table.md").read_text()  # TD3 was not asked for
     assert (tmp_path / "curves-hopper.png").stat().st_size > 0
     # The final policies were saved: the same terms come back from them in a later call (on any machine).
-    assert (tmp_path / "runs" / "hopper-zospi-policy").is_dir()
+    assert (tmp_path / "runs" / "hopper-zospi" / "policy").is_dir()
     del run["final_terms"]
     (tmp_path / "runs" / "hopper-zospi.json").write_text(json.dumps(run))
-    again = subprocess.run([sys.executable, str(ROOT / "experiments" / "locomotion.py"), "--out", str(tmp_path),
-                            "--terms-from-policies"], capture_output=True, text=True, timeout=900)
+    again = subprocess.run([sys.executable, "-m", "experiments.locomotion", "--out", str(tmp_path),
+                            "--terms-from-policies"], capture_output=True, text=True, timeout=900, cwd=ROOT)
     assert again.returncode == 0, again.stderr[-3000:]
     rerun = json.loads((tmp_path / "runs" / "hopper-zospi.json").read_text())
     for name, values in terms.items():
@@ -160,10 +160,10 @@ def test_committed_table_rows_rebuild_from_their_run_files(tmp_path, folder, num
 
 
 def test_a_run_stopped_between_chunks_resumes_exactly(tmp_path, monkeypatch, capsys):
-    """--checkpoint / --max-chunks / --resume on the script's own loop, with a tiny maze standing in
+    """--checkpoint / --max-chunks / --resume through the run driver, with a tiny maze standing in
     for the brax task (the loop, the saved state and the run file are what is tested)."""
     from experiments import locomotion
-    from zospi_jax import Config
+    from zospi_jax import Config, driver
 
     def tiny(task, algo, args):
         return Config(env="four_solution_maze", algo=algo, maze_size=2, num_envs=3, total_steps=args.steps,
@@ -175,7 +175,7 @@ def test_a_run_stopped_between_chunks_resumes_exactly(tmp_path, monkeypatch, cap
     # run_s must count the chunks alone (one tick each), however long the checkpoints take.
     ticks = iter(range(10**9))
     clock = types.SimpleNamespace(now=0)
-    monkeypatch.setattr(locomotion, "time", types.SimpleNamespace(perf_counter=lambda: clock.now + next(ticks)))
+    monkeypatch.setattr(driver, "time", types.SimpleNamespace(perf_counter=lambda: clock.now + next(ticks)))
 
     def slow(method):
         def wrapped(*args, **kwargs):
@@ -197,12 +197,12 @@ def test_a_run_stopped_between_chunks_resumes_exactly(tmp_path, monkeypatch, cap
     straight = run_file(tmp_path / "straight")
     assert straight["complete"] and straight["steps"] == [12, 24, 36, 48] and "resumes" not in straight
 
-    broken, state_dir = tmp_path / "broken", tmp_path / "broken" / "runs" / "hopper-td3-state"
+    broken, state_dir = tmp_path / "broken", tmp_path / "broken" / "runs" / "hopper-td3"
     assert call(broken, "--checkpoint", "--max-chunks", "1") == 0  # a call stopped after one chunk
     first = run_file(broken)
     assert not first["complete"] and first["steps"] == [12]
     assert first["returns"] == [curve[:1] for curve in straight["returns"]]
-    assert (state_dir / "checkpoints" / "12").is_dir() and not (broken / "runs" / "hopper-td3-policy").exists()
+    assert (state_dir / "checkpoints" / "12").is_dir() and not (state_dir / "policy").exists()
     assert call(broken, "--resume", "--max-chunks", "2") == 0
     assert run_file(broken)["steps"] == [12, 24, 36] and (state_dir / "checkpoints" / "36").is_dir()
     assert not (state_dir / "checkpoints" / "12").exists()  # one kept
@@ -213,7 +213,7 @@ def test_a_run_stopped_between_chunks_resumes_exactly(tmp_path, monkeypatch, cap
     assert [r["at_env_steps"] for r in resumed["resumes"]] == [12, 36]
     assert resumed["versions"] == straight["versions"]
     assert first["run_s"] == 1 and resumed["run_s"] == straight["run_s"] == 4  # one tick per chunk
-    assert not state_dir.exists() and (broken / "runs" / "hopper-td3-policy").is_dir()
+    assert not (state_dir / "checkpoints").exists() and (state_dir / "policy").is_dir()
     capsys.readouterr()
     assert call(broken, "--resume") == 0  # finished: skipped, its file untouched
     assert "finished before, skipped" in capsys.readouterr().out and run_file(broken) == resumed
@@ -223,5 +223,5 @@ def test_a_run_stopped_between_chunks_resumes_exactly(tmp_path, monkeypatch, cap
     with pytest.raises(SystemExit) as stopped:  # other settings: refused, the saved state left as it was
         locomotion.main(["--out", str(other), "--tasks", "hopper", "--algos", "td3", "--steps", "48",
                          "--eval-every", "24", "--seeds", "2", "--resume"])
-    assert stopped.value.code == 2 and "holds a run of other settings" in capsys.readouterr().err
-    assert (other / "runs" / "hopper-td3-state" / "checkpoints" / "12").is_dir()
+    assert stopped.value.code == 2 and "cannot resume" in capsys.readouterr().err
+    assert (other / "runs" / "hopper-td3" / "checkpoints" / "12").is_dir()

@@ -155,7 +155,13 @@ def _first_line(err: Exception) -> str:
 
 # --- run folders -----------------------------------------------------------------------------
 def run_config(run_dir: Path) -> Config:
-    """The resolved config saved in ``run_dir/config.json``; refuses anything that is not a run."""
+    """The resolved config saved in ``run_dir/config.json`` (a population's first member);
+    refuses anything that is not a run."""
+    return run_members(run_dir)[0]
+
+
+def run_members(run_dir: Path) -> list[Config]:
+    """Every member's config saved in ``run_dir/config.json`` (one for a single run)."""
     run_dir = Path(run_dir)
     if not run_dir.exists():
         raise CheckpointError(f"run folder {str(run_dir)!r} does not exist")
@@ -166,11 +172,11 @@ def run_config(run_dir: Path) -> Config:
         raise CheckpointError(f"{str(run_dir)!r} is not a zospi run folder (no config.json)")
     try:
         saved = json.loads(path.read_text())
-        values = saved["config"]
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, TypeError, KeyError) as err:
+        values = saved.get("members") or [saved["config"]]
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, TypeError, KeyError, AttributeError) as err:
         raise CheckpointError(f"{str(path)!r} is not a zospi run config ({_first_line(err)})") from None
     try:
-        return Config.from_dict(values)
+        return [Config.from_dict(v) for v in values]
     except ConfigError as err:
         raise CheckpointError(f"{str(path)!r}: {err}") from None
 
@@ -183,10 +189,14 @@ def claim_new_run_dir(run_dir: Path) -> None:
             "(resume_from / --resume), choose another folder, or pass --overwrite")
 
 
-def write_run_config(run_dir: Path, config: Config, versions: dict, resumes: list) -> None:
-    """Writes ``config.json`` (config, versions, resume record) atomically."""
-    _atomic_write(run_dir / "config.json", json.dumps(
-        {"config": config.to_dict(), "versions": versions, "resumes": resumes}, indent=2))
+def write_run_config(run_dir: Path, members: Config | list[Config], versions: dict, resumes: list) -> None:
+    """Writes ``config.json`` atomically: the config (a population's first member), every
+    member's config when there are several, the versions and the resume record."""
+    members = [members] if isinstance(members, Config) else list(members)
+    record = {"config": members[0].to_dict(), "versions": versions, "resumes": resumes}
+    if len(members) > 1:
+        record["members"] = [m.to_dict() for m in members]
+    _atomic_write(run_dir / "config.json", json.dumps(record, indent=2))
 
 
 def rewrite_metrics(path: Path, history: dict[str, list[float]]) -> None:
@@ -234,43 +244,57 @@ class ResumePoint:
     wall_time: float
     resumes: list[dict]
     checkpoint: Path | None
+    train_s: float = 0.0
+    """Seconds spent in training chunks before this point (wall time less compiles and saves)."""
 
 
-def resume_point(run_dir: Path, config: Config, abstract_state, versions: dict,
+def resume_point(run_dir: Path, members: Config | list[Config], abstract_state, versions: dict,
                  metric_fields: tuple[str, ...]) -> ResumePoint:
-    """Checks that ``config`` may continue ``run_dir`` and loads its newest checkpoint.
+    """Checks that ``members`` may continue ``run_dir`` and loads its newest checkpoint.
 
     Args:
         run_dir: the run folder to continue.
-        config: the config to continue with; it may differ from the saved one only in
-            ``SAFE_FIELDS``.
-        abstract_state: ``jax.eval_shape`` of the trainer's ``init`` for ``config``.
+        members: the config (or a population's configs) to continue with; each may differ
+            from the saved one only in ``SAFE_FIELDS``.
+        abstract_state: ``jax.eval_shape`` of the state the checkpoint must fit.
         versions: this process's library versions, recorded with the resume.
         metric_fields: the metrics columns (a fresh history when there is no checkpoint).
 
     Raises:
         CheckpointError: the folder is not a run, a checkpoint cannot be read or is from a newer
-            format, the config differs in a refused field, or total_steps is below the
-            checkpoint's step.
+            format, the members differ in number or in a refused field, or total_steps is below
+            the checkpoint's step.
     """
-    saved = run_config(run_dir)
+    members = [members] if isinstance(members, Config) else list(members)
+    saved = run_members(run_dir)
     step = latest_step(run_dir)
     if step is None:
-        _check_changes(run_dir, saved, config)
+        _check_all(run_dir, saved, members)
         return ResumePoint(None, {k: [] for k in metric_fields}, 0.0, [], None)
     state, meta = load(run_dir, abstract_state, step)
     path = Path(run_dir).resolve() / CHECKPOINTS / str(step)
     try:
-        saved = Config.from_dict(meta["config"])
+        saved = [Config.from_dict(v) for v in (meta.get("members") or [meta["config"]])]
     except (ConfigError, KeyError, TypeError) as err:
         raise CheckpointError(f"checkpoint {str(path)!r} holds no valid config ({err})") from None
-    allowed = _check_changes(run_dir, saved, config)
-    if config.total_steps < step:
+    allowed = _check_all(run_dir, saved, members)
+    if members[0].total_steps < step:
         raise CheckpointError(
-            f"total_steps ({config.total_steps}) is below the checkpoint's {step} env steps in {str(path)!r}")
+            f"total_steps ({members[0].total_steps}) is below the checkpoint's {step} env steps in {str(path)!r}")
     versions_changed = {k: [v, versions.get(k)] for k, v in meta.get("versions", {}).items() if versions.get(k) != v}
     record = {"at_env_steps": step, "changed": allowed, "versions_changed": versions_changed}
-    return ResumePoint(state, meta["metrics"], float(meta["wall_time"]), [*meta.get("resumes", []), record], path)
+    return ResumePoint(state, meta["metrics"], float(meta["wall_time"]), [*meta.get("resumes", []), record], path,
+                       float(meta.get("train_s", 0.0)))
+
+
+def _check_all(run_dir: Path, saved: list[Config], members: list[Config]) -> dict[str, list]:
+    if len(saved) != len(members):
+        raise CheckpointError(f"cannot resume {str(run_dir)!r}: it holds {len(saved)} member(s), "
+                              f"not {len(members)}")
+    allowed: dict[str, list] = {}
+    for old, new in zip(saved, members):
+        allowed |= _check_changes(run_dir, old, new)
+    return allowed
 
 
 def _check_changes(run_dir: Path, saved: Config, config: Config) -> dict[str, list]:

@@ -29,7 +29,6 @@ import jax.numpy as jnp
 from envs import BRAX_BACKENDS, ENV_NAMES
 
 ALGOS = ("zospi", "td3", "ddpg", "zospi_ucb")  # Config.algo's choices (its Literal)
-RESET_REDRAWS = ("cond", "blocked")  # Config.reset_redraw's choices (its Literal)
 
 
 class ConfigError(ValueError):
@@ -150,16 +149,6 @@ class Config:
     """Vectorised steps between redraws of the pool of reset states that finished envs restart
     from (static). One batched reset per this many steps instead of one on nearly every step;
     an env that finishes twice within it restarts from the same initial state. 1: fresh every step."""
-    reset_redraw: Literal[RESET_REDRAWS] = "cond"
-    """How the reset pool's redraw is scheduled (static): cond (a ``lax.cond`` on the global step
-    counter inside every iteration, the default) or blocked (a nested scan: blocks of
-    reset_refresh iterations with no redraw, then one unconditional redraw; no cond per step).
-    A chunk's length % reset_refresh left-over iterations run the cond way. The two draw the
-    same keys at the same redraw points (the same run up to float rounding) for a chunk that
-    starts at a multiple of reset_refresh iterations (always the first; every one when
-    eval_every / num_envs is a multiple of reset_refresh); a chunk starting elsewhere
-    redraws at its own block ends instead of the global counter's (a pool at most about
-    2 x reset_refresh iterations old; statistically the same)."""
 
     def __post_init__(self):
         validate(self)

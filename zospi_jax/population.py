@@ -1,17 +1,17 @@
-"""Populations: many seeds and hyper-parameter settings trained in ONE compiled call.
+"""Populations: many seeds and hyper-parameter settings trained in ONE compiled program.
 
 A population is the cross product of seeds and values of traced fields (``HyperParams``:
-learning rates, gamma, tau, noise scales, ``local_std``). ``make_train(config)`` is a pure
-``train(key, hp)``, so a population is ``jax.jit(jax.vmap(train))`` over stacked PRNG keys and
-stacked ``HyperParams`` leaves (rejax's recipe). Fields that fix shapes or control flow
-(``STATIC_FIELDS``: sizes, widths, counts, algo, env, ``local_dist``...) cannot vary inside one
-call; ``train_population`` groups members by them and compiles once per group.
+learning rates, gamma, tau, noise scales, ``local_std``). The training chunk is a pure
+function of the state and ``HyperParams``, so a population is its ``jax.vmap`` over stacked
+states and stacked ``HyperParams`` leaves (rejax's recipe), run chunk by chunk by the run
+driver (``driver.run``). Fields that fix shapes or control flow (``STATIC_FIELDS``: sizes,
+widths, counts, algo, env, ``local_dist``...) cannot vary inside one program;
+``train_population`` groups members by them and compiles once per group.
 
-Sharding: the population axis of the keys and hyper-parameters is placed on a one-axis
-``Mesh`` of the local devices with ``NamedSharding``; members are independent, so XLA
-partitions the vmapped program without any communication. A group that does not divide
-evenly over the devices is padded with copies of its first member, and the copies are
-dropped from the results.
+Sharding (``driver.prepare``): the member axis is placed on a one-axis ``Mesh`` of the local
+devices with ``NamedSharding``; members are independent, so XLA partitions the vmapped
+program without any communication. A group that does not divide evenly over the devices is
+padded with copies of its first member, and the copies are dropped from the results.
 
 Multi-host: after ``jax.distributed.initialize``, every process trains the members it owns
 (a contiguous block of the member list, ``owned_by_this_process``) on its own local devices
@@ -35,10 +35,9 @@ from typing import Any, Iterable, Mapping, Sequence
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from zospi_jax.config import Config, ConfigError, HyperParams
-from zospi_jax.training import TrainState, make_train, make_trainer
+from zospi_jax.training import TrainState, make_trainer
 
 TRACED_FIELDS: tuple[str, ...] = HyperParams.field_names()
 STATIC_FIELDS: tuple[str, ...] = tuple(
@@ -47,7 +46,6 @@ STATIC_FIELDS: tuple[str, ...] = tuple(
 """Config fields that are part of the compiled program: members differing in one of them
 are trained in separate calls."""
 
-POPULATION_AXIS = "population"
 
 
 class PopulationMemoryError(MemoryError):
@@ -199,62 +197,26 @@ class GroupResult:
     """One ``[members, evaluations]`` array per ``ChunkMetrics`` field."""
 
 
-def population_mesh(devices: Sequence[jax.Device]) -> Mesh:
-    return Mesh(np.asarray(devices), (POPULATION_AXIS,))
-
-
-@dataclass
-class GroupCall:
-    """A group's one compiled call, ready to run: ``unbatch(fn(*args))`` gives the members'
-    (state, metrics) with a leading member axis and no padding."""
-
-    fn: Any
-    """The jitted function (``fn.lower(*args).compile()`` compiles it without running)."""
-    args: tuple
-    """Keys and hyper-parameters, placed on the devices."""
-    unbatch: Any
-    devices: list
-
-
-def prepare_group(configs: Sequence[Config], devices: Sequence[jax.Device] | None = None) -> GroupCall:
-    """Builds the call of ``train_group`` without running it (the benchmark times its parts).
-
-    One member: the plain ``jit(make_train(config))`` on one device, with no batch axis, so
-    that a population of one costs what one run costs. More: ``jit(vmap(train))`` with keys
-    and hyper-parameters sharded over a ``population`` mesh axis of the devices, padded to a
-    multiple of the device count with copies of member 0 (dropped again by ``unbatch``).
-    """
-    configs = list(configs)
-    devices = list(devices or jax.local_devices())
-    population = len(configs)
-    train = make_train(configs[0])
-    keys, hp = stack_inputs(configs)
-    if population == 1:
-        args = jax.device_put((keys[0], jax.tree.map(lambda x: x[0], hp)), devices[0])
-        return GroupCall(jax.jit(train), args, lambda out: jax.tree.map(lambda x: x[None], out), devices[:1])
-    used = devices[:min(population, len(devices))]
-    padded = math.ceil(population / len(used)) * len(used)
-
-    def pad(x):
-        return jnp.concatenate([x, jnp.repeat(x[:1], padded - population, axis=0)])
-
-    def unbatch(out):
-        return jax.tree.map(lambda x: x[:population], out) if padded > population else out
-
-    sharding = NamedSharding(population_mesh(used), PartitionSpec(POPULATION_AXIS))
-    args = jax.device_put(jax.tree.map(pad, (keys, hp)), sharding)
-    return GroupCall(jax.jit(jax.vmap(train), out_shardings=sharding), args, unbatch, used)
+def check_static(configs: Sequence[Config]) -> None:
+    """Raises ``ConfigError`` unless ``configs`` is non-empty and shares every static field."""
+    if not configs:
+        raise ConfigError("a group needs at least one member")
+    if len({static_key(c) for c in configs}) > 1:
+        differing = sorted({n for n, v in static_key(configs[0]) if any(getattr(c, n) != v for c in configs)})
+        raise ConfigError(f"members of one call must share static fields; they differ in {', '.join(differing)}")
 
 
 def train_group(configs: Sequence[Config], *, indices: Sequence[int] | None = None,
-                devices: Sequence[jax.Device] | None = None, check_memory: bool = True) -> GroupResult:
-    """Trains members that share every static field in one ``jit(vmap(train))`` call.
+                devices: Sequence[jax.Device] | None = None, check_memory: bool = True,
+                progress: bool = False) -> GroupResult:
+    """Trains members that share every static field as one vmapped population (``driver.run``).
 
     Args:
         configs: the members (same ``static_key``; seeds and traced fields may differ).
         indices: their positions in a larger member list (default ``0..P-1``).
         devices: the devices to shard the population over (default: all local devices).
         check_memory: refuse before compiling when ``estimate_memory`` says it cannot fit.
+        progress: a progress bar over the group's run.
 
     Returns:
         A ``GroupResult``; member i equals ``runner.train(configs[i])`` up to float rounding.
@@ -263,13 +225,10 @@ def train_group(configs: Sequence[Config], *, indices: Sequence[int] | None = No
         ConfigError: the members differ in a static field.
         PopulationMemoryError: the population does not fit (the message gives both numbers).
     """
+    from zospi_jax import driver
+
     configs = list(configs)
-    if not configs:
-        raise ConfigError("a group needs at least one member")
-    keys_static = {static_key(c) for c in configs}
-    if len(keys_static) > 1:
-        differing = sorted({n for n, v in static_key(configs[0]) if any(getattr(c, n) != v for c in configs)})
-        raise ConfigError(f"members of one call must share static fields; they differ in {', '.join(differing)}")
+    check_static(configs)
     indices = list(range(len(configs)) if indices is None else indices)
     population = len(configs)
     if check_memory:
@@ -278,9 +237,9 @@ def train_group(configs: Sequence[Config], *, indices: Sequence[int] | None = No
             raise PopulationMemoryError(
                 f"a population of {population} member(s) of this config does not fit: {estimate.describe()}. "
                 "Train fewer members per call, lower buffer_size, or use more devices.")
-    call = prepare_group(configs, devices)
-    state, metrics = call.unbatch(call.fn(*call.args))
-    metrics = {k: np.asarray(v) for k, v in dataclasses.asdict(jax.device_get(metrics)).items()}
+    result = driver.run(configs, devices=devices, progress=progress)
+    state = result.state if population > 1 else jax.tree.map(lambda x: x[None], result.state)
+    metrics = {k: v for k, v in result.metrics.items() if k != "wall_time"}
     return GroupResult(indices=indices, configs=configs, state=state, metrics=metrics)
 
 

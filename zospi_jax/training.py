@@ -9,10 +9,16 @@
 * ``evaluate(actor_params, key) -> returns [eval_episodes]`` (``greedy_episodes``: stops when
   every episode has ended)
 
+Each iteration is the two named stages, pure functions of the state pytree (brax's and
+rejax's shape): ``make_collect`` (behaviour action, batched env step, auto-reset from the reset
+pool, replay insert) and ``make_learn`` (critic and actor updates, targets); ``make_evaluate``
+is the greedy evaluation. ``make_parts`` builds what they share (env, networks, losses,
+optimiser, replay) once.
+
 ``make_train(config)`` composes them into ``train(key, hp) -> (state, metrics)``, one
 function that ``jax.jit`` compiles whole and ``jax.vmap`` batches over seeds and over the
-traced hyper-parameters. ``zospi_jax.runner.train`` runs the same ``train_chunk`` from a thin
-Python loop to show progress and save files between chunks.
+traced hyper-parameters. ``zospi_jax.driver.run`` runs the same ``train_chunk`` from one Python
+loop to show progress and save files between chunks.
 """
 
 from __future__ import annotations
@@ -50,7 +56,7 @@ class TrainState:
     """Batched brax ``State`` of the num_envs training environments."""
     reset_pool: Any
     """num_envs fresh reset states: an env that finishes restarts from its slot's state (see
-    ``Config.reset_refresh`` and ``Config.reset_redraw``)."""
+    ``Config.reset_refresh``)."""
     episode_return: jax.Array
     """Running undiscounted return of each training env's current episode."""
     key: jax.Array
@@ -181,43 +187,57 @@ def _adam_step(optimizer, params, opt_state, grads, lr):
     return optax.apply_updates(params, jax.tree.map(lambda u: -lr * u, updates)), opt_state
 
 
-def _polyak(target, online, tau):
-    return jax.tree.map(lambda t, o: (1.0 - tau) * t + tau * o, target, online)
+class Parts(NamedTuple):
+    """What every stage of training is built from, made once per config by ``make_parts``."""
+
+    config: Config
+    env_info: EnvInfo
+    nets: Networks
+    spec: AlgorithmSpec
+    replay: Any
+    """flashbax buffer (``init / add / sample``) of ``Transition``s."""
+    optimizer: optax.GradientTransformation
+    """Adam's moment estimates; the learning rate (traced) is applied after it."""
+    critic_loss: Any
+    actor_loss: Any
+
+    def norm(self, stats: RunningStats, obs: jax.Array) -> jax.Array:
+        """``obs`` normalised by ``stats`` when ``config.normalize_obs``, else as it is."""
+        return normalize(stats, obs) if self.config.normalize_obs else obs
+
+    def policy(self, actor_params: Params, obs_stats: RunningStats, obs: jax.Array) -> jax.Array:
+        """The greedy action for raw observations (normalised first when configured)."""
+        return self.nets.actor.apply(actor_params, self.norm(obs_stats, obs))
 
 
-def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
-    """Builds the pure training functions for ``config`` (see the module docstring)."""
+def make_parts(config: Config, env_info: EnvInfo | None = None) -> Parts:
+    """Builds the env (``envs.make_env`` unless ``env_info`` is given), the networks, the
+    algorithm's losses, the optimiser and the replay buffer of ``config``."""
     env_info = env_info or make_env(
         config.env, maze_size=config.maze_size, maze_step_penalty=config.maze_step_penalty,
         backend=config.backend, episode_length=config.episode_length,
     )
-    env = env_info.env
     low, high = env_info.action_low, env_info.action_high
-    obs_size, action_size = env_info.observation_size, env.action_size
     nets = Networks(
-        actor=Actor(config.actor_hidden, action_size, low, high),
+        actor=Actor(config.actor_hidden, env_info.env.action_size, low, high),
         critic=Critic(config.critic_hidden),
         action_low=low,
         action_high=high,
     )
     spec = algorithm_spec(config)
-    critic_loss_fn = make_critic_loss(nets, spec.make_next_value(nets, config, spec))
-    actor_loss_fn = spec.make_actor_loss(nets, config)
-    optimizer = optax.scale_by_adam()
-    replay = make_replay(config)
+    return Parts(
+        config=config, env_info=env_info, nets=nets, spec=spec, replay=make_replay(config),
+        optimizer=optax.scale_by_adam(),
+        critic_loss=make_critic_loss(nets, spec.make_next_value(nets, config, spec)),
+        actor_loss=spec.make_actor_loss(nets, config),
+    )
 
-    def norm(stats: RunningStats, obs: jax.Array) -> jax.Array:
-        return normalize(stats, obs) if config.normalize_obs else obs
 
-    def policy(actor_params: Params, obs_stats: RunningStats, obs: jax.Array) -> jax.Array:
-        """The greedy action for raw observations (normalised first when configured)."""
-        return nets.actor.apply(actor_params, norm(obs_stats, obs))
-
-    num_envs = config.num_envs
-
-    def draw_reset_pool(key):
-        """num_envs fresh reset states (the training envs' first states, and the reset pool)."""
-        return jax.vmap(env.reset)(jax.random.split(key, num_envs))
+def make_init(parts: Parts):
+    """``init(key, hp) -> TrainState``: fresh networks (targets equal to them), optimiser
+    states, an empty replay buffer, the training envs' first states and the reset pool."""
+    config, nets, spec, env = parts.config, parts.nets, parts.spec, parts.env_info.env
+    obs_size, action_size = parts.env_info.observation_size, env.action_size
 
     def init(key: jax.Array, hp: HyperParams) -> TrainState:
         del hp
@@ -229,9 +249,7 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
         # The training envs' first states and the reset pool, from one compiled batched reset
         # (lax.map over the two keys): inlined twice, an MJX reset is compiled twice, which
         # costs tens of seconds on a CPU.
-        pools = jax.lax.map(draw_reset_pool, jax.random.split(k_env))
-        env_state = jax.tree.map(lambda x: x[0], pools)
-        reset_pool = jax.tree.map(lambda x: x[1], pools)
+        pools = jax.lax.map(lambda k: draw_reset_pool(env, k, config.num_envs), jax.random.split(k_env))
         example = Transition(
             obs=dummy_obs, action=dummy_action, reward=jnp.zeros(()),
             next_obs=dummy_obs, terminated=jnp.zeros(()),
@@ -242,12 +260,12 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
             actor_target=actor_params,
             critic_params=critic_params,
             critic_target=critic_params,
-            actor_opt=optimizer.init(actor_params),
-            critic_opt=optimizer.init(critic_params),
-            replay=replay.init(example),
-            env_state=env_state,
-            reset_pool=reset_pool,
-            episode_return=jnp.zeros((num_envs,)),
+            actor_opt=parts.optimizer.init(actor_params),
+            critic_opt=parts.optimizer.init(critic_params),
+            replay=parts.replay.init(example),
+            env_state=jax.tree.map(lambda x: x[0], pools),
+            reset_pool=jax.tree.map(lambda x: x[1], pools),
+            episode_return=jnp.zeros((config.num_envs,)),
             key=key,
             env_steps=jnp.zeros((), jnp.int32),
             update_steps=jnp.zeros((), jnp.int32),
@@ -255,6 +273,37 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
             nonfinite=jnp.zeros((), jnp.int32),
             nonfinite_step=jnp.full((), -1, jnp.int32),
         )
+
+    return init
+
+
+def draw_reset_pool(env, key: jax.Array, num_envs: int):
+    """``num_envs`` fresh reset states (the training envs' first states, and the reset pool)."""
+    return jax.vmap(env.reset)(jax.random.split(key, num_envs))
+
+
+class Collect(NamedTuple):
+    """The collection stage (``make_collect``) and its pieces, each a pure function."""
+
+    collect: Any
+    """``(state, hp, k_act, k_reset, k_mask) -> (state, transition, done)``: one behaviour
+    action per env (``k_act``), one batched env step with the pool auto-reset (``k_reset``
+    redraws the pool when due), the bootstrap masks (``k_mask``, zospi_ucb) and the transition
+    added to the replay buffer."""
+    behaviour_action: Any
+    """``(key, actor_params, obs, hp, random_phase) -> actions``: uniform during warm-up and
+    with probability ``eps_uniform``, else the actor's plus Gaussian noise, clipped to the box."""
+    env_step: Any
+    """``(env_state, reset_pool, action, key, iteration) -> (env_state, reset_pool, transition,
+    done)``: one batched env step; the pool is redrawn every ``reset_refresh`` iterations."""
+    redraw_pool: Any
+    """``(key, reset_pool) -> reset_pool``: a fresh pool drawn with ``key``, in the old dtypes."""
+
+
+def make_collect(parts: Parts) -> Collect:
+    """The collection stage: behaviour action, batched env step, auto-reset, replay insert."""
+    config, nets, spec, env = parts.config, parts.nets, parts.spec, parts.env_info.env
+    low, high, num_envs = nets.action_low, nets.action_high, config.num_envs
 
     def behaviour_action(key, actor_params, obs, hp, random_phase):
         k_noise, k_uniform, k_choice = jax.random.split(key, 3)
@@ -265,62 +314,79 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
         return jnp.where(use_uniform, uniform, jnp.clip(noisy, low, high))
 
     def redraw_pool(key, reset_pool):
-        """A fresh reset pool drawn with ``key``, in the dtypes of ``reset_pool``."""
-        return jax.tree.map(lambda f, p: f.astype(p.dtype), draw_reset_pool(key), reset_pool)
+        return jax.tree.map(lambda f, p: f.astype(p.dtype), draw_reset_pool(env, key, num_envs), reset_pool)
 
-    def step_envs(env_state, reset_pool, action):
-        """Steps every env and restarts the finished ones from their slots of ``reset_pool``
-        (a select, cheap), keeping the true final obs in the transition; the pool is left as
-        it is. Returns ``(env_state, transition, done)``."""
+    def env_step(env_state, reset_pool, action, key, iteration):
+        """Steps every env; a finished one restarts from its slot of ``reset_pool`` (a select,
+        cheap) and its transition keeps the true final obs. The pool is redrawn with one
+        batched reset every ``config.reset_refresh`` iterations, under a ``lax.cond`` on the
+        shared iteration counter, so it stays a cond under a population's vmap. Resetting on
+        demand instead runs ``vmap(env.reset)`` for all envs on nearly every step of a
+        locomotion task (some env of 1024 finishes on most steps), a cost the size of a physics
+        step on MJX."""
         next_state = jax.vmap(env.step)(env_state, action)
         done = next_state.done
-        terminated = done * (1.0 - next_state.info["truncation"])
         transition = Transition(
             obs=env_state.obs, action=action, reward=next_state.reward,
-            next_obs=next_state.obs, terminated=terminated,
+            next_obs=next_state.obs, terminated=done * (1.0 - next_state.info["truncation"]),
         )
 
         def pick(fresh, stepped):
             mask = jnp.reshape(done > 0, done.shape + (1,) * (stepped.ndim - done.ndim))
             return jnp.where(mask, fresh.astype(stepped.dtype), stepped)
 
-        return jax.tree.map(pick, reset_pool, next_state), transition, done
-
-    def env_step(env_state, reset_pool, action, key, iteration):
-        """Steps every env; auto-resets the finished ones, keeping the true final obs.
-
-        A finished env restarts from its slot of ``reset_pool`` (``step_envs``); the pool is
-        redrawn with one batched reset (``redraw_pool(key, ...)``) every
-        ``config.reset_refresh`` iterations, under a ``lax.cond`` on the shared iteration
-        counter, so it stays a cond under a population's vmap. Resetting on demand instead runs
-        ``vmap(env.reset)`` for all envs on nearly every step of a locomotion task (some env of
-        1024 finishes on most steps), a cost the size of a physics step on MJX. This is the
-        ``reset_redraw="cond"`` schedule; ``iterate`` with ``"blocked"`` calls ``step_envs``
-        and ``redraw_pool`` itself.
-        """
-        env_state, transition, done = step_envs(env_state, reset_pool, action)
-        reset_pool = jax.lax.cond(
-            (iteration + 1) % config.reset_refresh == 0,
-            lambda: redraw_pool(key, reset_pool),
-            lambda: reset_pool,
-        )
+        env_state = jax.tree.map(pick, reset_pool, next_state)
+        reset_pool = jax.lax.cond((iteration + 1) % config.reset_refresh == 0,
+                                  lambda: redraw_pool(key, reset_pool), lambda: reset_pool)
         return env_state, reset_pool, transition, done
+
+    def collect(state: TrainState, hp: HyperParams, k_act, k_reset, k_mask=None):
+        obs = state.env_state.obs
+        if config.normalize_obs:
+            state = state.replace(obs_stats=update_stats(state.obs_stats, obs))
+        random_phase = state.env_steps < config.start_steps
+        action = behaviour_action(k_act, state.actor_params, parts.norm(state.obs_stats, obs), hp, random_phase)
+        env_state, reset_pool, transition, done = env_step(
+            state.env_state, state.reset_pool, action, k_reset, state.env_steps // num_envs)
+        if spec.bootstrap_masks:
+            transition = transition.replace(mask=draw_masks(k_mask, hp.mask_prob, num_envs, spec.num_critics))
+        state = state.replace(replay=parts.replay.add(state.replay, transition), env_state=env_state,
+                              reset_pool=reset_pool, env_steps=state.env_steps + num_envs)
+        return state, transition, done
+
+    return Collect(collect, behaviour_action, env_step, redraw_pool)
+
+
+class Learn(NamedTuple):
+    """The learning stage (``make_learn``)."""
+
+    learn: Any
+    """``(state, hp, key) -> (state, losses [3], learned)``: ``updates_per_step`` updates once
+    warm-up is over (``lax.cond``), else none; ``losses`` is their mean (critic loss, actor
+    loss, Q), ``learned`` 1.0 when they ran."""
+    update: Any
+    """``(state, key, hp) -> (state, [critic_loss, actor_loss, q_mean])``: one gradient
+    update on a batch sampled from the replay buffer."""
+
+
+def make_learn(parts: Parts) -> Learn:
+    """The learning stage: critic update, the algorithm's actor step on its schedule, and the
+    Polyak-averaged targets (``optax.incremental_update``)."""
+    config, spec, optimizer = parts.config, parts.spec, parts.optimizer
 
     def update(state, key, hp):
         k_sample, k_critic, k_actor = jax.random.split(key, 3)
-        batch = replay.sample(state.replay, k_sample).experience
-        batch = batch.replace(obs=norm(state.obs_stats, batch.obs), next_obs=norm(state.obs_stats, batch.next_obs))
-        (critic_loss, q_mean), critic_grads = jax.value_and_grad(critic_loss_fn, has_aux=True)(
-            state.critic_params, state.critic_target, state.actor_target, batch, k_critic, hp
-        )
-        critic_params, critic_opt = _adam_step(
-            optimizer, state.critic_params, state.critic_opt, critic_grads, hp.critic_lr
-        )
+        batch = parts.replay.sample(state.replay, k_sample).experience
+        batch = batch.replace(obs=parts.norm(state.obs_stats, batch.obs),
+                              next_obs=parts.norm(state.obs_stats, batch.next_obs))
+        (critic_loss, q_mean), critic_grads = jax.value_and_grad(parts.critic_loss, has_aux=True)(
+            state.critic_params, state.critic_target, state.actor_target, batch, k_critic, hp)
+        critic_params, critic_opt = _adam_step(optimizer, state.critic_params, state.critic_opt, critic_grads,
+                                               hp.critic_lr)
 
         def actor_step(_):
-            (loss, _), grads = jax.value_and_grad(actor_loss_fn, has_aux=True)(
-                state.actor_params, critic_params, batch.obs, k_actor, hp
-            )
+            (loss, _), grads = jax.value_and_grad(parts.actor_loss, has_aux=True)(
+                state.actor_params, critic_params, batch.obs, k_actor, hp)
             params, opt = _adam_step(optimizer, state.actor_params, state.actor_opt, grads, hp.actor_lr)
             return params, opt, loss
 
@@ -328,116 +394,75 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
             return state.actor_params, state.actor_opt, jnp.zeros(())
 
         actor_params, actor_opt, actor_loss = jax.lax.cond(
-            state.update_steps % spec.actor_every == 0, actor_step, no_actor_step, None
-        )
-        do_target = state.update_steps % spec.target_every == 0
+            state.update_steps % spec.actor_every == 0, actor_step, no_actor_step, None)
         actor_target, critic_target = jax.lax.cond(
-            do_target,
-            lambda: (_polyak(state.actor_target, actor_params, hp.tau),
-                     _polyak(state.critic_target, critic_params, hp.tau)),
+            state.update_steps % spec.target_every == 0,
+            lambda: (optax.incremental_update(actor_params, state.actor_target, hp.tau),
+                     optax.incremental_update(critic_params, state.critic_target, hp.tau)),
             lambda: (state.actor_target, state.critic_target),
         )
         state = state.replace(
             actor_params=actor_params, actor_target=actor_target,
             critic_params=critic_params, critic_target=critic_target,
-            actor_opt=actor_opt, critic_opt=critic_opt,
-            update_steps=state.update_steps + 1,
+            actor_opt=actor_opt, critic_opt=critic_opt, update_steps=state.update_steps + 1,
         )
         return state, jnp.stack([critic_loss, actor_loss, q_mean])
 
-    def iteration(state: TrainState, hp: HyperParams, redraw: bool = True):
-        """One training iteration. ``redraw`` (Python-static): True redraws the reset pool on
-        the global schedule (``env_step``'s cond) and returns the per-iteration outputs; False
-        never redraws and returns ``(outputs, k_reset)``, the key this iteration's redraw would
-        have used, for ``iterate``'s blocked schedule to redraw with after a block."""
-        key, k_act, k_reset, k_update = jax.random.split(state.key, 4)
-        obs = state.env_state.obs
-        if config.normalize_obs:
-            state = state.replace(obs_stats=update_stats(state.obs_stats, obs))
-        random_phase = state.env_steps < config.start_steps
-        action = behaviour_action(k_act, state.actor_params, norm(state.obs_stats, obs), hp, random_phase)
-        if redraw:
-            env_state, reset_pool, transition, done = env_step(
-                state.env_state, state.reset_pool, action, k_reset, state.env_steps // num_envs
-            )
-        else:
-            env_state, transition, done = step_envs(state.env_state, state.reset_pool, action)
-            reset_pool = state.reset_pool
-        if spec.bootstrap_masks:
-            key, k_mask = jax.random.split(key)
-            transition = transition.replace(mask=draw_masks(k_mask, hp.mask_prob, num_envs, spec.num_critics))
-        episode_return = state.episode_return + transition.reward
-        finished = done > 0
-        finished_return_sum = jnp.sum(jnp.where(finished, episode_return, 0.0))
-        state = state.replace(
-            replay=replay.add(state.replay, transition),
-            env_state=env_state,
-            reset_pool=reset_pool,
-            episode_return=jnp.where(finished, 0.0, episode_return),
-            key=key,
-            env_steps=state.env_steps + num_envs,
-        )
-
-        def learn(s):
-            s, losses = jax.lax.scan(
-                lambda c, k: update(c, k, hp), s, jax.random.split(k_update, config.updates_per_step)
-            )
+    def learn(state: TrainState, hp: HyperParams, key: jax.Array):
+        def updates(s):
+            s, losses = jax.lax.scan(lambda c, k: update(c, k, hp), s,
+                                     jax.random.split(key, config.updates_per_step))
             return s, jnp.mean(losses, axis=0), jnp.ones(())
 
         def warm_up(s):
             return s, jnp.zeros((3,)), jnp.zeros(())
 
-        state, losses, learned = jax.lax.cond(state.env_steps > config.start_steps, learn, warm_up, state)
-        mask = guards.nonfinite_mask(transition.reward, losses, state.actor_params, state.critic_params)
-        nonfinite, nonfinite_step = guards.fold(state.nonfinite, state.nonfinite_step, mask, state.env_steps)
-        state = state.replace(nonfinite=nonfinite, nonfinite_step=nonfinite_step)
-        outputs = (losses, learned, finished_return_sum, jnp.sum(finished))
-        return state, (outputs if redraw else (outputs, k_reset))
+        return jax.lax.cond(state.env_steps > config.start_steps, updates, warm_up, state)
+
+    return Learn(learn, update)
+
+
+def make_evaluate(parts: Parts):
+    """``evaluate(actor_params, key, obs_stats) -> returns [eval_episodes]``: undiscounted
+    returns of greedy episodes from fresh resets, run in parallel (``greedy_episodes``)."""
+    config, env_info = parts.config, parts.env_info
 
     def evaluate(actor_params: Params, key: jax.Array, obs_stats: RunningStats) -> jax.Array:
-        """Undiscounted returns of ``eval_episodes`` greedy episodes run in parallel."""
-        states = jax.vmap(env.reset)(jax.random.split(key, config.eval_episodes))
-        returns, _ = greedy_episodes(env, lambda obs: policy(actor_params, obs_stats, obs), states,
+        states = jax.vmap(env_info.env.reset)(jax.random.split(key, config.eval_episodes))
+        returns, _ = greedy_episodes(env_info.env, lambda obs: parts.policy(actor_params, obs_stats, obs), states,
                                      env_info.episode_length)
         return returns
 
+    return evaluate
+
+
+def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
+    """Builds the pure training functions for ``config`` (see the module docstring) from its
+    stages: ``make_collect``, ``make_learn`` and ``make_evaluate``."""
+    parts = make_parts(config, env_info)
+    collecting, learning, evaluate = make_collect(parts), make_learn(parts), make_evaluate(parts)
+
+    def iteration(state: TrainState, hp: HyperParams):
+        """Collect one vectorised step, then learn; returns the iteration's outputs."""
+        key, k_act, k_reset, k_learn = jax.random.split(state.key, 4)
+        k_mask = None
+        if parts.spec.bootstrap_masks:
+            key, k_mask = jax.random.split(key)
+        state, transition, done = collecting.collect(state, hp, k_act, k_reset, k_mask)
+        state = state.replace(key=key)
+        episode_return = state.episode_return + transition.reward
+        finished = done > 0
+        finished_return_sum = jnp.sum(jnp.where(finished, episode_return, 0.0))
+        state = state.replace(episode_return=jnp.where(finished, 0.0, episode_return))
+        state, losses, learned = learning.learn(state, hp, k_learn)
+        mask = guards.nonfinite_mask(transition.reward, losses, state.actor_params, state.critic_params)
+        nonfinite, nonfinite_step = guards.fold(state.nonfinite, state.nonfinite_step, mask, state.env_steps)
+        state = state.replace(nonfinite=nonfinite, nonfinite_step=nonfinite_step)
+        return state, (losses, learned, finished_return_sum, jnp.sum(finished))
+
     def iterate(state: TrainState, hp: HyperParams, length: int):
-        """``length`` training iterations (no evaluation); returns per-iteration outputs, each
-        leaf stacked to ``[length, ...]`` in iteration order.
-
-        ``config.reset_redraw == "cond"``: one ``lax.scan`` of ``iteration``, whose env step
-        redraws the reset pool under a ``lax.cond`` on the global iteration counter.
-        ``"blocked"``: an outer scan over ``length // reset_refresh`` blocks, each an inner scan
-        of ``reset_refresh`` iterations that never redraw, then one unconditional redraw with
-        the key the block's last iteration would have used; the ``length % reset_refresh``
-        iterations left over (all of them when ``length < reset_refresh``) run the cond way.
-        A call that starts at an iteration count that is a multiple of ``reset_refresh`` draws
-        the same keys and redraws at the same points as the cond schedule, so it computes the
-        same result, up to the float rounding of a differently fused program (on the CPU: keys,
-        pool and maze env states bit for bit, some learning floats one ulp apart; chaotic
-        physics would amplify such ulps over a run). A call that starts elsewhere redraws at its
-        own block ends instead of the global counter's, so the pool is at most about
-        2 x ``reset_refresh`` iterations old (statistically the same; not the same stream).
-        """
-        def plain(s, n):
-            return jax.lax.scan(lambda c, _: iteration(c, hp), s, None, length=n)
-
-        refresh = config.reset_refresh
-        blocks, rest = divmod(length, refresh)
-        if config.reset_redraw == "cond" or blocks == 0:
-            return plain(state, length)
-
-        def block(s, _):
-            s, (outputs, k_reset) = jax.lax.scan(lambda c, _: iteration(c, hp, redraw=False), s, None,
-                                                 length=refresh)
-            return s.replace(reset_pool=redraw_pool(k_reset[-1], s.reset_pool)), outputs
-
-        state, outputs = jax.lax.scan(block, state, None, length=blocks)
-        outputs = jax.tree.map(lambda x: x.reshape((blocks * refresh,) + x.shape[2:]), outputs)
-        if rest:
-            state, tail = plain(state, rest)
-            outputs = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), outputs, tail)
-        return state, outputs
+        """``length`` training iterations (no evaluation); per-iteration outputs stacked."""
+        return jax.lax.scan(lambda c, _: iteration(c, hp), state, None, length=length)
 
     def train_chunk(state: TrainState, hp: HyperParams):
         state, (losses, learned, ret_sum, ret_count) = iterate(state, hp, config.iterations_per_chunk)
@@ -457,8 +482,8 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
         )
         return state, metrics
 
-    return Trainer(config, env_info, nets, spec, init, train_chunk, evaluate, update, policy, iterate, env_step,
-                   redraw_pool)
+    return Trainer(config, parts.env_info, parts.nets, parts.spec, make_init(parts), train_chunk, evaluate,
+                   learning.update, parts.policy, iterate, collecting.env_step, collecting.redraw_pool)
 
 
 def make_train(config: Config):
