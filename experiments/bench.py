@@ -6,9 +6,7 @@ Measures, side by side in one process:
 1. overhead: env-steps/s of this project's training step with updates switched off (warm-up
    branch only: act, step, auto-reset, replay insert) against bare ``jit(scan(vmap(env.step)))``
    on the same env and batch, both timed as one compiled ``lax.scan`` of ``--iterations``
-   steps after a warm-up call (``Trainer.iterate``: no evaluation inside). ``--reset-redraw``
-   times the training step once per reset-pool redraw schedule (``Config.reset_redraw``: cond,
-   blocked) against one bare-stepping figure, one row per schedule, and prints blocked/cond.
+   steps after a warm-up call (``Trainer.iterate``: no evaluation inside).
 2. compile: first-call (trace + compile) time of the full training chunk per env.
 3. end to end: wall time of ``--e2e-steps`` env steps of hopper with ZOSPI (this project),
    TD3 (this project, the same trainer) and TD3 (rejax, if installed) at matched settings:
@@ -37,14 +35,12 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from envs import make_env  # noqa: E402
-from zospi_jax import Config  # noqa: E402
-from zospi_jax.config import RESET_REDRAWS  # noqa: E402
-from zospi_jax.replay import make_replay  # noqa: E402
-from zospi_jax.runner import versions  # noqa: E402
-from zospi_jax.training import make_train, make_trainer, trainer_population_axes  # noqa: E402
+from envs import make_env
+from zospi_jax import Config
+from zospi_jax.replay import make_replay
+from zospi_jax.provenance import versions
+from zospi_jax.training import make_train, make_trainer, trainer_population_axes
 
 NETWORKS = dict(batch_size=256, actor_hidden=(256, 256), critic_hidden=(256, 256))
 SMALL_NETWORKS = dict(batch_size=16, actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=2)
@@ -68,22 +64,19 @@ OVERHEAD_TARGET_MIN_ENVS = 1024  # ... at 1024 envs and more
 
 
 def overhead(env_name: str, num_envs: int, iterations: int, backend: str, sizes: dict = NETWORKS,
-             reset_redraw: str = "cond", bare_iter: float | None = None):
+             bare_iter: float | None = None):
     """Env-steps/s of the training step with no updates vs bare batched env stepping.
 
     Returns ``(row, split)``: the row, and ``split()``, which times the parts of this row's
     training step on its own trainer and state (``split_parts``) for the caller to add when it
-    chooses. ``reset_redraw`` is the training step's redraw schedule (``Config.reset_redraw``),
-    recorded in the row with ``reset_refresh``; ``bare_iter`` (seconds per bare step) reuses a bare
-    figure measured before instead of timing it again. With "blocked", the ``iterations %
-    reset_refresh`` left-over iterations of the timed scan run the cond way (recorded as
-    ``cond_remainder``; pick ``iterations`` a multiple of ``reset_refresh`` to time blocked alone).
+    chooses. The row records ``reset_refresh``; ``bare_iter`` (seconds per bare step) reuses a bare
+    figure measured before instead of timing it again.
     ``added_ms_per_step`` is the difference in milliseconds per vectorised step;
     ``env_state_arrays`` and ``env_state_bytes_per_env`` size the env state that every step's
     auto-reset selects over (leaf by leaf, from the reset pool)."""
     config = Config(env=env_name, backend=backend, num_envs=num_envs, eval_every=num_envs, total_steps=num_envs,
                     start_steps=10**9, eval_episodes=1, buffer_size=max(num_envs * (iterations + 1), 256),
-                    reset_redraw=reset_redraw, **sizes)
+                    **sizes)
     trainer = make_trainer(config)
     hp = config.hyperparams()
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0), hp)
@@ -93,15 +86,13 @@ def overhead(env_name: str, num_envs: int, iterations: int, backend: str, sizes:
     if bare_iter is None:
         bare_iter = bare_step_time(env_name, backend, num_envs, iterations)
     ratio = train_iter / bare_iter
-    row = dict(env=env_name, num_envs=num_envs, reset_redraw=reset_redraw, reset_refresh=config.reset_refresh,
+    row = dict(env=env_name, num_envs=num_envs, reset_refresh=config.reset_refresh,
                train_step_env_steps_per_s=num_envs / train_iter,
                bare_env_steps_per_s=num_envs / bare_iter, overhead_ratio=ratio,
                added_ms_per_step=1e3 * (train_iter - bare_iter),
                target_met=bool(ratio <= OVERHEAD_TARGET) if num_envs >= OVERHEAD_TARGET_MIN_ENVS else None,
                env_state_arrays=len(jax.tree.leaves(state.env_state)),
                env_state_bytes_per_env=sum(x.nbytes for x in jax.tree.leaves(state.env_state)) // num_envs)
-    if reset_redraw == "blocked":
-        row["cond_remainder"] = iterations % config.reset_refresh  # all of them below one block
     return row, lambda: split_parts(trainer, state, iterations, bare_iter, train_iter)
 
 
@@ -123,38 +114,16 @@ def split_parts(trainer, state, iterations: int, bare_iter: float, train_iter: f
 
 
 def overhead_rows(env_name: str, num_envs: int, iterations: int, backend: str, sizes: dict = NETWORKS,
-                  parts: bool = False, reset_redraws: tuple[str, ...] = ("cond",), emit=lambda row: None) -> list[dict]:
-    """One ``overhead`` row per redraw schedule in ``reset_redraws``, all against one bare-stepping
-    figure (timed once, in the first row's call); ``parts`` splits the cond row only, after every
-    schedule's row is timed. ``emit(row)`` is called as soon as a row is timed and again when its
-    parts are added (the same dict), so that a call cut short keeps what was measured."""
-    rows: list[dict] = []
-    split_cond = None
-    for mode in reset_redraws:
-        bare_iter = num_envs / rows[0]["bare_env_steps_per_s"] if rows else None
-        row, split = overhead(env_name, num_envs, iterations, backend, sizes, reset_redraw=mode, bare_iter=bare_iter)
-        rows.append(row)
-        emit(row)
-        if mode == "cond":
-            split_cond = (row, split)
-    if parts and split_cond is not None:
-        row, split = split_cond
+                  parts: bool = False, emit=lambda row: None) -> list[dict]:
+    """The ``overhead`` row of one env and width; ``parts`` adds its split once the row is timed.
+    ``emit(row)`` is called as soon as the row is timed and again when its parts are added (the
+    same dict), so that a call cut short keeps what was measured."""
+    row, split = overhead(env_name, num_envs, iterations, backend, sizes)
+    emit(row)
+    if parts:
         row.update(split())
         emit(row)
-    return rows
-
-
-def redraw_comparisons(rows: list[dict]) -> list[dict]:
-    """Per env and env count timed with both schedules: the training step's time with the
-    blocked redraw over its time with the cond (below 1: blocked is faster)."""
-    timed = {(r["env"], r["num_envs"], r["reset_redraw"]): r for r in rows}
-    out = []
-    for (env_name, num_envs, mode), cond in timed.items():
-        blocked = timed.get((env_name, num_envs, "blocked"))
-        if mode == "cond" and blocked is not None:
-            out.append(dict(env=env_name, num_envs=num_envs, blocked_over_cond_time=(
-                cond["train_step_env_steps_per_s"] / blocked["train_step_env_steps_per_s"])))
-    return out
+    return [row]
 
 
 def autoreset_step_time(trainer, state, iterations: int, refresh: bool) -> float:
@@ -373,10 +342,6 @@ def main(argv=None) -> int:
     parser.add_argument("--overhead-parts", action="store_true",
                         help="also split the overhead: the auto-reset env step with and without the pool "
                              "redraw (two more compiles per row)")
-    parser.add_argument("--reset-redraw", nargs="+", default=["cond"], choices=RESET_REDRAWS,
-                        help="overhead: the reset pool's redraw schedule(s) to time the training step with, "
-                             "one row each against one bare figure (Config.reset_redraw); --overhead-parts "
-                             "splits the cond row only")
     parser.add_argument("--skip", nargs="*", default=[], choices=["overhead", "compile", "e2e", "profile"])
     parser.add_argument("--e2e-steps", type=int, default=20_000)
     parser.add_argument("--e2e-population", type=int, nargs="+", default=[1, 64])
@@ -408,11 +373,10 @@ def main(argv=None) -> int:
                     if not any(r is row for r in results["overhead"]):
                         results["overhead"].append(row)
                     print(json.dumps(row), flush=True)
-                    results["overhead_redraw"] = redraw_comparisons(results["overhead"])
                     save()
 
                 overhead_rows(env_name, n, args.iterations, args.backend, sizes, parts=args.overhead_parts,
-                              reset_redraws=tuple(dict.fromkeys(args.reset_redraw)), emit=emit)
+                              emit=emit)
         if "compile" not in args.skip:
             results["compile"].append(compile_time(env_name, args.backend, args.num_envs[0], sizes))
             print(json.dumps(results["compile"][-1]), flush=True)
@@ -436,7 +400,7 @@ def main(argv=None) -> int:
     v = results["versions"]
     print(f"\ndevice: {v['device']}  jax {v['jax']}  brax {v['brax']}  mujoco {v['mujoco']}  backend {args.backend}")
     for r in results["overhead"]:
-        print(f"overhead  {r['env']:>12} envs={r['num_envs']:>5} redraw={r['reset_redraw']:<7}  "
+        print(f"overhead  {r['env']:>12} envs={r['num_envs']:>5}  "
               f"train step {r['train_step_env_steps_per_s']:>11.0f} "
               f"steps/s  bare {r['bare_env_steps_per_s']:>11.0f} steps/s  ratio {r['overhead_ratio']:.3f} "
               f"({r['added_ms_per_step']:+.3f} ms/step)"
@@ -452,9 +416,6 @@ def main(argv=None) -> int:
                   f"= training step {ms['train_step']:.3f}")
             print(f"          {'':>12} one pool draw alone: {r['pool_draw_ms']:.3f} ms, every {r['reset_refresh']} "
                   f"steps = {r['pool_draw_ms'] / r['reset_refresh']:.3f} ms/step")
-    for c in results.get("overhead_redraw", []):
-        print(f"overhead  {c['env']:>12} envs={c['num_envs']:>5} training step time, blocked/cond redraw: "
-              f"{c['blocked_over_cond_time']:.3f}")
     for r in results["compile"]:
         print(f"compile   {r['env']:>12}  {r['compile_s']:.1f} s")
     for r in results["profile"]:

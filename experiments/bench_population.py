@@ -1,8 +1,9 @@
 """Agent-steps/s of maze training against population size, on whatever device JAX finds.
 
-Each size P trains P seeds of the same maze config as ONE compiled call (the path of
-``population.train_group``, sharded over every local device). Compilation is timed apart
-from the run; the run is timed to ``block_until_ready``. agent-steps/s = P * total_steps /
+Each size P trains P seeds of the same maze config as ONE compiled population through the run
+driver (``driver.run``, the path of ``population.train_group``, sharded over every local
+device). Compilation is timed apart from the run; the run is the driver's training chunks,
+each timed to ``block_until_ready``. agent-steps/s = P * total_steps /
 run seconds; the ratio column is that over population 1's. One run per size.
 
     python -m experiments.bench_population                              # sizes 1 4 16 64
@@ -17,14 +18,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 import jax
 
 from zospi_jax.config import Config
-from zospi_jax.population import estimate_memory, prepare_group
-from zospi_jax.runner import versions
+from zospi_jax import driver
+from zospi_jax.population import estimate_memory
+from zospi_jax.provenance import versions
 
 BENCH = dict(total_steps=4000, eval_every=2000, start_steps=1000, eval_episodes=16)
 """The maze defaults (N=32, 8 envs, batch 128, 101 candidates, 64-64 networks), shortened so that
@@ -39,15 +40,11 @@ def bench(config: Config, sizes: list[int]) -> list[dict]:
         if not estimate.fits:
             rows.append({"population": size, "skipped": estimate.describe()})
             continue
-        call = prepare_group(configs)
-        start = time.perf_counter()
-        compiled = call.fn.lower(*call.args).compile()
-        compile_s = time.perf_counter() - start
-        start = time.perf_counter()
-        jax.block_until_ready(compiled(*call.args))
-        run_s = time.perf_counter() - start
-        rows.append({"population": size, "devices": len(call.devices), "compile_s": round(compile_s, 3),
-                     "run_s": round(run_s, 3), "agent_steps_per_s": size * config.total_steps / run_s})
+        result = driver.run(configs, progress=False)
+        run_s = result.train_s
+        rows.append({"population": size, "devices": len(result.program.devices),
+                     "compile_s": round(result.compile_s, 3), "run_s": round(run_s, 3),
+                     "agent_steps_per_s": size * config.total_steps / run_s})
     base = next((r["agent_steps_per_s"] for r in rows if r["population"] == 1 and "run_s" in r), None)
     for r in rows:
         if base and "run_s" in r:

@@ -25,10 +25,9 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from zospi_jax.networks import Critic, init_critics, low_precision_hidden, score_candidates  # noqa: E402
-from zospi_jax.runner import versions  # noqa: E402
+from zospi_jax.networks import Critic, init_critics, low_precision_hidden, score_candidates
+from zospi_jax.provenance import versions
 
 SIZES = {"maze": (2, 2), "hopper": (11, 3), "walker2d": (17, 6), "ant": (27, 8), "humanoid": (244, 17)}
 

@@ -24,13 +24,12 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from zospi_jax import Config  # noqa: E402
-from zospi_jax.algorithms import Transition  # noqa: E402
-from zospi_jax.replay import make_replay  # noqa: E402
-from zospi_jax.runner import versions  # noqa: E402
-from zospi_jax.training import make_trainer, trainer_population_axes  # noqa: E402
+from zospi_jax import Config
+from zospi_jax.algorithms import Transition
+from zospi_jax.replay import make_replay
+from zospi_jax.provenance import versions
+from zospi_jax.training import make_trainer, trainer_population_axes
 
 
 def filled_state(trainer, key, fill: int):

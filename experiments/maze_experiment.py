@@ -1,7 +1,7 @@
 """Figure 2 of the paper: six methods on the Four-Solution-Maze, several seeds, one budget.
 
 ZOSPI, ZOSPI-UCB, TD3 and DDPG are this project's trainers; the seeds of each run as ONE
-``jax.vmap`` over the seed keys of ``zospi_jax.training.make_train`` (seed i uses
+vmapped population through the run driver (``zospi_jax.driver.run``; seed i uses
 ``PRNGKey(i)``, so member i equals ``zospi train --algo A --seed i`` with the same settings).
 SAC and PPO are brax's own trainers (``brax.training.agents.sac`` / ``ppo``) run on this
 project's maze through its brax ``Env`` interface, one seed after another (their training
@@ -10,9 +10,9 @@ environment interactions and is evaluated with the same greedy score: the mean u
 return of deterministic episodes from uniform random starts.
 
     # the paper's budget (300k interactions, 5 seeds): the GPU machine
-    python experiments/maze_experiment.py --out results/maze
+    python -m experiments.maze_experiment --out results/maze
     # the smallest setting (CI): tiny networks on an 8x8 maze
-    python experiments/maze_experiment.py --out /tmp/maze --smoke --total-steps 2000 --eval-every 1000 --seeds 2
+    python -m experiments.maze_experiment --out /tmp/maze --smoke --total-steps 2000 --eval-every 1000 --seeds 2
 
 Methods can be run in separate commands into the same folder (``--methods sac ppo``); each
 writes ``runs/<method>.*`` and the report (CSV, figures, table) is rebuilt from every method
@@ -43,11 +43,11 @@ import numpy as np
 import tyro
 
 from envs.maze import FourSolutionMaze
-from zospi_jax import Config
+from experiments.common import ScriptError
+from zospi_jax import Config, driver, outputs
 from zospi_jax.brax_compat import install as install_brax_compat
 from zospi_jax.evaluation import maze_policy_grid
-from zospi_jax.runner import versions
-from zospi_jax.training import make_train, make_trainer
+from zospi_jax.provenance import versions
 
 PROJECT_METHODS = ("zospi", "zospi_ucb", "td3", "ddpg")
 BRAX_METHODS = ("sac", "ppo")
@@ -102,8 +102,7 @@ class Args:
         return range(self.first_seed, self.first_seed + self.seeds)
 
 
-class ArgsError(ValueError):
-    """An argument is invalid; the message names it."""
+ArgsError = ScriptError
 
 
 def check_args(args: Args) -> None:
@@ -164,23 +163,20 @@ def greedy_returns_on_grid(maze: FourSolutionMaze, policy: Callable, points_per_
     return np.asarray(returns)
 
 
-def _seed0(tree):
-    return jax.tree.map(lambda x: x[0], tree)
-
-
 # --- this project's methods: all seeds in one vmapped call ------------------------------------------
 def run_project_method(args: Args, algo: str, maze: FourSolutionMaze) -> dict[str, Any]:
+    """Every seed of ``algo`` as one population through the run driver."""
     config = project_config(args, algo)
-    trainer = make_trainer(config)
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(args.seed_ids))
-    train_all = jax.jit(jax.vmap(make_train(config), in_axes=(0, None)))
+    members = [config.replace(seed=int(s)) for s in args.seed_ids]
     start = time.perf_counter()
-    states, metrics = jax.block_until_ready(train_all(keys, config.hyperparams()))
+    out = driver.run(members, progress=True, desc=f"maze {algo}")
     wall = time.perf_counter() - start
+    states = out.state if len(members) > 1 else jax.tree.map(lambda x: x[None], out.state)
+    trainer = out.program.trainer
     fractions = nearest_region_fractions(maze, trainer.nets.actor.apply, states.actor_params, args.grid)
-    positions, actions, values = maze_policy_grid(trainer, _seed0(states), args.grid)
+    positions, actions, values = maze_policy_grid(trainer, outputs.first_member(out), args.grid)
     return dict(
-        steps=np.asarray(metrics.env_steps[0]), returns=np.asarray(metrics.eval_return),
+        steps=out.metrics["env_steps"][0], returns=out.metrics["eval_return"],
         fractions=fractions, wall_time=wall, positions=positions, actions=actions, values=values,
         value_label="mean_k Q_k(s, pi(s))", config=config.to_dict(),
     )

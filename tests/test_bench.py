@@ -57,36 +57,6 @@ def test_overhead_row_splits_the_added_time_and_judges_the_target_from_1024_envs
     assert printed.count("one pool draw alone") == 2
 
 
-def test_overhead_times_each_redraw_schedule_against_one_bare_figure_and_prints_the_ratio(tmp_path, capsys):
-    from experiments import bench
-
-    out = tmp_path / "bench.json"
-    # 16 iterations: one whole block of reset_refresh=16, so the blocked row has no cond left over.
-    assert bench.main(["--envs", "four_solution_maze", "--num-envs", "8", "--iterations", "16", "--skip", "e2e",
-                       "compile", "profile", "--small", "--overhead-parts", "--reset-redraw", "cond", "blocked",
-                       "--out", str(out)]) == 0
-    report = json.loads(out.read_text())
-    cond, blocked = report["overhead"]
-    assert (cond["reset_redraw"], blocked["reset_redraw"]) == ("cond", "blocked")
-    assert cond["bare_env_steps_per_s"] == blocked["bare_env_steps_per_s"]  # bare stepping timed once
-    assert "step_ms" in cond and "step_ms" not in blocked  # the parts split the cond row only
-    assert blocked["cond_remainder"] == 0 and "cond_remainder" not in cond
-    assert set(cond) - {"step_ms", "pool_draw_ms"} == set(blocked) - {"cond_remainder"}
-    for row in (cond, blocked):
-        assert row["train_step_env_steps_per_s"] > 0 and row["overhead_ratio"] > 0 and row["reset_refresh"] == 16
-    (ratio,) = report["overhead_redraw"]
-    assert (ratio["env"], ratio["num_envs"]) == ("four_solution_maze", 8) and ratio["blocked_over_cond_time"] > 0
-    np.testing.assert_allclose(ratio["blocked_over_cond_time"],
-                               cond["train_step_env_steps_per_s"] / blocked["train_step_env_steps_per_s"])
-    printed = capsys.readouterr().out
-    # Each row is printed (and saved) as soon as it is timed, the cond row again with its parts.
-    json_rows = [json.loads(line) for line in printed.splitlines() if line.startswith("{")]
-    assert [(r["reset_redraw"], "step_ms" in r) for r in json_rows] == [("cond", False), ("blocked", False),
-                                                                      ("cond", True)]
-    assert "redraw=cond " in printed and "redraw=blocked " in printed
-    assert printed.count("blocked/cond redraw") == 1 and printed.count("+ pool redraw") == 1
-
-
 def test_overhead_parts_redraw_the_reset_pool_only_when_asked():
     import jax
 

@@ -34,7 +34,6 @@ BAD_CONFIGS = [
     (dict(zo_score="max"), "zo_score must be one of"),
     (dict(score_dtype="float16"), "score_dtype must be one of"),
     (dict(backend="physx"), "backend must be one of"),
-    (dict(reset_redraw="nope"), "reset_redraw must be one of cond, blocked"),
     (dict(total_steps=1.5), "total_steps must be an integer"),
     (dict(seed="zero"), "seed must be an integer"),
     (dict(maze_size=1), "maze_size must be >= 2"),

@@ -11,13 +11,13 @@ import jax
 import numpy as np
 import pytest
 
-from zospi_jax import Config
+from zospi_jax import Config, driver
 from zospi_jax.config import ConfigError
 from zospi_jax.population import (
     STATIC_FIELDS, TRACED_FIELDS, PopulationMemoryError, device_capacity, estimate_memory, expand_members,
-    group_members, prepare_group, train_group, train_population,
+    group_members, train_group, train_population,
 )
-from zospi_jax.training import make_train
+from zospi_jax.training import make_train, make_trainer
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = dict(total_steps=1200, eval_every=400, start_steps=400, eval_episodes=4, maze_size=8, batch_size=32,
@@ -46,13 +46,14 @@ def test_every_member_equals_its_single_run():
 
 def test_a_population_of_one_is_the_plain_jitted_run():
     config = Config(**SMALL, seed=5)
-    call = prepare_group([config])
-    key, hp = call.args
-    np.testing.assert_array_equal(np.asarray(key), np.asarray(jax.random.PRNGKey(5)))
-    plain = jax.jit(make_train(config)).lower(key, hp)
+    program = driver.prepare([config])
+    np.testing.assert_array_equal(np.asarray(program.keys), np.asarray(jax.random.PRNGKey(5)))
+    state = program.init(program.keys, program.hp)
+    trainer = make_trainer(config)
+    plain = jax.jit(trainer.train_chunk, donate_argnums=0).lower(state, program.hp)
     # The same program, not a batch of one: no vmap, so no cond turned into a select.
-    assert call.fn.lower(*call.args).as_text() == plain.as_text()
-    assert len(call.devices) == 1
+    assert program.chunk.lower(state, program.hp).as_text() == plain.as_text()
+    assert len(program.devices) == 1 and not program.population
 
 
 def test_members_are_grouped_by_static_fields():
@@ -91,15 +92,16 @@ SHARDED = """
 import dataclasses, json, jax, numpy as np
 from jax.sharding import PartitionSpec
 from zospi_jax import Config
-from zospi_jax.population import POPULATION_AXIS, prepare_group
+from zospi_jax import driver
+from zospi_jax.driver import POPULATION_AXIS
 from zospi_jax.training import make_train
 config = Config(**{small})
 assert jax.local_device_count() == 4
 members = [config.replace(seed=s, local_std=v) for v in (0.1, 0.5) for s in (0, 1, 2)]
-call = prepare_group(members)             # what train_group runs: 6 members padded to 8 on 4 devices
-out = call.fn(*call.args)
-leaf = jax.tree.leaves(out)[0]
-_, metrics = call.unbatch(out)            # the padding dropped
+program = driver.prepare(members)         # what train_group runs: 6 members padded to 8 on 4 devices
+padded_state = program.init(program.keys, program.hp)
+leaf = jax.tree.leaves(padded_state.actor_params)[0]
+metrics = type("M", (), dict(eval_return=driver.run(members, progress=False).metrics["eval_return"]))
 single = jax.jit(make_train(config))      # the unsharded reference: each member alone on device 0
 ref = [np.asarray(single(jax.random.PRNGKey(c.seed), c.hyperparams())[1].eval_return) for c in members]
 print(json.dumps({{
