@@ -1,6 +1,10 @@
 """Run configuration: one frozen dataclass drives the CLI, ``train(config)`` and sweeps.
 
 Every field is documented where it is declared (tyro turns these docstrings into ``--help``).
+The fields come in five groups, in this order: what to run (env, algo, seed), the budget
+(steps, evaluations, checkpoints), the algorithm (replay, updates, networks, exploration, the
+zeroth-order step, ZOSPI-UCB), the env's settings, and performance (how the same computation
+is run: scoring dtype, reset pool, matmul precision).
 Fields split in two kinds (after rejax's ``algorithm.py``):
 
 * static fields fix shapes or control flow (sizes, counts, widths, algorithm, env): they are
@@ -26,7 +30,7 @@ from typing import Any, Literal
 import flax.struct
 import jax.numpy as jnp
 
-from envs import BRAX_BACKENDS, ENV_NAMES
+from envs import BRAX_BACKENDS, BRAX_ENVS, ENV_NAMES
 
 ALGOS = ("zospi", "td3", "ddpg", "zospi_ucb")  # Config.algo's choices (its Literal)
 
@@ -51,7 +55,7 @@ class Config:
     seed: int = 0
     """Random seed; the same seed gives the same run."""
 
-    # --- budget and cadence -----------------------------------------------------------------
+    # --- budget: how long, how often to evaluate and checkpoint --------------------------------
     total_steps: int = 48_000
     """Environment interactions in total (summed over the parallel envs)."""
     num_envs: int = 8
@@ -67,7 +71,7 @@ class Config:
     keep_checkpoints: int = 2
     """How many of the newest checkpoints RUN_DIR/checkpoints keeps."""
 
-    # --- replay and updates -----------------------------------------------------------------
+    # --- algorithm: replay and updates ---------------------------------------------------------
     buffer_size: int = 0
     """Replay capacity in transitions; 0 means min(total_steps, 1_000_000)."""
     batch_size: int = 128
@@ -117,12 +121,6 @@ class Config:
     zo_score: Literal["first", "min", "mean"] = "first"
     """Which critic value ranks the candidates: the first critic, min or mean over critics
     (zospi_ucb ranks by its upper bound instead)."""
-    score_dtype: Literal["float32", "bfloat16"] = "float32"
-    """Number format of the candidate scoring pass (zospi, zospi_ucb; static). bfloat16 runs the
-    critic's hidden layers on the batch x candidates rows in bfloat16 (half the memory traffic
-    of that pass on a GPU) and keeps its output layer in float32; only the choice of a+ sees
-    it: a+ itself, the actor's loss and every critic update stay float32."""
-
     # --- ZOSPI-UCB: bootstrapped critics and optimism (algo=zospi_ucb, Section 5) ------------
     ensemble_size: int = 5
     """K, the number of bootstrapped critics (static: it fixes the ensemble's leading axis)."""
@@ -133,7 +131,7 @@ class Config:
     n_target_samples: int = 0
     """Uniform actions a' in the critic target max_a' Q'_k(s', a'); 0 means n_global."""
 
-    # --- environment options -------------------------------------------------------------------
+    # --- env: the task's own settings ------------------------------------------------------------
     maze_size: int = 32
     """Side N of the Four-Solution-Maze (episodes last 2N steps)."""
     maze_step_penalty: float = 0.1
@@ -145,10 +143,33 @@ class Config:
     """Normalise observations by running mean and std (off by default, as in the paper)."""
     episode_length: int = 0
     """Time limit in steps (truncation); 0 means the env's own (maze: 2N, brax tasks: 1000)."""
+    mjx_solver: Literal["default", "newton", "cg"] = "default"
+    """Constraint solver of a brax task on the mjx backend: default (the task's own), newton, or
+    cg (fewer operations per iteration; what the MJX docs recommend on TPU; static)."""
+    mjx_iterations: int = 0
+    """Solver iterations of a brax MJX task; 0: the task's own (static)."""
+    mjx_ls_iterations: int = 0
+    """Line-search iterations of a brax MJX task's solver; 0: the task's own (static)."""
+    mjx_jacobian: Literal["default", "auto", "dense", "sparse"] = "default"
+    """Constraint Jacobian of a brax MJX task: default (the task's own), auto, dense or sparse
+    (the MJX docs' choice on TPU; static)."""
+
+    # --- performance: how the same computation is run ---------------------------------------
+    score_dtype: Literal["float32", "bfloat16"] = "float32"
+    """Number format of the candidate scoring pass (zospi, zospi_ucb; static). bfloat16 runs the
+    critic's hidden layers on the batch x candidates rows in bfloat16 (half the memory traffic
+    of that pass on a GPU) and keeps its output layer in float32; only the choice of a+ sees
+    it: a+ itself, the actor's loss and every critic update stay float32."""
+
     reset_refresh: int = 16
     """Vectorised steps between redraws of the pool of reset states that finished envs restart
     from (static). One batched reset per this many steps instead of one on nearly every step;
     an env that finishes twice within it restarts from the same initial state. 1: fresh every step."""
+
+    matmul_precision: Literal["default", "high", "highest"] = "default"
+    """Precision of float32 matmuls inside the run (``jax.default_matmul_precision``; static).
+    default: the backend's (TPUs then use one bfloat16 pass, GPUs may use TF32); highest: full
+    float32 everywhere."""
 
     def __post_init__(self):
         validate(self)
@@ -309,7 +330,7 @@ def validate(config: Config) -> None:
         if getattr(c, name) <= 0:
             raise ConfigError(f"{name} must be a positive integer, got {getattr(c, name)}")
     for name in ("buffer_size", "start_steps", "n_local", "n_global", "seed", "episode_length",
-                 "checkpoint_every", "n_target_samples"):
+                 "checkpoint_every", "n_target_samples", "mjx_iterations", "mjx_ls_iterations"):
         if getattr(c, name) < 0:
             raise ConfigError(f"{name} must be >= 0, got {getattr(c, name)}")
     if c.algo in ("zospi", "zospi_ucb") and c.n_local + c.n_global == 0:
@@ -320,6 +341,10 @@ def validate(config: Config) -> None:
         raise ConfigError("n_target_samples must be >= 1 for algo=zospi_ucb when n_global is 0 (empty max in the target)")
     if not c.actor_hidden or not c.critic_hidden or min(c.actor_hidden + c.critic_hidden) <= 0:
         raise ConfigError("actor_hidden and critic_hidden must be non-empty lists of positive widths")
+    mjx = ("mjx_solver", "mjx_iterations", "mjx_ls_iterations", "mjx_jacobian")
+    if any(getattr(c, n) not in ("default", 0) for n in mjx) and not (c.env in BRAX_ENVS and c.backend == "mjx"):
+        raise ConfigError(f"{', '.join(mjx)} apply to brax tasks on the mjx backend only; env is {c.env!r} with "
+                          f"backend {c.backend!r}")
     if c.maze_size < 2:
         raise ConfigError(f"maze_size must be >= 2, got {c.maze_size}")  # positive is not enough
     if c.eval_every < c.num_envs:

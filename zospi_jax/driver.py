@@ -26,6 +26,7 @@ driver: checkpoints, metrics and results hold the real members only).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
@@ -227,19 +228,41 @@ def run(members: Sequence[Config], *, run_dir: str | Path | None = None, resume:
     run_dir = Path(run_dir) if run_dir is not None else None
     if resume and run_dir is None:
         raise checkpointing.CheckpointError("resume needs the run folder to continue")
-    config = members[0]
-    program = prepare(members, devices=devices, trainer=trainer)
-    population = program.population
-    fields = (("member",) if population else ()) + (*METRIC_FIELDS, "wall_time")
+    precision = members[0].matmul_precision
+    with contextlib.nullcontext() if precision == "default" else jax.default_matmul_precision(precision):
+        program = prepare(members, devices=devices, trainer=trainer)
+        point, state = _start(program, run_dir, resume)
+        return _loop(program, state, point, run_dir, progress=progress, log_fn=log_fn, on_chunk=on_chunk,
+                     max_chunks=max_chunks, checkpoint=checkpoint, checkpoint_every=checkpoint_every,
+                     keep_checkpoints=keep_checkpoints, remove_checkpoints_when_done=remove_checkpoints_when_done,
+                     write_outputs=write_outputs, desc=desc)
+
+
+def _fields(program: Program) -> tuple[str, ...]:
+    """The metrics columns: a population's rows say which member they are."""
+    return (("member",) if program.population else ()) + (*METRIC_FIELDS, "wall_time")
+
+
+def _start(program: Program, run_dir: Path | None, resume: bool):
+    """The resume point (None for a fresh run) and the state to start from; a fresh run's folder
+    must be new or empty. Reads only: nothing is written before the loop starts."""
     point = None
     if resume:
-        point = checkpointing.resume_point(run_dir, members, program.abstract_state(), versions(), fields)
+        point = checkpointing.resume_point(run_dir, program.members, program.abstract_state(), versions(),
+                                           _fields(program))
     elif run_dir is not None:
         checkpointing.claim_new_run_dir(run_dir)
     if point is not None and point.state is not None:
-        state = jax.device_put(program.pad(point.state), program.state_sharding)
-    else:
-        state = program.init(program.keys, program.hp)
+        return point, jax.device_put(program.pad(point.state), program.state_sharding)
+    return point, program.init(program.keys, program.hp)
+
+
+def _loop(program: Program, state, point, run_dir: Path | None, *, progress, log_fn, on_chunk, max_chunks,
+          checkpoint, checkpoint_every, keep_checkpoints, remove_checkpoints_when_done, write_outputs,
+          desc) -> RunResult:
+    """The chunk loop of ``run`` (its arguments), from ``state`` and the resume ``point``."""
+    members, config, population = program.members, program.members[0], program.population
+    fields = _fields(program)
     wall_start = time.perf_counter() - (point.wall_time if point is not None else 0.0)
     chunk_fn = program.chunk.lower(state, program.hp).compile()
     compile_s = time.perf_counter() - wall_start - (point.wall_time if point is not None else 0.0)

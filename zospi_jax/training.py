@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import optax
 
 from envs import EnvInfo, make_env
+from envs.mjx_options import apply_mjx_options
 from zospi_jax import guards
 from zospi_jax.algorithms import AlgorithmSpec, Networks, Transition, algorithm_spec, make_critic_loss
 from zospi_jax.bootstrap import draw_masks
@@ -213,10 +214,11 @@ class Parts(NamedTuple):
 def make_parts(config: Config, env_info: EnvInfo | None = None) -> Parts:
     """Builds the env (``envs.make_env`` unless ``env_info`` is given), the networks, the
     algorithm's losses, the optimiser and the replay buffer of ``config``."""
-    env_info = env_info or make_env(
-        config.env, maze_size=config.maze_size, maze_step_penalty=config.maze_step_penalty,
-        backend=config.backend, episode_length=config.episode_length,
-    )
+    if env_info is None:
+        env_info = make_env(config.env, maze_size=config.maze_size, maze_step_penalty=config.maze_step_penalty,
+                            backend=config.backend, episode_length=config.episode_length)
+        apply_mjx_options(env_info.raw, config.mjx_solver, config.mjx_iterations, config.mjx_ls_iterations,
+                          config.mjx_jacobian)
     low, high = env_info.action_low, env_info.action_high
     nets = Networks(
         actor=Actor(config.actor_hidden, env_info.env.action_size, low, high),

@@ -1,0 +1,36 @@
+"""The whole training chunk lowers for TPU and CUDA on this CPU (``jax.export``), so nothing
+TPU- or GPU-hostile (host callbacks, float64, a backend's custom calls) slips into the jitted
+step: the maze with ZOSPI-UCB (the ensemble and the bootstrap masks), and MJX hopper with ZOSPI
+and the MJX solver settings recommended for TPU (CG, sparse Jacobian)."""
+
+import re
+
+import jax
+import pytest
+from jax import export
+
+from zospi_jax import Config
+from zospi_jax.training import make_trainer
+
+TINY = dict(total_steps=16, eval_every=8, num_envs=2, batch_size=4, buffer_size=64, start_steps=4, eval_episodes=1,
+            actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=2, ensemble_size=2, updates_per_step=1)
+CASES = {
+    "maze-zospi_ucb": dict(env="four_solution_maze", algo="zospi_ucb", maze_size=4),
+    "hopper-zospi-cg-sparse": dict(env="hopper", algo="zospi", backend="mjx", episode_length=4, mjx_solver="cg",
+                                   mjx_jacobian="sparse", mjx_iterations=4, mjx_ls_iterations=4),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_training_chunk_lowers_for_tpu_and_cuda(case):
+    config = Config(**TINY, **CASES[case])
+    trainer = make_trainer(config)
+    hp = config.hyperparams()
+    state = jax.eval_shape(trainer.init, jax.random.PRNGKey(0), hp)
+    for platform in ("tpu", "cuda"):
+        module = export.export(jax.jit(trainer.train_chunk), platforms=(platform,))(state, hp).mlir_module()
+        targets = set(re.findall(r'call_target_name = "([^"]+)"', module))
+        assert not {t for t in targets if "callback" in t.lower()}, targets  # no host round trips
+        assert not targets - {"Sharding", "SPMDFullToShardShape", "SPMDShardToFullShape"}, targets
+        assert "f64" not in module  # TPUs have no native float64
+        assert "stablehlo.while" in module  # the scan over iterations stayed a loop
