@@ -1,6 +1,6 @@
 """Training-step benchmarks on brax tasks, one run on one device, a table printed last.
 
-    python experiments/bench.py --envs hopper --num-envs 1024 --e2e-steps 50000 --out bench.json
+    python -m experiments.bench --envs hopper --num-envs 1024 --e2e-steps 50000 --out bench.json
 
 Measures, side by side in one process:
 1. overhead: env-steps/s of this project's training step with updates switched off (warm-up

@@ -1,6 +1,6 @@
 """Candidate scoring, the hot spot of a ZOSPI update: the split first layer against the plain critic.
 
-    python experiments/bench_scoring.py --out scoring.json
+    python -m experiments.bench_scoring --out scoring.json
 
 For each task's observation/action sizes (brax: hopper 11/3, walker2d and halfcheetah 17/6, ant
 27/8, humanoid 244/17; the maze 2/2), times, side by side in one process, the two ways to score

@@ -2,8 +2,8 @@
 
 One run measures every setting on the same device, so the ratios are meaningful:
 
-    python experiments/bench_updates.py                        # CPU default: batch 256, 101 candidates
-    python experiments/bench_updates.py --batch 25 256 1024 --candidates 11 101 1001 \
+    python -m experiments.bench_updates                        # CPU default: batch 256, 101 candidates
+    python -m experiments.bench_updates --batch 25 256 1024 --candidates 11 101 1001 \
         --population 1 64 --precision default highest --out bench_updates.json
 
 For each (precision, population, batch, candidates) it times ``repeats`` compiled calls of a
