@@ -45,7 +45,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from zospi_jax import Config, checkpointing  # noqa: E402
+from experiments import peers  # noqa: E402
+from experiments.peers import PEERS  # noqa: E402
+from zospi_jax import Config, checkpointing, stats  # noqa: E402
 from zospi_jax.runner import versions  # noqa: E402
 from zospi_jax.training import greedy_episode_terms, make_trainer, trainer_population_axes  # noqa: E402
 
@@ -215,11 +217,101 @@ def add_terms_from_policies(out: Path) -> None:
         _print_terms(result["task"], result["algo"], result["final_terms"])
 
 
+METHODS = {"zospi": "ZOSPI (ours)", "td3": "TD3 (ours)", "td3-rejax": "TD3 (rejax)", "sac-brax": "SAC (brax)"}
+
+
 def _cell(run: dict) -> str:
     """Final evaluation return, mean +- std over seeds; a run cut short says where it stopped."""
     finals = [curve[-1] for curve in run["returns"]]
     text = f"{np.mean(finals):.0f} +- {np.std(finals):.0f}"
-    return text if run.get("complete", True) else f"{text} (partial: {run['steps'][-1]} steps)"
+    if run.get("complete", True):
+        return text
+    planned = run.get("settings", {}).get("seeds", len(finals))
+    if len(finals) < planned:  # brax's SAC runs its seeds one after another
+        return f"{text} (partial: {len(finals)} of {planned} seeds)"
+    return f"{text} (partial: {run['steps'][-1]} steps)"
+
+
+def _row(task: str, algo: str, run: dict | None) -> str:
+    paper = {"zospi": PAPER[task][0], "td3": PAPER[task][1]}.get(algo, "")
+    label = METHODS.get(algo, algo)
+    if run is None or not run["returns"]:
+        why = f"not run ({run['not_run']})" if run and "not_run" in run else "not run"
+        return f"| {task} | {label} | | | {why} | | | {paper} |"
+    last = stats.last_mean(run["returns"])
+    if run.get("complete", True):
+        value, (low, high) = stats.iqm_interval([[c[-1] for c in run["returns"]]])
+        iqm = f"{value:.0f} [{low:.0f}, {high:.0f}]"
+    else:
+        iqm = "(partial)"
+    return (f"| {task} | {label} | {run['steps'][-1]} | {len(run['returns'])} | {_cell(run)} | "
+            f"{np.mean(last):.0f} +- {np.std(last):.0f} | {iqm} | {paper} |")
+
+
+def _finals(run: dict | None) -> list[float] | None:
+    """A finished run's final returns per seed (None for a run absent, not run or cut short)."""
+    if run is None or not run["returns"] or not run.get("complete", True):
+        return None
+    return [c[-1] for c in run["returns"]]
+
+
+def _tasks_label(n: int) -> str:
+    return f"{n} finished task" + ("s" if n > 1 else "")
+
+
+def tables(runs: list[dict]) -> str:
+    """The report's tables. One row per (task, method) for every task with a run: the final
+    return (mean +- std over seeds), the per-seed mean of the last three evaluations (mean +-
+    std), and the interquartile mean of the final return with its 95% stratified-bootstrap
+    interval (zospi_jax.stats); then, per method, the IQM over all the tasks it finished, each
+    final return divided by the paper's TD3 at 300k (the tasks' returns differ in scale). The
+    second table: the probability that a ZOSPI seed beats a TD3 seed, and that this project's TD3
+    beats rejax's, per task and averaged over the tasks where both finished, with intervals."""
+    by_task = {task: {r["algo"]: r for r in runs if r["task"] == task} for task in TASKS}
+    algos = list(METHODS) + sorted({r["algo"] for r in runs} - set(METHODS))
+    lines = ["| task | method | steps | seeds | final return | last 3 evaluations | IQM of final [95% CI] | paper |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for task, mine in by_task.items():
+        if mine:
+            lines += [_row(task, algo, mine.get(algo)) for algo in algos]
+    for algo in algos:
+        normalised = [np.asarray(f) / PAPER[t][1] for t, mine in by_task.items()
+                      if (f := _finals(mine.get(algo))) is not None]
+        if normalised:
+            value, (low, high) = stats.iqm_interval(normalised)
+            lines.append(f"| {_tasks_label(len(normalised))} | {METHODS.get(algo, algo)} | | | | | "
+                         f"{value:.2f} [{low:.2f}, {high:.2f}] of paper's TD3 | |")
+    notes = [f"{METHODS[a]}: {peers.NOTES[a]}." for a in PEERS if any(r["algo"] == a for r in runs)]
+    pairs = (("zospi", "td3"), ("td3", "td3-rejax"))
+    lines += [""] + [f"Note: {n}" for n in notes] + ([""] if notes else [])
+    lines += ["| task | P(ZOSPI (ours) > TD3 (ours)) [95% CI] | P(TD3 (ours) > TD3 (rejax)) [95% CI] |",
+              "| --- | --- | --- |"]
+    overall = {pair: ([], []) for pair in pairs}
+    for task, mine in by_task.items():
+        if not mine:
+            continue
+        cells = []
+        for x, y in pairs:
+            fx, fy = _finals(mine.get(x)), _finals(mine.get(y))
+            if fx is None or fy is None:
+                cells.append("not run")
+                continue
+            overall[(x, y)][0].append(fx)
+            overall[(x, y)][1].append(fy)
+            value, (low, high) = stats.improvement_interval([fx], [fy])
+            cells.append(f"{value:.2f} [{low:.2f}, {high:.2f}] ({len(fx)} vs {len(fy)} seeds)")
+        lines.append(f"| {task} | {cells[0]} | {cells[1]} |")
+    cells = []
+    for pair in pairs:
+        fx, fy = overall[pair]
+        if len(fx) > 1:
+            value, (low, high) = stats.improvement_interval(fx, fy)
+            cells.append(f"{value:.2f} [{low:.2f}, {high:.2f}] ({len(fx)} tasks)")
+        else:
+            cells.append("")
+    if any(cells):
+        lines.append(f"| all finished tasks | {cells[0]} | {cells[1]} |")
+    return "\n".join(lines) + "\n"
 
 
 def report(out: Path) -> str:
@@ -231,27 +323,16 @@ def report(out: Path) -> str:
             for seed, curve in enumerate(r["returns"]):
                 for step, value in zip(r["steps"], curve):
                     writer.writerow([r["task"], r["algo"], seed, step, f"{value:.3f}"])
-    lines = ["| task | steps | seeds | ZOSPI (ours) | TD3 (ours) | ZOSPI (paper) | TD3 (paper) |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
-    for task in TASKS:
-        mine = {r["algo"]: r for r in runs if r["task"] == task}
-        if not mine:
-            continue
-        cell = {a: _cell(mine[a]) if a in mine else "not run" for a in ("zospi", "td3")}
-        any_run = max(mine.values(), key=lambda r: r["steps"][-1])
-        lines.append(f"| {task} | {any_run['steps'][-1]} | {len(any_run['returns'])} | {cell['zospi']} | {cell['td3']} "
-                     f"| {PAPER[task][0]} | {PAPER[task][1]} |")
-    table = "\n".join(lines) + "\n"
+    table = tables(runs)
     (out / "table.md").write_text(table)
     try:
         from zospi_jax.plotting import plot_curves
     except ImportError:
         return table
-    for task in {r["task"] for r in runs}:
-        mine = [r for r in runs if r["task"] == task]
-        longest = max(mine, key=lambda r: len(r["steps"]))
-        plot_curves({r["algo"]: r["returns"] for r in mine}, np.asarray(longest["steps"]), out / f"curves-{task}.png",
-                    title=f"{task} (Brax/MJX)")
+    for task in {r["task"] for r in runs if r["returns"]}:
+        mine = [r for r in runs if r["task"] == task and r["returns"]]
+        plot_curves({r["algo"]: r["returns"] for r in mine}, {r["algo"]: r["steps"] for r in mine},
+                    out / f"curves-{task}.png", title=f"{task} (Brax/MJX)")
     return table
 
 
@@ -259,7 +340,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)
-    parser.add_argument("--algos", nargs="+", default=["zospi", "td3"], choices=sorted(ALGO_SETTINGS))
+    parser.add_argument("--algos", nargs="+", default=["zospi", "td3"], choices=sorted(ALGO_SETTINGS) + list(PEERS),
+                        help="zospi, td3 (this project's); td3-rejax, sac-brax: peers on the same envs "
+                             "(experiments/peers.py)")
     parser.add_argument("--steps", type=int, default=300_000)
     parser.add_argument("--eval-every", type=int, default=0, help="default: steps / 10")
     parser.add_argument("--seeds", type=int, default=5)
@@ -296,6 +379,12 @@ def main(argv=None) -> int:
         args.report_only = True
     if not args.report_only:  # the curve's x-axis is the chunk grid: it must land exactly on --steps
         for task, algo in ((t, a) for t in args.tasks for a in args.algos):
+            if algo in PEERS:
+                try:
+                    peers.check(peers.settings_for(task, algo, args), algo)
+                except peers.PeerError as err:
+                    parser.error(f"{task}/{err}")
+                continue
             c = config_for(task, algo, args)
             if c.eval_every % c.num_envs or c.total_steps % c.eval_every:
                 parser.error(f"{task}/{algo}: the evaluation interval ({c.eval_every} steps) must be a multiple of "
@@ -312,6 +401,10 @@ def main(argv=None) -> int:
                     print(f"{task:>12} {algo:>6}: finished before, skipped (--resume)", flush=True)
                     continue
                 try:
+                    if algo in PEERS:
+                        result = peers.run(task, algo, args, save=lambda r, path=path: path.write_text(json.dumps(r)),
+                                           state_dir=args.out / "runs" / f"{task}-{algo}-state", run_file=path)
+                        continue
                     result = run(task, algo, args, save=lambda r, path=path: path.write_text(json.dumps(r)),
                                  save_policies=lambda s, policies=policies: save_policies(policies, s),
                                  state_dir=args.out / "runs" / f"{task}-{algo}-state")

@@ -72,7 +72,7 @@ def test_locomotion_script_smallest_setting(tmp_path):
     assert np.asarray(run["returns"]).shape == (2, 2) and run["steps"] == [16, 32]
     assert run["config"]["backend"] == "mjx"
     assert run["versions"]["jax"] == jax.__version__ and run["versions"]["device"]
-    assert "| hopper | 32 | 2 |" in (tmp_path / "table.md").read_text()
+    assert "| hopper | ZOSPI (ours) | 32 | 2 |" in (tmp_path / "table.md").read_text()
     assert "not run" in (tmp_path / "table.md").read_text()  # TD3 was not asked for
     assert (tmp_path / "curves-hopper.png").stat().st_size > 0
     # The final policies were saved: the same terms come back from them in a later call (on any machine).
@@ -86,7 +86,7 @@ def test_locomotion_script_smallest_setting(tmp_path):
     for name, values in terms.items():
         np.testing.assert_allclose(rerun["final_terms"][name], values, rtol=1e-5, atol=1e-5, err_msg=name)
     assert rerun["final_terms_versions"]["jax"] == jax.__version__
-    assert rerun["returns"] == run["returns"] and "| hopper | 32 | 2 |" in again.stdout
+    assert rerun["returns"] == run["returns"] and "| hopper | ZOSPI (ours) | 32 | 2 |" in again.stdout
 
 
 def test_table_marks_a_run_cut_short_and_plots_it_beside_a_finished_one(tmp_path):
@@ -99,7 +99,8 @@ def test_table_marks_a_run_cut_short_and_plots_it_beside_a_finished_one(tmp_path
     for run in (finished, cut_short):
         (tmp_path / "runs" / f"walker2d-{run['algo']}.json").write_text(json.dumps(run))
     table = locomotion.report(tmp_path)
-    assert "| walker2d | 30 | 2 | 7 +- 1 (partial: 20 steps) | 4 +- 1 | 3776 | 1679 |" in table
+    assert "| walker2d | ZOSPI (ours) | 20 | 2 | 7 +- 1 (partial: 20 steps) | 4 +- 0 | (partial) | 3776 |" in table
+    assert "| walker2d | TD3 (ours) | 30 | 2 | 4 +- 1 | 2 +- 0 | 4 [3, 5] | 1679 |" in table
     assert (tmp_path / "curves-walker2d.png").stat().st_size > 0
     assert "walker2d,zospi,1,20,8.000" in (tmp_path / "returns.csv").read_text()
 
@@ -114,7 +115,8 @@ def test_report_only_keeps_the_training_machines_versions_record(tmp_path):
     (tmp_path / "versions.json").write_text(record)
     assert locomotion.main(["--out", str(tmp_path), "--report-only"]) == 0
     assert (tmp_path / "versions.json").read_text() == record
-    assert "| hopper | 10 | 2 | not run | 2 +- 1 |" in (tmp_path / "table.md").read_text()
+    assert "| hopper | ZOSPI (ours) | | | not run |" in (tmp_path / "table.md").read_text()
+    assert "| hopper | TD3 (ours) | 10 | 2 | 2 +- 1 |" in (tmp_path / "table.md").read_text()
 
 
 def test_num_envs_keeps_one_update_per_interaction():

@@ -56,15 +56,16 @@ def plot_maze_policy(path: str | Path, positions, actions, values, regions, size
     plt.close(fig)
 
 
-def plot_curves(curves: Mapping[str, Sequence[np.ndarray]], steps: np.ndarray, path: str | Path, *,
-                title: str, optimal_return: float | None = None) -> None:
+def plot_curves(curves: Mapping[str, Sequence[np.ndarray]], steps: np.ndarray | Mapping[str, Sequence[int]],
+                path: str | Path, *, title: str, optimal_return: float | None = None) -> None:
     """Several methods: mean over seeds with half a standard deviation shaded. A method with
-    fewer points than ``steps`` (a run cut short) is drawn over the first ones."""
+    fewer points than ``steps`` (a run cut short) is drawn over the first ones. ``steps`` is one
+    x-axis for all, or one per method (methods evaluated on different grids)."""
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     for name, runs in curves.items():
         runs = np.asarray(runs)
         mean, std = runs.mean(axis=0), runs.std(axis=0)
-        x = np.asarray(steps)[: len(mean)]
+        x = np.asarray(steps[name] if isinstance(steps, Mapping) else steps)[: len(mean)]
         ax.plot(x, mean, label=name)
         ax.fill_between(x, mean - 0.5 * std, mean + 0.5 * std, alpha=0.2)
     if optimal_return is not None:
