@@ -4,11 +4,12 @@ of the statistical precipice").
 
 The same computations as ``rliable`` 1.2.0 (``metrics.aggregate_iqm``,
 ``metrics.probability_of_improvement``, ``library.get_interval_estimates`` with its default
-percentile intervals), tested against it in ``tests/test_stats.py``. They are written out here
-because rliable needs ``arch``, ``pandas`` and ``seaborn``, which the GPU machine's training calls
-do not have, and because tasks here may have different numbers of seeds (a run still being
-extended), which rliable's runs x tasks matrices cannot hold: every function takes one score
-array per task.
+percentile intervals); ``tests/test_stats.py`` checks the point estimates against
+``rliable.metrics`` and the intervals against the bootstrap's definition (``rliable.library``
+needs ``arch``, which does not import beside pandas 3). They are written out here because
+rliable needs ``arch``, ``pandas`` and ``seaborn``, which the GPU machine's training calls do not
+have, and because tasks here may have different numbers of seeds (a run still being extended),
+which rliable's runs x tasks matrices cannot hold: every function takes one score array per task.
 
 A bootstrap draw resamples each task's runs with replacement, within the task (stratified), and
 for two methods independently of each other. Draws use a fixed seed, so a table rebuilt from the
