@@ -219,7 +219,10 @@ def write_results(sweep: Sweep, out: Path) -> Path:
         writer = csv.writer(f, lineterminator="\n")
         writer.writerow(header)
         writer.writerows(rows)
-    _plot(sweep, out)
+    try:
+        _plot(sweep, out)
+    except ImportError:  # no matplotlib (a GPU machine's bare stack): results.csv holds everything to plot later
+        print("sweep: matplotlib is not installed; figures skipped", file=sys.stderr)
     return out / "results.csv"
 
 

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The GPU benchmark pass behind docs/benchmarks.md, one call on one card. Writes logs and
 # JSON under $OUT (default ./bench-out). Usage: bash experiments/gpu/bench_all.sh [part ...]
-# parts: updates scoring split overhead profile e2e maze locomotion population (default: updates overhead)
+# parts: updates scoring split overhead profile e2e maze locomotion peers width fig3 population (default: updates overhead)
+# A part that trains into a folder writes it to $OUT as one archive (<part>.tgz, training states left out).
 # Wheels for the GPU machine (once per checkout): bash experiments/gpu/wheels.sh
 set -u
 OUT=${OUT:-bench-out}; mkdir -p "$OUT"
@@ -10,6 +11,21 @@ parts=${*:-updates overhead}
 # DEADLINE (seconds from the start of this script) caps every part's timeout, so that one call
 # fits the device's 10-minute limit whatever the parts before took; a part with no time left is skipped.
 cap() { local left=$(( ${DEADLINE:-100000} - SECONDS )); echo $(( $1 < left ? $1 : left )); }
+# pack DIR NAME: DIR (less its *-state checkpoints) as $OUT/NAME.tgz, so that $OUT stays a few flat files.
+pack() { [ -d "$1" ] && tar -C "$1" --exclude='*-state' -czf "$OUT/$2.tgz" . ; }
+# loco NAME ALGOS: experiments/locomotion.py with the LOCO_* settings into LOCO_OUT (default
+# results/NAME: in the checkout and ignored by git, so it stays on a warm machine between calls and
+# LOCO_RESUME=1 can go on from LOCO_CHECKPOINT=1's states), logged to $OUT/NAME.log, packed to $OUT/NAME.tgz.
+loco() {
+  local out=${LOCO_OUT:-results/$1}
+  timeout $(cap ${LOCO_TIMEOUT:-560}) python3 experiments/locomotion.py --out "$out" --tasks ${LOCO_TASKS:-hopper} \
+    --algos $2 --seeds ${LOCO_SEEDS:-5} \
+    --steps ${LOCO_STEPS:-300000} --num-envs ${LOCO_NUM_ENVS:-0} ${LOCO_REWARD_TERMS:+--reward-terms} \
+    ${LOCO_CHECKPOINT:+--checkpoint} ${LOCO_RESUME:+--resume} ${LOCO_MAX_CHUNKS:+--max-chunks $LOCO_MAX_CHUNKS} \
+    > "$OUT/$1.log" 2>&1
+  pack "$out" "$1"
+  tail -n 12 "$OUT/$1.log"
+}
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader > "$OUT/gpu.txt" 2>&1 || echo cpu > "$OUT/gpu.txt"
 for part in $parts; do
   if [ "$(cap 1)" -le 0 ]; then echo "skipped $part: DEADLINE reached"; continue; fi
@@ -33,20 +49,26 @@ for part in $parts; do
         --out "$OUT/scoring_split.json" > "$OUT/scoring_split.log" 2>&1
       tail -n 12 "$OUT/scoring_split.log" ;;
     locomotion)
-      # LOCO_OUT (default $OUT/locomotion): a folder in the checkout, e.g. results/loco8 (ignored
-      # by git, so it stays on a warm machine between calls), lets LOCO_CHECKPOINT=1 save each
-      # run's whole state after every chunk and a next call's LOCO_RESUME=1 go on from it; what
-      # it holds but the states is copied to $OUT/locomotion after the run.
-      loco_out=${LOCO_OUT:-$OUT/locomotion}
-      timeout $(cap ${LOCO_TIMEOUT:-560}) python3 experiments/locomotion.py --out "$loco_out" --tasks ${LOCO_TASKS:-hopper} \
-        --algos ${LOCO_ALGOS:-zospi td3} --seeds ${LOCO_SEEDS:-5} \
-        --steps ${LOCO_STEPS:-300000} --num-envs ${LOCO_NUM_ENVS:-0} ${LOCO_REWARD_TERMS:+--reward-terms} \
-        ${LOCO_CHECKPOINT:+--checkpoint} ${LOCO_RESUME:+--resume} ${LOCO_MAX_CHUNKS:+--max-chunks $LOCO_MAX_CHUNKS} \
-        > "$OUT/locomotion.log" 2>&1
-      if [ "$loco_out" != "$OUT/locomotion" ]; then
-        mkdir -p "$OUT/locomotion" && tar -C "$loco_out" --exclude='*-state' -cf - . | tar -C "$OUT/locomotion" -xf -
-      fi
-      tail -n 12 "$OUT/locomotion.log" ;;
+      loco locomotion "${LOCO_ALGOS:-zospi td3}" ;;
+    peers)
+      # rejax's TD3 and brax's SAC (experiments/peers.py); brax's SAC compiles once per seed, and the
+      # persistent cache lets the later seeds of a call reuse the first one's programs.
+      JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-/tmp/jaxcache} loco peers "${LOCO_ALGOS:-td3-rejax}" ;;
+    width)
+      # ZOSPI and TD3 on hopper at WIDTH_ENVS envs per agent (experiments/width_study.py), into
+      # results/width/envs-<W>/; WIDTH_RESUME=1 goes on from WIDTH_CHECKPOINT=1's states.
+      timeout $(cap ${WIDTH_TIMEOUT:-560}) python3 experiments/width_study.py --out results/width \
+        --widths ${WIDTH_ENVS:-40} --algos ${WIDTH_ALGOS:-zospi td3} --seeds ${WIDTH_SEEDS:-5} \
+        ${WIDTH_CHECKPOINT:+--checkpoint} ${WIDTH_RESUME:+--resume} > "$OUT/width.log" 2>&1
+      pack results/width width
+      tail -n 14 "$OUT/width.log" ;;
+    fig3)
+      # Figure 3's Walker2d ablation (4 compiled groups, 30 members); a call cut short keeps the
+      # finished members (members/<id>.csv) and the same line again trains the rest.
+      timeout $(cap ${FIG3_TIMEOUT:-560}) python3 -m zospi_jax.sweep experiments/sweeps/fig3_local_range_walker2d.yaml \
+        --out results/fig3_walker2d > "$OUT/fig3.log" 2>&1
+      pack results/fig3_walker2d fig3
+      tail -n 8 "$OUT/fig3.log" ;;
     overhead)
       timeout $(cap ${OVERHEAD_TIMEOUT:-300}) python3 experiments/bench.py --envs ${OVERHEAD_ENVS:-hopper halfcheetah} \
         --num-envs ${OVERHEAD_NUM_ENVS:-1024 4096} --iterations ${OVERHEAD_ITERATIONS:-50} --skip e2e profile ${OVERHEAD_SKIP:-} \

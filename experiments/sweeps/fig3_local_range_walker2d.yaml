@@ -1,18 +1,22 @@
 # Figure 3, last panel, in the paper's setting: Walker2d, 100k interactions (paper: ZOSPI 681;
 # Gaussian std 0.1: 533, 0.3: 554, 0.5: 606; uniform 0.5: 570; TD3 342). For the GPU machine.
 # Networks, Adam 3e-4, eps_uniform 0.1 and the default's uniform +-0.25 local samples follow the
-# authors' MuJoCo settings; revisit the rest when the locomotion issue lands.
-#   zospi sweep experiments/sweeps/fig3_local_range_walker2d.yaml --out sweeps/fig3_walker2d
+# authors' MuJoCo settings; width, batch, random steps and evaluation are experiments/locomotion.py's
+# (40 envs with 40 updates per vectorised step: one update per interaction, as the paper's one env
+# with one update; at one env, 100k sequential MJX steps alone take over 13 minutes on a GPU at about
+# 8 ms a step, docs/benchmarks.md).
+#   zospi sweep experiments/sweeps/fig3_local_range_walker2d.yaml --out results/fig3_walker2d
+#   python experiments/fig3_walker2d.py --sweep results/fig3_walker2d    # the figure beside the paper's
 name: fig3_local_range_walker2d
 base:
   env: walker2d
   total_steps: 100000
   eval_every: 10000
   start_steps: 10000
-  num_envs: 1
+  num_envs: 40
   batch_size: 256
-  updates_per_step: 1
-  eval_episodes: 10
+  updates_per_step: 40
+  eval_episodes: 16
   actor_hidden: [256, 256]
   critic_hidden: [256, 256]
   actor_lr: 0.0003
