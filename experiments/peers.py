@@ -269,7 +269,11 @@ def run_sac_brax(task: str, args, save=lambda result: None, state_dir: Path | No
     result = dict(base, compile_s=0.0, run_s=0.0, seed_s=[], steps=[], returns=[], complete=False)
     if getattr(args, "resume", False) and run_file is not None and run_file.is_file():
         saved = json.loads(run_file.read_text())
-        if saved.get("settings") == settings and saved.get("returns"):
+        if saved.get("returns") and saved.get("settings") != settings:
+            raise checkpointing.CheckpointError(
+                f"{str(run_file)!r} holds seeds of other settings; resume it with the settings it was started "
+                "with, or remove the file to start again")
+        if saved.get("returns"):
             result = saved | {"resumes": saved.get("resumes", []) + [dict(at_seed=len(saved["returns"]),
                                                                          versions=result["versions"])]}
             print(f"{task:>12} sac-brax: resumed at seed {len(saved['returns'])}", flush=True)

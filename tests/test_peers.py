@@ -65,6 +65,12 @@ def test_sac_brax_runs_seed_by_seed_and_resumes_with_the_next_seed(tmp_path, maz
     assert done["complete"] and len(done["returns"]) == 2 and done["returns"][0] == first["returns"][0]
     assert done["resumes"][0]["at_seed"] == 1 and len(done["seed_s"]) == 2
     assert "| hopper | SAC (brax) | 32 | 2 | " in (tmp_path / "table.md").read_text()
+    done["complete"] = False  # a run file of other settings is not mixed into: it stops, and stays as it was
+    (tmp_path / "runs" / "hopper-sac-brax.json").write_text(json.dumps(done))
+    with pytest.raises(SystemExit):
+        locomotion.main(["--out", str(tmp_path), "--tasks", "hopper", "--algos", "sac-brax", "--steps", "64",
+                         "--eval-every", "16", "--seeds", "2", "--smoke", "--resume"])
+    assert _run_file(tmp_path, "sac-brax") == done
 
 
 def test_rejax_td3_is_matched_to_one_update_per_interaction(maze_for_hopper):
