@@ -68,3 +68,24 @@ def test_the_fig3_sweep_file_loads_with_one_update_per_interaction():
     assert len(sweep.members) == 30 and all(m.config.num_envs == m.config.updates_per_step == 40 for m in sweep.members)
     assert all(m.config.total_steps == 100_000 and m.config.env == "walker2d" for m in sweep.members)
     assert sorted(len(c) for c in plan_calls(sweep, list(range(30)))) == [5, 5, 5, 15]  # 4 compiled groups
+
+
+def test_a_sweep_without_matplotlib_still_writes_its_results(tmp_path, monkeypatch):
+    """The GPU machine has no matplotlib: the sweep's results.csv (all fig3_walker2d.py needs) is written anyway."""
+    from zospi_jax import sweep as sweeps
+
+    path = tmp_path / "s.yaml"
+    path.write_text("base: {maze_size: 2}\nseeds: 1\nvariants:\n  - {label: zospi}\n  - {label: TD3, algo: td3}\n")
+    plan = sweeps.load_sweep(path)
+    (tmp_path / "members").mkdir()
+    for m in plan.members:
+        metrics = {k: np.array([1.0, 2.0]) for k in sweeps.MEMBER_FIELDS}
+        (tmp_path / "members" / f"{m.id}.csv").write_text(sweeps._member_csv(metrics))
+
+    def no_matplotlib(*args):
+        raise ImportError("No module named 'matplotlib'")
+
+    monkeypatch.setattr(sweeps, "_plot", no_matplotlib)
+    sweeps.write_results(plan, tmp_path)
+    scores, steps = fig3_walker2d.finals(tmp_path / "results.csv")
+    assert sorted(scores) == ["TD3", "zospi"] and steps == 2 and scores["TD3"] == [2.0]
