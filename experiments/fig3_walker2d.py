@@ -58,7 +58,8 @@ def figure(scores: dict[str, list[float]], steps: int, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(7.5, 4))
     x = np.arange(len(scores))
     means = [np.mean(v) for v in scores.values()]
-    ax.bar(x - 0.2, means, 0.4, yerr=[np.std(v) for v in scores.values()], capsize=3, label=f"this project ({steps} steps)")
+    ax.bar(x - 0.2, means, 0.4, yerr=[np.std(v) for v in scores.values()], capsize=3,
+           label=f"this project ({steps} steps)")
     for i, values in enumerate(scores.values()):
         ax.scatter(np.full(len(values), i - 0.2), values, s=10, color="k", alpha=0.5, zorder=3)
     ax.bar(x + 0.2, [PAPER.get(label, np.nan) for label in scores], 0.4, label="paper (gym -v2, 100k)")

@@ -173,7 +173,8 @@ def _rejax_td3(settings: dict):
     algo = TD3Matched.create(
         env=env, num_envs=settings["num_envs"], num_epochs=settings["num_envs"], total_timesteps=settings["eval_every"],
         eval_freq=settings["eval_every"], skip_initial_evaluation=True, batch_size=settings["batch_size"],
-        buffer_size=settings["buffer_size"], fill_buffer=settings["fill_buffer"], learning_rate=settings["learning_rate"],
+        buffer_size=settings["buffer_size"], fill_buffer=settings["fill_buffer"],
+        learning_rate=settings["learning_rate"],
         gamma=settings["gamma"], polyak=polyak_for(settings), exploration_noise=settings["exploration_noise"],
         target_noise=settings["target_noise"], target_noise_clip=settings["target_noise_clip"],
         policy_delay=settings["policy_delay"], normalize_observations=settings["normalize_observations"])

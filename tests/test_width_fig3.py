@@ -10,7 +10,8 @@ from experiments import fig3_walker2d, width_study
 
 def _run(algo, width, finals, run_s, complete=True):
     returns = [[0.0, f / 2, f] for f in finals]
-    return dict(task="hopper", algo=algo, config={"num_envs": width}, steps=[10240, 20480, 30720][: 3 if complete else 2],
+    return dict(task="hopper", algo=algo, config={"num_envs": width},
+                steps=[10240, 20480, 30720][: 3 if complete else 2],
                 returns=[r if complete else r[:2] for r in returns], run_s=run_s, compile_s=60.0, complete=complete,
                 versions={"device": "NVIDIA H200"})
 
@@ -63,7 +64,8 @@ def test_fig3_table_and_figure_from_a_sweep_results_file(tmp_path):
 def test_the_fig3_sweep_file_loads_with_one_update_per_interaction():
     from zospi_jax.sweep import load_sweep, plan_calls
 
-    sweep = load_sweep(width_study.Path(__file__).parents[1] / "experiments" / "sweeps" / "fig3_local_range_walker2d.yaml")
+    root = width_study.Path(__file__).parents[1]
+    sweep = load_sweep(root / "experiments" / "sweeps" / "fig3_local_range_walker2d.yaml")
     assert sorted({m.label for m in sweep.members}) == sorted(fig3_walker2d.PAPER)
     assert len(sweep.members) == 30 and all(m.config.num_envs == m.config.updates_per_step == 40 for m in sweep.members)
     assert all(m.config.total_steps == 100_000 and m.config.env == "walker2d" for m in sweep.members)
