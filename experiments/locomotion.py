@@ -11,7 +11,9 @@ identical for ZOSPI and TD3 except the policy-improvement rule (see ``SETTINGS``
 
 Writes ``runs/<task>-<algo>.json`` after every chunk (``eval_every`` steps; a call cut short keeps
 the curve so far, marked ``complete: false`` and shown as partial in the table), then ``returns.csv`` (task, algo, seed, env_steps, eval_return), ``table.md``
-(final return mean +- std beside the paper's numbers) and ``curves-<task>.png``.
+(per task and method: final return mean +- std, last-3 mean, IQM with its interval, the paper's
+number; P(ZOSPI > TD3): ``tables``) and ``curves-<task>.png``. ``--algos td3-rejax sac-brax`` adds
+rejax's TD3 and brax's SAC on the same envs, budget and seeds (``experiments/peers.py``).
 A finished run also saves its final policies (every seed's actor parameters and observation
 statistics, orbax) in ``runs/<task>-<algo>-policy/``. ``--reward-terms`` adds ``final_terms`` to a
 finished run's file: one more evaluation of the final policies taken apart into episode length,
