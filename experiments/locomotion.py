@@ -12,7 +12,9 @@ to batched training and are identical for ZOSPI and TD3 except the policy-improv
 
 Writes ``runs/<task>-<algo>.json`` after every chunk (``eval_every`` steps; a call cut short keeps
 the curve so far, marked ``complete: false`` and shown as partial in the table), then ``returns.csv`` (task, algo, seed, env_steps, eval_return), ``table.md``
-(final return mean +- std beside the paper's numbers) and ``curves-<task>.png``.
+(per task and method: final return mean +- std, last-3 mean, IQM with its interval, the paper's
+number; P(ZOSPI > TD3): ``tables``) and ``curves-<task>.png``. ``--algos td3-rejax sac-brax`` adds
+rejax's TD3 and brax's SAC on the same envs, budget and seeds (``experiments/peers.py``).
 Each run's driver folder ``runs/<task>-<algo>/`` holds its ``config.json`` and ``metrics.csv``;
 a finished run also saves its final policies there (every seed's actor parameters and observation
 statistics, orbax, in ``policy/``). ``--reward-terms`` adds ``final_terms`` to a
@@ -47,8 +49,10 @@ import jax.numpy as jnp
 import numpy as np
 import tyro
 
+from experiments import peers
 from experiments.common import ScriptError, exit_on_script_error, write_versions
-from zospi_jax import Config, checkpointing, driver, outputs
+from experiments.peers import PEERS
+from zospi_jax import Config, checkpointing, driver, outputs, stats
 from zospi_jax.provenance import versions
 from zospi_jax.training import greedy_episode_terms, make_trainer
 
@@ -79,8 +83,9 @@ class Args:
     """Results folder: runs/, returns.csv, table.md, curves-<task>.png, versions.json."""
     tasks: tuple[Literal[TASKS], ...] = TASKS
     """Brax tasks to train."""
-    algos: tuple[Literal[tuple(ALGO_SETTINGS)], ...] = ("zospi", "td3")
-    """Methods to train."""
+    algos: tuple[Literal[tuple(ALGO_SETTINGS) + PEERS], ...] = ("zospi", "td3")
+    """Methods to train: zospi, td3 (this project's); td3-rejax, sac-brax (peers on the same envs,
+    experiments/peers.py)."""
     steps: int = 300_000
     """Environment interactions per seed."""
     eval_every: int = 0
@@ -226,11 +231,101 @@ def add_terms_from_policies(out: Path) -> None:
         _print_terms(result["task"], result["algo"], result["final_terms"])
 
 
+METHODS = {"zospi": "ZOSPI (ours)", "td3": "TD3 (ours)", "td3-rejax": "TD3 (rejax)", "sac-brax": "SAC (brax)"}
+
+
 def _cell(run: dict) -> str:
     """Final evaluation return, mean +- std over seeds; a run cut short says where it stopped."""
     finals = [curve[-1] for curve in run["returns"]]
     text = f"{np.mean(finals):.0f} +- {np.std(finals):.0f}"
-    return text if run.get("complete", True) else f"{text} (partial: {run['steps'][-1]} steps)"
+    if run.get("complete", True):
+        return text
+    planned = run.get("settings", {}).get("seeds", len(finals))
+    if len(finals) < planned:  # brax's SAC runs its seeds one after another
+        return f"{text} (partial: {len(finals)} of {planned} seeds)"
+    return f"{text} (partial: {run['steps'][-1]} steps)"
+
+
+def _row(task: str, algo: str, run: dict | None) -> str:
+    paper = {"zospi": PAPER[task][0], "td3": PAPER[task][1]}.get(algo, "")
+    label = METHODS.get(algo, algo)
+    if run is None or not run["returns"]:
+        why = f"not run ({run['not_run']})" if run and "not_run" in run else "not run"
+        return f"| {task} | {label} | | | {why} | | | {paper} |"
+    last = stats.last_mean(run["returns"])
+    if run.get("complete", True):
+        value, (low, high) = stats.iqm_interval([[c[-1] for c in run["returns"]]])
+        iqm = f"{value:.0f} [{low:.0f}, {high:.0f}]"
+    else:
+        iqm = "(partial)"
+    return (f"| {task} | {label} | {run['steps'][-1]} | {len(run['returns'])} | {_cell(run)} | "
+            f"{np.mean(last):.0f} +- {np.std(last):.0f} | {iqm} | {paper} |")
+
+
+def _finals(run: dict | None) -> list[float] | None:
+    """A finished run's final returns per seed (None for a run absent, not run or cut short)."""
+    if run is None or not run["returns"] or not run.get("complete", True):
+        return None
+    return [c[-1] for c in run["returns"]]
+
+
+def _tasks_label(n: int) -> str:
+    return f"{n} finished task" + ("s" if n > 1 else "")
+
+
+def tables(runs: list[dict]) -> str:
+    """The report's tables. One row per (task, method) for every task with a run: the final
+    return (mean +- std over seeds), the per-seed mean of the last three evaluations (mean +-
+    std), and the interquartile mean of the final return with its 95% stratified-bootstrap
+    interval (zospi_jax.stats); then, per method, the IQM over all the tasks it finished, each
+    final return divided by the paper's TD3 at 300k (the tasks' returns differ in scale). The
+    second table: the probability that a ZOSPI seed beats a TD3 seed, and that this project's TD3
+    beats rejax's, per task and averaged over the tasks where both finished, with intervals."""
+    by_task = {task: {r["algo"]: r for r in runs if r["task"] == task} for task in TASKS}
+    algos = list(METHODS) + sorted({r["algo"] for r in runs} - set(METHODS))
+    lines = ["| task | method | steps | seeds | final return | last 3 evaluations | IQM of final [95% CI] | paper |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for task, mine in by_task.items():
+        if mine:
+            lines += [_row(task, algo, mine.get(algo)) for algo in algos]
+    for algo in algos:
+        normalised = [np.asarray(f) / PAPER[t][1] for t, mine in by_task.items()
+                      if (f := _finals(mine.get(algo))) is not None]
+        if normalised:
+            value, (low, high) = stats.iqm_interval(normalised)
+            lines.append(f"| {_tasks_label(len(normalised))} | {METHODS.get(algo, algo)} | | | | | "
+                         f"{value:.2f} [{low:.2f}, {high:.2f}] of paper's TD3 | |")
+    notes = [f"{METHODS[a]}: {peers.NOTES[a]}." for a in PEERS if any(r["algo"] == a for r in runs)]
+    pairs = (("zospi", "td3"), ("td3", "td3-rejax"))
+    lines += [""] + [f"Note: {n}" for n in notes] + ([""] if notes else [])
+    lines += ["| task | P(ZOSPI (ours) > TD3 (ours)) [95% CI] | P(TD3 (ours) > TD3 (rejax)) [95% CI] |",
+              "| --- | --- | --- |"]
+    overall = {pair: ([], []) for pair in pairs}
+    for task, mine in by_task.items():
+        if not mine:
+            continue
+        cells = []
+        for x, y in pairs:
+            fx, fy = _finals(mine.get(x)), _finals(mine.get(y))
+            if fx is None or fy is None:
+                cells.append("not run")
+                continue
+            overall[(x, y)][0].append(fx)
+            overall[(x, y)][1].append(fy)
+            value, (low, high) = stats.improvement_interval([fx], [fy])
+            cells.append(f"{value:.2f} [{low:.2f}, {high:.2f}] ({len(fx)} vs {len(fy)} seeds)")
+        lines.append(f"| {task} | {cells[0]} | {cells[1]} |")
+    cells = []
+    for pair in pairs:
+        fx, fy = overall[pair]
+        if len(fx) > 1:
+            value, (low, high) = stats.improvement_interval(fx, fy)
+            cells.append(f"{value:.2f} [{low:.2f}, {high:.2f}] ({len(fx)} tasks)")
+        else:
+            cells.append("")
+    if any(cells):
+        lines.append(f"| all finished tasks | {cells[0]} | {cells[1]} |")
+    return "\n".join(lines) + "\n"
 
 
 def report(out: Path) -> str:
@@ -242,27 +337,16 @@ def report(out: Path) -> str:
             for seed, curve in enumerate(r["returns"]):
                 for step, value in zip(r["steps"], curve):
                     writer.writerow([r["task"], r["algo"], seed, step, f"{value:.3f}"])
-    lines = ["| task | steps | seeds | ZOSPI (ours) | TD3 (ours) | ZOSPI (paper) | TD3 (paper) |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
-    for task in TASKS:
-        mine = {r["algo"]: r for r in runs if r["task"] == task}
-        if not mine:
-            continue
-        cell = {a: _cell(mine[a]) if a in mine else "not run" for a in ("zospi", "td3")}
-        any_run = max(mine.values(), key=lambda r: r["steps"][-1])
-        lines.append(f"| {task} | {any_run['steps'][-1]} | {len(any_run['returns'])} | {cell['zospi']} | {cell['td3']} "
-                     f"| {PAPER[task][0]} | {PAPER[task][1]} |")
-    table = "\n".join(lines) + "\n"
+    table = tables(runs)
     (out / "table.md").write_text(table)
     try:
         from zospi_jax.plotting import plot_curves
     except ImportError:
         return table
-    for task in {r["task"] for r in runs}:
-        mine = [r for r in runs if r["task"] == task]
-        longest = max(mine, key=lambda r: len(r["steps"]))
-        plot_curves({r["algo"]: r["returns"] for r in mine}, np.asarray(longest["steps"]), out / f"curves-{task}.png",
-                    title=f"{task} (Brax/MJX)")
+    for task in {r["task"] for r in runs if r["returns"]}:
+        mine = [r for r in runs if r["task"] == task and r["returns"]]
+        plot_curves({r["algo"]: r["returns"] for r in mine}, {r["algo"]: r["steps"] for r in mine},
+                    out / f"curves-{task}.png", title=f"{task} (Brax/MJX)")
     return table
 
 
@@ -280,6 +364,12 @@ def _main(args: Args) -> int:
         args = dataclasses.replace(args, report_only=True)
     if not args.report_only:  # the curve's x-axis is the chunk grid: it must land exactly on --steps
         for task, algo in ((t, a) for t in args.tasks for a in args.algos):
+            if algo in PEERS:
+                try:
+                    peers.check(peers.settings_for(task, algo, args), algo)
+                except peers.PeerError as err:
+                    raise ScriptError(f"{task}/{err}") from None
+                continue
             c = config_for(task, algo, args)
             if c.eval_every % c.num_envs or c.total_steps % c.eval_every:
                 raise ScriptError(f"{task}/{algo}: the evaluation interval ({c.eval_every} steps) must be a multiple "
@@ -294,6 +384,10 @@ def _main(args: Args) -> int:
                     print(f"{task:>12} {algo:>6}: finished before, skipped (--resume)", flush=True)
                     continue
                 try:
+                    if algo in PEERS:
+                        result = peers.run(task, algo, args, save=lambda r, path=path: path.write_text(json.dumps(r)),
+                                           state_dir=args.out / "runs" / f"{task}-{algo}-state", run_file=path)
+                        continue
                     result = run(task, algo, args, path)
                 except checkpointing.CheckpointError as err:
                     raise ScriptError(f"{task}/{algo}: {err}") from None
