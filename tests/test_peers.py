@@ -8,6 +8,7 @@ same for both envs, which are both brax ``Env`` classes.
 """
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -74,7 +75,7 @@ def test_sac_brax_runs_seed_by_seed_and_resumes_with_the_next_seed(tmp_path, maz
 
 
 def test_rejax_td3_is_matched_to_one_update_per_interaction(maze_for_hopper):
-    args = locomotion.argparse.Namespace(steps=300_000, eval_every=0, seeds=10, num_envs=0, smoke=False)
+    args = locomotion.Args(out=Path("unused"), steps=300_000, seeds=10)
     settings = peers.settings_for("hopper", "td3-rejax", args)
     algo = peers._rejax_td3(settings)
     assert (algo.num_envs, algo.num_epochs, algo.policy_delay) == (40, 40, 2)
