@@ -4,7 +4,7 @@
 script draws its final returns beside the paper's::
 
     python -m zospi_jax.sweep experiments/sweeps/fig3_local_range_walker2d.yaml --out results/fig3_walker2d
-    python experiments/fig3_walker2d.py --sweep results/fig3_walker2d
+    python -m experiments.fig3_walker2d --sweep results/fig3_walker2d
 
 Reads the sweep's ``results.csv`` and writes ``fig3.png`` (final return per variant: every seed
 a dot, mean +- std, and the paper's number) and ``fig3.md`` (mean +- std, the IQM with its 95%
@@ -13,14 +13,15 @@ stratified-bootstrap interval, the paper's number) into the sweep folder.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import tyro
 
-
+from experiments.common import ScriptError, exit_on_script_error
 from zospi_jax import stats
 
 # ../shared/REFERENCE.md: Figure 3, Walker2d at 100k interactions (gym MuJoCo -v2).
@@ -71,18 +72,25 @@ def figure(scores: dict[str, list[float]], steps: int, path: Path) -> None:
     plt.close(fig)
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--sweep", type=Path, required=True, help="the sweep's results folder (holds results.csv)")
-    args = parser.parse_args(argv)
-    results = args.sweep / "results.csv"
-    if not results.is_file():
-        parser.error(f"--sweep: {str(results)!r} does not exist; run the sweep first")
-    scores, steps = finals(results)
-    text = table(scores, steps)
-    (args.sweep / "fig3.md").write_text(text)
-    figure(scores, steps, args.sweep / "fig3.png")
-    print(text)
+@dataclass(frozen=True)
+class Args:
+    """Figure 3's report settings."""
+
+    sweep: Path
+    """The sweep's results folder (holds results.csv)."""
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = tyro.cli(Args, args=argv, description=__doc__)
+    with exit_on_script_error("fig3_walker2d"):
+        results = args.sweep / "results.csv"
+        if not results.is_file():
+            raise ScriptError(f"--sweep: {str(results)!r} does not exist; run the sweep first")
+        scores, steps = finals(results)
+        text = table(scores, steps)
+        (args.sweep / "fig3.md").write_text(text)
+        figure(scores, steps, args.sweep / "fig3.png")
+        print(text)
     return 0
 
 

@@ -1,9 +1,9 @@
 """How env width trades sample efficiency for speed: ZOSPI and TD3 on hopper at 8, 40, 128 and 512
 envs per agent, one update per interaction, 5 seeds, each width a run of ``experiments/locomotion.py``.
 
-    python experiments/width_study.py --out results/width                      # train every width, then the report
-    python experiments/width_study.py --out results/width --widths 8 --resume  # go on with a width cut short
-    python experiments/width_study.py --out results/width --report-only        # figure and table from the run files
+    python -m experiments.width_study --out results/width                      # train every width, then the report
+    python -m experiments.width_study --out results/width --widths 8 --resume  # go on with a width cut short
+    python -m experiments.width_study --out results/width --report-only        # figure and table from the run files
 
 Each width trains in ``<out>/envs-<W>/`` (locomotion.py's files: ``runs/<task>-<algo>.json`` and
 its table); ``--checkpoint``/``--resume``/``--max-chunks`` pass through. The budget is 307,200
@@ -17,15 +17,17 @@ on the same card: the table names it.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
-
+import tyro
 
 from experiments import locomotion
+from experiments.common import ScriptError, exit_on_script_error
 from zospi_jax import stats
 
 WIDTHS = (8, 40, 128, 512)
@@ -121,28 +123,46 @@ def report(out: Path) -> str:
     return text
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--task", default="hopper", choices=locomotion.TASKS)
-    parser.add_argument("--widths", nargs="+", type=int, default=list(WIDTHS))
-    parser.add_argument("--algos", nargs="+", default=["zospi", "td3"], choices=sorted(locomotion.ALGO_SETTINGS))
-    parser.add_argument("--steps", type=int, default=STEPS)
-    parser.add_argument("--eval-every", type=int, default=EVAL_EVERY)
-    parser.add_argument("--seeds", type=int, default=5)
-    parser.add_argument("--checkpoint", action="store_true")
-    parser.add_argument("--resume", action="store_true")
-    parser.add_argument("--max-chunks", type=int, default=0)
-    parser.add_argument("--smoke", action="store_true", help="tiny networks and 8-step episodes (tests)")
-    parser.add_argument("--report-only", action="store_true")
-    args = parser.parse_args(argv)
-    if not args.report_only:
-        for width in args.widths:  # every width checked before the first one trains
-            if width <= 0 or args.eval_every % width or args.steps % args.eval_every:
-                parser.error(f"--widths: {width} envs must divide the evaluation interval ({args.eval_every} steps), "
-                             f"which must divide --steps ({args.steps})")
-        train(args)
-    print(report(args.out))
+@dataclass(frozen=True)
+class Args:
+    """The width study's settings."""
+
+    out: Path
+    """Results folder: envs-<W>/ per width, width.png and width.md."""
+    task: Literal[locomotion.TASKS] = "hopper"
+    """The brax task."""
+    widths: tuple[int, ...] = WIDTHS
+    """Envs per agent (each with as many updates per vectorised step)."""
+    algos: tuple[Literal[tuple(locomotion.ALGO_SETTINGS)], ...] = ("zospi", "td3")
+    """Methods to train."""
+    steps: int = STEPS
+    """Environment interactions per seed."""
+    eval_every: int = EVAL_EVERY
+    """Interactions between evaluations; every width must divide it."""
+    seeds: int = 5
+    """Seeds per (width, method)."""
+    checkpoint: bool = False
+    """Passed to the locomotion script: keep each run's state after every chunk."""
+    resume: bool = False
+    """Passed to the locomotion script: continue unfinished runs."""
+    max_chunks: int = 0
+    """Passed to the locomotion script: stop each run after this many chunks (0: no limit)."""
+    smoke: bool = False
+    """Tiny networks and 8-step episodes (tests)."""
+    report_only: bool = False
+    """Build the figure and table from the run files without training."""
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = tyro.cli(Args, args=argv, description=__doc__)
+    with exit_on_script_error("width_study"):
+        if not args.report_only:
+            for width in args.widths:  # every width checked before the first one trains
+                if width <= 0 or args.eval_every % width or args.steps % args.eval_every:
+                    raise ScriptError(f"--widths: {width} envs must divide the evaluation interval "
+                                      f"({args.eval_every} steps), which must divide --steps ({args.steps})")
+            train(args)
+        print(report(args.out))
     return 0
 
 
