@@ -17,7 +17,7 @@ def test_cli_train_writes_the_run_folder(tmp_path):
     assert run_dir.name.startswith("four_solution_maze-zospi-")
     for name in ("config.json", "metrics.csv", "learning_curve.png", "policy.png", "summary.json"):
         assert (run_dir / name).stat().st_size > 0, name
-    assert any((run_dir / "params").iterdir())
+    assert any((run_dir / "policies").iterdir()) and list(run_dir.glob("events.out.tfevents.*"))
     rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
     assert [int(float(r["env_steps"])) for r in rows] == [400, 800]
     saved = json.loads((run_dir / "config.json").read_text())

@@ -34,6 +34,7 @@ RUN_OPTIONS = """run options (besides the config fields below):
                        total_steps, checkpoint_every and keep_checkpoints (docs/checkpoints.md)
   --overwrite          delete an existing run folder given by --run-dir and start afresh
   --no-progress        no progress bar
+  --no-tensorboard     no TensorBoard event files in the run folder
 """
 
 
@@ -62,6 +63,7 @@ def _train(argv: list[str]) -> int:
     pre.add_argument("--run-dir")
     pre.add_argument("--runs-root", default="runs")
     pre.add_argument("--no-progress", action="store_true")
+    pre.add_argument("--no-tensorboard", action="store_true")
     pre.add_argument("--resume")
     pre.add_argument("--overwrite", action="store_true")
     opts, rest = pre.parse_known_args(argv)
@@ -101,7 +103,7 @@ def _train(argv: list[str]) -> int:
           file=sys.stderr)
     try:
         result = train(config, run_dir=None if opts.resume else run_dir, progress=not opts.no_progress,
-                       resume_from=run_dir if opts.resume else None)
+                       resume_from=run_dir if opts.resume else None, tensorboard=not opts.no_tensorboard)
     except CheckpointError as err:
         return _error(str(err))
     except NonFiniteError as err:

@@ -4,7 +4,8 @@ The loop only moves between chunks: it shows progress, appends one metrics row p
 evaluation (flushed at once, so a killed run keeps what it logged), stops the run if the
 state's non-finite flag is set (``guards``), writes full-state checkpoints every
 ``checkpoint_every`` steps and at the end (``checkpointing``; ``resume_from`` continues from
-the newest) and, at the end, writes the plots, the final parameters and a summary. All
+the newest), each with a saved policy (``policy``), writes TensorBoard events beside the CSV
+(``tb_logger``) and, at the end, writes the plots and a summary. All
 training happens inside
 ``training.make_trainer(config).train_chunk``, compiled once per run.
 """
@@ -20,12 +21,12 @@ import time
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import numpy as np
 
-from zospi_jax import checkpointing, guards
+from zospi_jax import checkpointing, guards, policy, tb_logger
 from zospi_jax.config import Config
 from zospi_jax.evaluation import maze_nearest_region_fraction, maze_policy_grid
 from zospi_jax.training import ChunkMetrics, TrainState, make_trainer
@@ -85,19 +86,25 @@ def _progress(total: int, enabled: bool):
 
 
 def train(config: Config, *, run_dir: str | Path | None = None, progress: bool = True,
-          resume_from: str | Path | None = None) -> TrainResult:
+          resume_from: str | Path | None = None, tensorboard: bool = True,
+          log_fn: Callable[[dict[str, float]], Any] | None = None) -> TrainResult:
     """Trains ``config`` and returns the final state and the metrics history.
 
     Args:
         config: the run's settings (validated when it was built).
         run_dir: if given, a new or empty folder (created if missing) that receives
             ``config.json``, ``metrics.csv``, full-state checkpoints under ``checkpoints/``,
-            ``learning_curve.png``, on the maze ``policy.png``, the final parameters under
-            ``params/`` (orbax) and ``summary.json``.
+            ``learning_curve.png``, on the maze ``policy.png``, a saved policy with every
+            checkpoint under ``policies/<env_steps>/`` (``zospi_jax.policy``; the newest is the
+            final one), TensorBoard event files and ``summary.json``.
         progress: show a progress bar (steps, return, steps/s, time left) on stderr.
         resume_from: a run folder to continue from its newest complete checkpoint (from the
             start if it has none yet); the run goes on in that folder. ``config`` may differ
             from the run's only in ``checkpointing.SAFE_FIELDS``.
+        tensorboard: with ``run_dir``, also write TensorBoard event files into it
+            (``tb_logger``): every metrics row, the speed and, once, the hyper-parameters.
+        log_fn: called after every chunk with that chunk's metrics row (a new dict: the
+            ``metrics.csv`` columns, ``wall_time`` included), e.g. to send it to wandb.
 
     Returns:
         A ``TrainResult``.
@@ -126,7 +133,7 @@ def train(config: Config, *, run_dir: str | Path | None = None, progress: bool =
     state = point.state if point is not None and point.state is not None else jax.jit(trainer.init)(key, hp)
     history: dict[str, list[float]] = point.history if point is not None else {k: [] for k in fields}
 
-    log = store = None
+    log = store = board = None
     if run_dir is not None:
         run_dir.mkdir(parents=True, exist_ok=True)
         checkpointing.write_run_config(run_dir, config, versions(), point.resumes if point is not None else [])
@@ -134,12 +141,15 @@ def train(config: Config, *, run_dir: str | Path | None = None, progress: bool =
             checkpointing.rewrite_metrics(run_dir / "metrics.csv", history)
         log = MetricsLog(run_dir / "metrics.csv")
         store = checkpointing.Checkpointer(run_dir, config.keep_checkpoints)
+        if tensorboard:
+            board = tb_logger.for_run(run_dir, config.to_dict(), history, resumed=point is not None)
     last_checkpoint = point.checkpoint if point is not None else None
 
     def checkpoint():
         meta = {"config": config.to_dict(), "versions": versions(), "metrics": history,
                 "wall_time": history["wall_time"][-1] if history["wall_time"] else 0.0,
                 "resumes": point.resumes if point is not None else []}
+        policy.save_run_policy(run_dir, state, config, versions())
         return store.save(state, meta)
 
     chunk_steps = config.iterations_per_chunk * config.num_envs
@@ -156,6 +166,10 @@ def train(config: Config, *, run_dir: str | Path | None = None, progress: bool =
                 history[k].append(v)
             if log is not None:
                 log.append(row)
+            if board is not None:
+                board.log(row)
+            if log_fn is not None:
+                log_fn(dict(row))
             if int(state.nonfinite):
                 where = (f"last good checkpoint: {last_checkpoint}" if last_checkpoint is not None
                          else "no checkpoint was written before it")
@@ -175,6 +189,8 @@ def train(config: Config, *, run_dir: str | Path | None = None, progress: bool =
             log.close()
         if store is not None:
             store.close()
+        if board is not None:
+            board.close()
 
     metrics = {k: np.asarray(v) for k, v in history.items()}
     summary: dict[str, Any] = {
@@ -192,15 +208,6 @@ def train(config: Config, *, run_dir: str | Path | None = None, progress: bool =
     return TrainResult(state=state, metrics=metrics, summary=summary, config=config, run_dir=run_dir)
 
 
-def save_params(path: Path, state: TrainState) -> None:
-    """Final actor and critic parameters (and their targets) with orbax."""
-    import orbax.checkpoint as ocp
-
-    params = {"actor": state.actor_params, "actor_target": state.actor_target,
-              "critic": state.critic_params, "critic_target": state.critic_target}
-    ocp.PyTreeCheckpointer().save(path.resolve(), jax.device_get(params), force=True)
-
-
 def _write_outputs(run_dir, trainer, state, metrics, summary, config) -> None:
     from zospi_jax import plotting
 
@@ -214,5 +221,4 @@ def _write_outputs(run_dir, trainer, state, metrics, summary, config) -> None:
             run_dir / "policy.png", positions, actions, values, np.asarray(maze.regions), maze.size,
             f"{config.algo}, seed {config.seed}: nearest region from "
             f"{100 * summary['nearest_region_fraction']:.0f}% of starts")
-    save_params(run_dir / "params", state)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
