@@ -45,7 +45,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from zospi_jax import Config, checkpointing  # noqa: E402
+from zospi_jax import Config, checkpointing, policy  # noqa: E402
 from zospi_jax.runner import versions  # noqa: E402
 from zospi_jax.training import greedy_episode_terms, make_trainer, trainer_population_axes  # noqa: E402
 
@@ -78,7 +78,7 @@ def config_for(task: str, algo: str, args) -> Config:
                   **settings)
 
 
-def run(task: str, algo: str, args, save=lambda result: None, save_policies=lambda state: None,
+def run(task: str, algo: str, args, save=lambda result: None, save_policies=lambda state, config: None,
         state_dir: Path | None = None) -> dict:
     """All seeds of one (task, algo), vmapped, chunk by chunk (one chunk = ``eval_every`` steps
     and an evaluation). The same computation as ``jax.vmap(make_train(config))``, whose scan
@@ -142,7 +142,7 @@ def run(task: str, algo: str, args, save=lambda result: None, save_policies=lamb
     if store is not None:
         store.close()
     if result["complete"]:
-        save_policies(state)
+        save_policies(state, config)
         if state_dir is not None and state_dir.exists():
             shutil.rmtree(state_dir)
     if getattr(args, "reward_terms", False) and result["complete"]:
@@ -158,31 +158,20 @@ def _print_terms(task: str, algo: str, terms: dict[str, list[float]]) -> None:
               flush=True)
 
 
-def _policies(state) -> dict:
-    return {"actor": state.actor_params, "obs_stats": state.obs_stats}
-
-
-def save_policies(path: Path, state) -> None:
-    """Every seed's final actor parameters and observation statistics (orbax, stacked over seeds)."""
-    import orbax.checkpoint as ocp
-
-    with ocp.Checkpointer(ocp.StandardCheckpointHandler()) as checkpointer:
-        checkpointer.save(path.resolve(), args=ocp.args.StandardSave(jax.device_get(_policies(state))), force=True)
+def save_policies(path: Path, state, config: Config) -> None:
+    """Every seed's final policy (actor and observation statistics, stacked over seeds) as one
+    policy folder (``zospi_jax.policy``; ``zospi eval PATH --member SEED`` evaluates one)."""
+    policy.save_population_policies(path, state, config, versions(),
+                                    seeds=list(range(int(jax.tree.leaves(state.actor_params)[0].shape[0]))))
 
 
 def terms_from_policies(run_file: Path, policy_dir: Path) -> dict[str, list[float]]:
-    """``final_terms`` of a finished run, from its saved policies: the trainer is rebuilt from the
-    run file's config and the policies are read into the shapes of its state's, stacked over seeds."""
-    import orbax.checkpoint as ocp
-
+    """``final_terms`` of a finished run, from its saved policies (this format or the older
+    orbax-only one): the trainer is rebuilt from the run file's config."""
     result = json.loads(run_file.read_text())
     trainer = make_trainer(Config.from_dict(result["config"]))
-    seeds = len(result["returns"])
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(seeds))
-    abstract = jax.eval_shape(jax.vmap(trainer.init, in_axes=(0, None)), keys, trainer.config.hyperparams())
-    with ocp.Checkpointer(ocp.StandardCheckpointHandler()) as checkpointer:
-        saved = checkpointer.restore(policy_dir.resolve(), args=ocp.args.StandardRestore(_policies(abstract)))
-    return final_terms(trainer, saved["actor"], saved["obs_stats"], seeds)
+    saved = policy.read_policy(policy_dir)
+    return final_terms(trainer, saved.actor_params, saved.obs_stats, saved.members)
 
 
 def final_terms(trainer, actor_params, obs_stats, seeds: int) -> dict[str, list[float]]:
@@ -313,7 +302,7 @@ def main(argv=None) -> int:
                     continue
                 try:
                     result = run(task, algo, args, save=lambda r, path=path: path.write_text(json.dumps(r)),
-                                 save_policies=lambda s, policies=policies: save_policies(policies, s),
+                                 save_policies=lambda s, c, policies=policies: save_policies(policies, s, c),
                                  state_dir=args.out / "runs" / f"{task}-{algo}-state")
                 except checkpointing.CheckpointError as err:
                     parser.exit(2, f"{parser.prog}: error: {task}/{algo}: {err}\n")

@@ -10,6 +10,8 @@ import pytest
 
 # Tests run on the CPU with deterministic float32 matmuls.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# Offscreen MuJoCo rendering (tests/test_use.py), set before any test module imports mujoco.
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 # Most of the suite's time is compiling programs that then run a few steps, so XLA's CPU backend
 # runs LLVM at -O0 (--xla_backend_optimization_level=0): the same programs in less optimised

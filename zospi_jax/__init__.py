@@ -4,8 +4,15 @@
     result = train(Config(env="four_solution_maze", algo="zospi", total_steps=48_000))
 """
 
-from zospi_jax.config import Config, ConfigError, HyperParams
-from zospi_jax.runner import TrainResult, train
-from zospi_jax.training import make_train, make_trainer
+import os
+
+# MuJoCo picks its OpenGL backend when it is first imported (by brax, below); without a display
+# its default (GLFW) cannot open a context, while EGL renders offscreen (``zospi_jax.render``).
+if not os.environ.get("DISPLAY"):
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+from zospi_jax.config import Config, ConfigError, HyperParams  # noqa: E402
+from zospi_jax.runner import TrainResult, train  # noqa: E402
+from zospi_jax.training import make_train, make_trainer  # noqa: E402
 
 __all__ = ["Config", "ConfigError", "HyperParams", "TrainResult", "train", "make_train", "make_trainer"]
