@@ -4,6 +4,9 @@
     zospi train --algo td3 --total-steps 100000  # any Config field as a flag
     zospi train --config-file my.yaml --seed 3   # a YAML/JSON file, flags override it
     zospi train --resume runs/RUN --total-steps 96000   # continue a stopped or finished run
+    zospi eval runs/RUN --episodes 128           # the saved greedy policy: mean +- std return
+    zospi render runs/RUN --out policy.mp4       # a video of it (GIF without ffmpeg)
+    zospi compare runs/A runs/B --out cmp.png    # learning curves and a table of returns
 
 Bad input (an unknown flag or key, a wrong type, an out-of-range value, a missing or
 malformed file, an existing run folder, a checkpoint that cannot be resumed) prints one
@@ -24,6 +27,9 @@ USAGE = """usage: zospi COMMAND [options]
 commands:
   train    train one agent (zospi train --help for every option)
   sweep    train the populations of a sweep file (zospi sweep --help)
+  eval     evaluate a run's saved greedy policy (zospi eval --help)
+  render   a video of a run's saved greedy policy (zospi render --help)
+  compare  learning curves and a table of final and best returns of runs (zospi compare --help)
 """
 
 RUN_OPTIONS = """run options (besides the config fields below):
@@ -119,6 +125,80 @@ def _train(argv: list[str]) -> int:
     return 0
 
 
+def _policy_parser(prog: str, description: str) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=prog, description=description)
+    parser.add_argument("run_dir", metavar="RUN_DIR", help="a run folder or a saved policy folder")
+    parser.add_argument("--checkpoint", type=int, default=None, metavar="STEP",
+                        help="the policy saved at this env step (default: the newest)")
+    parser.add_argument("--member", type=int, default=None, help="the member of a saved population")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the episodes' resets")
+    return parser
+
+
+def _eval(argv: list[str]) -> int:
+    parser = _policy_parser("zospi eval", "Greedy episodes of a saved policy; prints mean +- std of the return "
+                                          "and episode length and writes eval.json.")
+    parser.add_argument("--episodes", type=int, default=64)
+    parser.add_argument("--env", default=None, help="a registered env of the same observation and action sizes "
+                                                    "(default: the run's)")
+    parser.add_argument("--out", default=None, help="the JSON file (default: RUN_DIR/eval.json)")
+    opts = parser.parse_args(argv)
+    from zospi_jax.evaluate_saved import evaluate_saved
+    from zospi_jax.policy import PolicyError
+
+    try:
+        r = evaluate_saved(opts.run_dir, episodes=opts.episodes, seed=opts.seed, step=opts.checkpoint,
+                           member=opts.member, env=opts.env, out=opts.out)
+    except PolicyError as err:
+        return _error(str(err))
+    at = f" at {r['env_steps']} steps" if r["env_steps"] is not None else ""
+    print(f"{r['env']}: return {r['return_mean']:.2f} +- {r['return_std']:.2f}, episode length "
+          f"{r['length_mean']:.1f} +- {r['length_std']:.1f} over {r['episodes']} episodes (policy{at})")
+    print(f"wrote {opts.out or Path(opts.run_dir) / 'eval.json'}")
+    return 0
+
+
+def _render(argv: list[str]) -> int:
+    parser = _policy_parser("zospi render", "A video of a saved greedy policy: MP4 where ffmpeg is present, "
+                                            "else GIF. Brax tasks are drawn by MuJoCo (headless: EGL); the maze "
+                                            "as trajectories from a grid of starts.")
+    parser.add_argument("--out", required=True, help="the video file (.mp4, or .gif)")
+    parser.add_argument("--episodes", type=int, default=None,
+                        help="Brax: episodes one after another (default 1); maze: starts on a grid (default 64)")
+    parser.add_argument("--steps", type=int, default=None, help="steps per episode (default: the episode length)")
+    parser.add_argument("--width", type=int, default=480)
+    parser.add_argument("--height", type=int, default=360)
+    opts = parser.parse_args(argv)
+    from zospi_jax.policy import PolicyError
+    from zospi_jax.render import RenderError, render_policy
+
+    try:
+        out = render_policy(opts.run_dir, opts.out, episodes=opts.episodes, steps=opts.steps, step=opts.checkpoint,
+                            member=opts.member, seed=opts.seed, width=opts.width, height=opts.height)
+    except (PolicyError, RenderError) as err:
+        return _error(str(err))
+    print(f"wrote {out}")
+    return 0
+
+
+def _compare(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="zospi compare", description=(
+        "Learning curves of runs and sweep members in one figure (mean over seeds, shaded between the lowest "
+        "and highest seed) and a markdown table of final and best returns, written beside it as .md."))
+    parser.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run folders or sweep results folders")
+    parser.add_argument("--out", default="compare.png", help="the figure (.png, .pdf or .svg; default compare.png)")
+    opts = parser.parse_args(argv)
+    from zospi_jax.compare import CompareError, compare
+
+    try:
+        figure, table_file, text = compare(opts.runs, opts.out)
+    except CompareError as err:
+        return _error(str(err))
+    print(text, end="")
+    print(f"wrote {figure} and {table_file}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
@@ -131,7 +211,10 @@ def main(argv: list[str] | None = None) -> int:
         from zospi_jax.sweep import main as sweep_main
 
         return sweep_main(rest)
-    return _error(f"unknown command {command!r}; commands: train, sweep")
+    commands = {"eval": _eval, "render": _render, "compare": _compare}
+    if command in commands:
+        return commands[command](rest)
+    return _error(f"unknown command {command!r}; commands: train, sweep, eval, render, compare")
 
 
 if __name__ == "__main__":
