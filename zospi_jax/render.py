@@ -2,10 +2,10 @@
 
 Brax/MJX tasks: the episodes run jitted and keep each step's joint positions and velocities
 (``pipeline_state.q``/``qd``, the same on every brax backend); after the rollout, outside
-jit, MuJoCo's own ``mujoco.Renderer`` draws them on the env's ``MjModel`` with a camera that
-tracks the torso. Headless, MuJoCo needs an EGL context (``MUJOCO_GL=egl``, which
-``zospi_jax`` sets when no display is present) and, on Debian/Ubuntu, Mesa's software renderer
-(``GL_PACKAGES``). The maze has no physics to draw: its frames are matplotlib plots of the
+jit, MuJoCo's own ``mujoco.Renderer`` draws them on the env's ``MjModel`` through the
+model's tracking camera. Headless, MuJoCo needs an EGL context (``MUJOCO_GL=egl``, which
+``zospi_jax`` sets when no display is present) and, on Debian/Ubuntu, Mesa's software
+renderer (``GL_PACKAGES``). The maze has no physics to draw: its frames are matplotlib plots of the
 trajectories from a grid of starts over the four reward regions, one frame per step.
 
 Videos are MP4 (H.264) where an ffmpeg binary is present (imageio-ffmpeg bundles one),
@@ -105,11 +105,7 @@ def brax_frames(info, act, episodes: int, steps: int, seed: int, width: int, hei
     renderer = open_renderer(model, width, height)
     import mujoco
 
-    camera = mujoco.MjvCamera()
-    mujoco.mjv_defaultFreeCamera(model, camera)
-    camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
-    camera.trackbodyid = 1  # the root body (torso) of every brax locomotion model
-    camera.distance, camera.elevation, camera.azimuth = 3.0 * float(model.stat.extent) ** 0.5, -15.0, 90.0
+    camera = _camera(model)
     data = mujoco.MjData(model)
     frames = []
     try:
@@ -124,6 +120,21 @@ def brax_frames(info, act, episodes: int, steps: int, seed: int, width: int, hei
     finally:
         renderer.close()
     return frames, 1.0 / (dt * every)
+
+
+def _camera(model):
+    """The model's own ``track`` camera (every brax locomotion task defines one, following the
+    torso), else a free camera tracking the root body from the side."""
+    import mujoco
+
+    if any(model.camera(i).name == "track" for i in range(model.ncam)):
+        return "track"
+    camera = mujoco.MjvCamera()
+    mujoco.mjv_defaultFreeCamera(model, camera)
+    camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+    camera.trackbodyid = 1
+    camera.distance, camera.elevation, camera.azimuth = 0.75 * float(model.stat.extent), -10.0, 90.0
+    return camera
 
 
 def open_renderer(model, width: int, height: int):
