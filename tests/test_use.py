@@ -65,6 +65,13 @@ def test_log_fn_gets_each_chunk_row_and_tensorboard_events_equal_the_csv(maze_ru
     assert dict(zip(hparams.tag, hparams.value))["algo"] == "zospi"
 
 
+def test_no_tensorboard_writes_no_events(maze_run, tmp_path):
+    from zospi_jax.runner import train
+
+    train(Config(**TINY), run_dir=tmp_path / "run", progress=False, tensorboard=False)  # the fixture's program
+    assert (tmp_path / "run" / "metrics.csv").is_file() and not list((tmp_path / "run").glob("events.out.*"))
+
+
 def test_train_saves_a_policy_with_every_checkpoint_that_acts_like_the_trainer(maze_run):
     from zospi_jax.policy import policy_steps
     from zospi_jax.training import make_trainer

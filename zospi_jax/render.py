@@ -186,14 +186,15 @@ def maze_frames(maze, act, starts: int, steps: int, width: int, height: int) -> 
     lines = [ax.plot([], [], lw=1, color="tab:blue", alpha=0.6)[0] for _ in range(starts)]
     dots = ax.scatter(path[0, :, 0], path[0, :, 1], s=8, color="k", zorder=3)
     ax.set(xlim=(0, size), ylim=(0, size), aspect="equal", xticks=[], yticks=[])
-    title = ax.set_title("", fontsize=9)
+    text = "greedy policy from {} starts: step {}/{}"
+    title = ax.set_title(text.format(starts, steps, steps), fontsize=9)  # the longest title, for the layout
     fig.tight_layout()
     frames = []
     for t in range(steps + 1):
         for i, line in enumerate(lines):
             line.set_data(path[: t + 1, i, 0], path[: t + 1, i, 1])
         dots.set_offsets(path[t])
-        title.set_text(f"greedy policy from {starts} starts: step {t}/{steps}")
+        title.set_text(text.format(starts, t, steps))
         fig.canvas.draw()
         frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
     plt.close(fig)
