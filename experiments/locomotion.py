@@ -13,9 +13,9 @@ Writes ``runs/<task>-<algo>.json`` after every chunk (``eval_every`` steps; a ca
 the curve so far, marked ``complete: false`` and shown as partial in the table), then ``returns.csv`` (task, algo, seed, env_steps, eval_return), ``table.md``
 (final return mean +- std beside the paper's numbers) and ``curves-<task>.png``.
 A finished run also saves its final policies (every seed's actor parameters and observation
-statistics, one ``zospi_jax.policy`` folder; ``zospi eval PATH --member SEED``) in ``runs/<task>-<algo>-policy/``. ``--reward-terms`` adds ``final_terms`` to a
-finished run's file: one more evaluation of the final policies taken apart into episode length,
-brax's reward terms and forward distance (is a return survival or progress?);
+statistics, one ``zospi_jax.policy`` folder; ``zospi eval PATH --member SEED``) in
+``runs/<task>-<algo>-policy/``. ``--reward-terms`` adds ``final_terms`` to a finished run's file:
+one more evaluation of the final policies taken apart into episode length, brax's reward terms and forward distance (is a return survival or progress?);
 ``--terms-from-policies`` computes them afterwards, on any machine, from the saved policies. Each run file records the versions and device it trained on; ``versions.json`` records the last
 training call's. ``--report-only`` rebuilds the report from ``runs/`` and leaves ``versions.json`` alone.
 
