@@ -94,6 +94,7 @@ def test_train_saves_a_policy_with_every_checkpoint_that_acts_like_the_trainer(m
 
 def test_population_policy_round_trip_per_member(maze_run, tmp_path):
     from zospi_jax.runner import versions
+    from zospi_jax.training import make_trainer
 
     _, _, result = maze_run
     s = result.state
@@ -107,6 +108,8 @@ def test_population_policy_round_trip_per_member(maze_run, tmp_path):
         for got, want in zip(jax.tree.leaves(saved.actor_params), jax.tree.leaves(params)):
             np.testing.assert_array_equal(got, want)
         np.testing.assert_array_equal(saved.obs_stats.mean, s.obs_stats.mean)
+        act, _ = load_policy(tmp_path / "pop", member=member)
+        np.testing.assert_allclose(act(obs), make_trainer(result.config).policy(params, s.obs_stats, obs), rtol=1e-6)
     with pytest.raises(PolicyError, match="population of 2 members: pick one with member=0..1"):
         load_policy(tmp_path / "pop")
     with pytest.raises(PolicyError, match="member 2 is out of range"):
