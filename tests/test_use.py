@@ -65,11 +65,25 @@ def test_log_fn_gets_each_chunk_row_and_tensorboard_events_equal_the_csv(maze_ru
     assert dict(zip(hparams.tag, hparams.value))["algo"] == "zospi"
 
 
-def test_no_tensorboard_writes_no_events(maze_run, tmp_path):
+def test_no_tensorboard_and_a_resume_that_replaces_the_stale_events_after_its_checkpoint(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from tensorboardX import SummaryWriter
+
     from zospi_jax.runner import train
 
-    train(Config(**TINY), run_dir=tmp_path / "run", progress=False, tensorboard=False)  # the fixture's program
-    assert (tmp_path / "run" / "metrics.csv").is_file() and not list((tmp_path / "run").glob("events.out.*"))
+    run_dir = tmp_path / "run"
+    config = Config(**{**TINY, "total_steps": 800, "checkpoint_every": 0, "buffer_size": 1200})
+    train(config, run_dir=run_dir, progress=False, tensorboard=False)
+    assert (run_dir / "metrics.csv").is_file() and not list(run_dir.glob("events.out.*"))
+    # What a run killed after its 800-step checkpoint would have left in TensorBoard.
+    with SummaryWriter(str(run_dir)) as stale:
+        stale.add_scalar("eval/return", 999.0, 1200)
+    train(config.replace(total_steps=1200), resume_from=run_dir, progress=False)
+    board = EventAccumulator(str(run_dir))  # TensorBoard's own reader, which applies the purge (tbparse does not)
+    board.Reload()
+    events = board.Scalars("eval/return")
+    assert [e.step for e in events] == [1200]
+    assert events[0].value == pytest.approx(float(_csv(run_dir)[-1]["eval_return"]), rel=1e-6)
 
 
 def test_train_saves_a_policy_with_every_checkpoint_that_acts_like_the_trainer(maze_run):
