@@ -280,3 +280,12 @@ def test_compare_groups_seeds_and_writes_figure_and_table(tmp_path, capsys):
     assert "| algo=td3, tau=0.01 | 1 | 8000 | 9.00 | 9.00 |" in table
     assert cli(["compare", str(tmp_path / "figs")]) == 2
     assert "neither a run folder" in capsys.readouterr().err
+
+
+def test_the_committed_compare_table_rebuilds_from_its_runs(tmp_path):
+    from zospi_jax.compare import compare
+
+    runs = sorted((ROOT / "docs/data/maze-compare/runs").iterdir())
+    _, _, text = compare(runs, tmp_path / "compare.png")
+    assert text == (ROOT / "docs/figures/maze-compare/compare.md").read_text()
+    assert text in (ROOT / "README.md").read_text()
