@@ -22,7 +22,9 @@ found there (``--report-only`` rebuilds it without training). Outputs in ``--out
 * ``learning_curves.png``: mean over seeds, half a standard deviation shaded (Fig. 2b);
 * ``policies.png``: seed 0's greedy actions on a grid of starts over its value (Fig. 2c-h);
 * ``table.md``: final return, nearest-region fraction (mean +- std over seeds), wall time;
-* ``versions.json``: the arguments, library versions, device and matmul precision.
+* ``versions.json``: the arguments, library versions, device and matmul precision;
+* ``runs/<method>-policy/`` (this project's methods): every seed's final policy, one
+  ``zospi_jax.policy`` folder (``zospi eval runs/zospi-policy --member SEED``).
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ import numpy as np
 import tyro
 
 from envs.maze import FourSolutionMaze
-from zospi_jax import Config
+from zospi_jax import Config, policy
 from zospi_jax.brax_compat import install as install_brax_compat
 from zospi_jax.evaluation import maze_policy_grid
 from zospi_jax.runner import versions
@@ -177,6 +179,8 @@ def run_project_method(args: Args, algo: str, maze: FourSolutionMaze) -> dict[st
     start = time.perf_counter()
     states, metrics = jax.block_until_ready(train_all(keys, config.hyperparams()))
     wall = time.perf_counter() - start
+    policy.save_population_policies(args.out / "runs" / f"{algo}-policy", states, config, versions(),
+                                    seeds=list(args.seed_ids))
     fractions = nearest_region_fractions(maze, trainer.nets.actor.apply, states.actor_params, args.grid)
     positions, actions, values = maze_policy_grid(trainer, _seed0(states), args.grid)
     return dict(

@@ -75,6 +75,11 @@ def test_smallest_setting_runs_every_method_and_writes_every_file(tmp_path):
     table = (args.out / "table.md").read_text()
     for label in mx.LABELS.values():
         assert f"| {label} | 2 |" in table
+    from zospi_jax.policy import read_policy
+
+    for method in mx.PROJECT_METHODS:  # every seed's final policy is saved, one folder per method
+        saved = read_policy(args.out / "runs" / f"{method}-policy", member=1)
+        assert saved.env_steps == 2000 and saved.config.algo == method and saved.observation_size == 2
     for run in runs.values():
         assert run["fractions"].shape == (2,) and np.all((0 <= run["fractions"]) & (run["fractions"] <= 1))
         assert run["values"].shape == (args.grid ** 2,) and np.all(np.isfinite(run["values"]))
