@@ -17,7 +17,7 @@ number; P(ZOSPI > TD3): ``tables``) and ``curves-<task>.png``. ``--algos td3-rej
 rejax's TD3 and brax's SAC on the same envs, budget and seeds (``experiments/peers.py``).
 Each run's driver folder ``runs/<task>-<algo>/`` holds its ``config.json`` and ``metrics.csv``;
 a finished run also saves its final policies there (every seed's actor parameters and observation
-statistics, orbax, in ``policy/``). ``--reward-terms`` adds ``final_terms`` to a
+statistics, one ``zospi_jax.policy`` folder under ``policies/``; ``zospi eval RUN --member SEED``). ``--reward-terms`` adds ``final_terms`` to a
 finished run's file: one more evaluation of the final policies taken apart into episode length,
 brax's reward terms and forward distance (is a return survival or progress?);
 ``--terms-from-policies`` computes them afterwards, on any machine, from the saved policies. Each run file records the versions and device it trained on; ``versions.json`` records the last
@@ -52,7 +52,7 @@ import tyro
 from experiments import peers
 from experiments.common import ScriptError, exit_on_script_error, write_versions
 from experiments.peers import PEERS
-from zospi_jax import Config, checkpointing, driver, outputs, stats
+from zospi_jax import Config, checkpointing, driver, policy, stats
 from zospi_jax.provenance import versions
 from zospi_jax.training import greedy_episode_terms, make_trainer
 
@@ -181,24 +181,23 @@ def _print_terms(task: str, algo: str, terms: dict[str, list[float]]) -> None:
 
 
 def policy_dir(run_file: Path) -> Path | None:
-    """The saved final policies of a run file: ``runs/<task>-<algo>/policy`` (the run driver's
-    folder), or ``runs/<task>-<algo>-policy`` (older runs); None if neither exists."""
-    for path in (run_file.with_suffix("") / "policy", run_file.with_name(run_file.stem + "-policy")):
-        if path.is_dir():
-            return path
-    return None
+    """Where a run file's final policies are: its driver folder ``runs/<task>-<algo>/`` (its
+    newest ``policies/<env_steps>/``), or ``runs/<task>-<algo>-policy/`` (older runs); None if
+    neither exists. Both are read by ``zospi_jax.policy.read_policy``."""
+    run_dir = run_file.with_suffix("")
+    if (run_dir / policy.POLICIES).is_dir():
+        return run_dir
+    older = run_file.with_name(run_file.stem + "-policy")
+    return older if older.is_dir() else None
 
 
 def terms_from_policies(run_file: Path, policies: Path) -> dict[str, list[float]]:
-    """``final_terms`` of a finished run, from its saved policies: the trainer is rebuilt from the
-    run file's config and the policies are read into the shapes of its state's, stacked over seeds."""
+    """``final_terms`` of a finished run, from its saved policies (stacked over seeds) and the
+    trainer rebuilt from the run file's config."""
     result = json.loads(run_file.read_text())
     trainer = make_trainer(Config.from_dict(result["config"]))
-    seeds = len(result["returns"])
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(seeds))
-    abstract = jax.eval_shape(jax.vmap(trainer.init, in_axes=(0, None)), keys, trainer.config.hyperparams())
-    saved = outputs.load_policy_tree(policies, abstract)
-    return final_terms(trainer, saved["actor"], saved["obs_stats"], seeds)
+    saved = policy.read_policy(policies)
+    return final_terms(trainer, saved.actor_params, saved.obs_stats, saved.members)
 
 
 def final_terms(trainer, actor_params, obs_stats, seeds: int) -> dict[str, list[float]]:

@@ -22,7 +22,9 @@ found there (``--report-only`` rebuilds it without training). Outputs in ``--out
 * ``learning_curves.png``: mean over seeds, half a standard deviation shaded (Fig. 2b);
 * ``policies.png``: seed 0's greedy actions on a grid of starts over its value (Fig. 2c-h);
 * ``table.md``: final return, nearest-region fraction (mean +- std over seeds), wall time;
-* ``versions.json``: the arguments, library versions, device and matmul precision.
+* ``versions.json``: the arguments, library versions, device and matmul precision;
+* ``runs/<method>-policy/`` (this project's methods): every seed's final policy, one
+  ``zospi_jax.policy`` folder (``zospi eval runs/zospi-policy --member SEED``).
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ import csv
 import dataclasses
 import functools
 import json
+import shutil
 import sys
 import time
 from dataclasses import dataclass
@@ -168,8 +171,12 @@ def run_project_method(args: Args, algo: str, maze: FourSolutionMaze) -> dict[st
     """Every seed of ``algo`` as one population through the run driver."""
     config = project_config(args, algo)
     members = [config.replace(seed=int(s)) for s in args.seed_ids]
+    run_dir = args.out / "runs" / algo  # the driver's folder: config, metrics, the seeds' final policies
+    if run_dir.exists():
+        shutil.rmtree(run_dir)
     start = time.perf_counter()
-    out = driver.run(members, progress=True, desc=f"maze {algo}")
+    out = driver.run(members, run_dir=run_dir, checkpoint=False, write_outputs=False, progress=True,
+                     desc=f"maze {algo}")
     wall = time.perf_counter() - start
     states = out.state if len(members) > 1 else jax.tree.map(lambda x: x[None], out.state)
     trainer = out.program.trainer

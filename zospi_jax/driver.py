@@ -43,7 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from zospi_jax import checkpointing, guards
+from zospi_jax import checkpointing, guards, policy, tb_logger
 from zospi_jax.config import Config, ConfigError
 from zospi_jax.provenance import versions
 from zospi_jax.training import ChunkMetrics, Trainer, TrainState, make_trainer, population_axes
@@ -186,7 +186,7 @@ def run(members: Sequence[Config], *, run_dir: str | Path | None = None, resume:
         progress: bool = True, log_fn: Callable[[dict], None] | None = None,
         on_chunk: Callable[[ChunkReport], None] | None = None, max_chunks: int = 0,
         checkpoint: bool | None = None, checkpoint_every: int | None = None, keep_checkpoints: int | None = None,
-        remove_checkpoints_when_done: bool = False, write_outputs: bool = True,
+        remove_checkpoints_when_done: bool = False, write_outputs: bool = True, tensorboard: bool = True,
         devices: Sequence[jax.Device] | None = None, trainer: Trainer | None = None,
         desc: str | None = None) -> RunResult:
     """Trains ``members`` chunk by chunk (see the module docstring).
@@ -210,6 +210,8 @@ def run(members: Sequence[Config], *, run_dir: str | Path | None = None, resume:
         remove_checkpoints_when_done: delete the checkpoints once the run is complete (a run
             that will not be continued need not keep its replay buffer on disk).
         write_outputs: at the end, write the saved policy, figures and ``summary.json``.
+        tensorboard: with a run folder, also write TensorBoard event files into it (one run;
+            a population's rows are in ``metrics.csv``).
         devices: devices to shard a population over.
         trainer: a trainer for ``members[0]`` (default: built from it).
         desc: the progress bar's label.
@@ -235,7 +237,7 @@ def run(members: Sequence[Config], *, run_dir: str | Path | None = None, resume:
         return _loop(program, state, point, run_dir, progress=progress, log_fn=log_fn, on_chunk=on_chunk,
                      max_chunks=max_chunks, checkpoint=checkpoint, checkpoint_every=checkpoint_every,
                      keep_checkpoints=keep_checkpoints, remove_checkpoints_when_done=remove_checkpoints_when_done,
-                     write_outputs=write_outputs, desc=desc)
+                     write_outputs=write_outputs, tensorboard=tensorboard, desc=desc)
 
 
 def _fields(program: Program) -> tuple[str, ...]:
@@ -259,7 +261,7 @@ def _start(program: Program, run_dir: Path | None, resume: bool):
 
 def _loop(program: Program, state, point, run_dir: Path | None, *, progress, log_fn, on_chunk, max_chunks,
           checkpoint, checkpoint_every, keep_checkpoints, remove_checkpoints_when_done, write_outputs,
-          desc) -> RunResult:
+          tensorboard, desc) -> RunResult:
     """The chunk loop of ``run`` (its arguments), from ``state`` and the resume ``point``."""
     members, config, population = program.members, program.members[0], program.population
     fields = _fields(program)
@@ -272,7 +274,7 @@ def _loop(program: Program, state, point, run_dir: Path | None, *, progress, log
     train_s = point.train_s if point is not None else 0.0
     checkpoint = run_dir is not None if checkpoint is None else checkpoint
     every = config.checkpoint_every if checkpoint_every is None else checkpoint_every
-    log = store = None
+    log = store = board = None
     if run_dir is not None:
         run_dir.mkdir(parents=True, exist_ok=True)
         checkpointing.write_run_config(run_dir, members, versions(), resumes)
@@ -281,6 +283,8 @@ def _loop(program: Program, state, point, run_dir: Path | None, *, progress, log
         log = MetricsLog(run_dir / "metrics.csv", fields)
         if checkpoint:
             store = checkpointing.Checkpointer(run_dir, keep_checkpoints or config.keep_checkpoints)
+        if tensorboard and not population:
+            board = tb_logger.for_run(run_dir, config.to_dict(), history, resumed=point is not None)
     last_checkpoint = point.checkpoint if point is not None else None
     nonfinite: list[str | None] = [None] * len(members)
 
@@ -288,7 +292,9 @@ def _loop(program: Program, state, point, run_dir: Path | None, *, progress, log
         meta = {"config": config.to_dict(), "members": [m.to_dict() for m in members] if population else None,
                 "versions": versions(), "metrics": history, "train_s": train_s,
                 "wall_time": history["wall_time"][-1] if history["wall_time"] else 0.0, "resumes": resumes}
-        return store.save(program.unpad(state), meta)
+        saved = store.save(program.unpad(state), meta)
+        save_policy(run_dir, program, program.unpad(state))
+        return saved
 
     chunk_steps = config.iterations_per_chunk * config.num_envs
     steps = int(state.env_steps)
@@ -314,6 +320,8 @@ def _loop(program: Program, state, point, run_dir: Path | None, *, progress, log
                     history[k].append(v)
                 if log is not None:
                     log.append(row)
+                if board is not None:
+                    board.log(row)
                 if log_fn is not None:
                     log_fn(row)
             _check_finite(state, program, nonfinite, last_checkpoint)
@@ -337,9 +345,14 @@ def _loop(program: Program, state, point, run_dir: Path | None, *, progress, log
             log.close()
         if store is not None:
             store.close()
+        if board is not None:
+            board.close()
     complete = done == config.num_chunks
-    if complete and remove_checkpoints_when_done and run_dir is not None:
-        shutil.rmtree(run_dir / checkpointing.CHECKPOINTS, ignore_errors=True)
+    if complete and run_dir is not None:
+        if not (run_dir / policy.POLICIES / str(steps)).is_dir():  # a checkpoint there wrote it already
+            save_policy(run_dir, program, program.unpad(state))
+        if remove_checkpoints_when_done:
+            shutil.rmtree(run_dir / checkpointing.CHECKPOINTS, ignore_errors=True)
     result = RunResult(members, program.unpad(state), _stack_history(history, len(members), population), program,
                        run_dir, compile_s, train_s, complete, resumes, nonfinite)
     if run_dir is not None and write_outputs and complete and history["wall_time"]:
@@ -347,6 +360,17 @@ def _loop(program: Program, state, point, run_dir: Path | None, *, progress, log
 
         result.summary = outputs.write_run_outputs(result)
     return result
+
+
+def save_policy(run_dir: Path, program: Program, state) -> Path:
+    """The policy (or a population's policies) of ``state`` as ``run_dir/policies/<env_steps>/``
+    (``zospi_jax.policy``'s format, read back by ``policy.load_policy``)."""
+    steps = int(np.asarray(state.env_steps).reshape(-1)[0])
+    path = Path(run_dir) / policy.POLICIES / str(steps)
+    if program.population:
+        return policy.save_population_policies(path, state, program.members[0], versions(),
+                                               seeds=[m.seed for m in program.members])
+    return policy.save_run_policy(run_dir, state, program.members[0], versions())
 
 
 def _member_metrics(chunk_metrics: ChunkMetrics, program: Program) -> dict[str, np.ndarray]:

@@ -1,10 +1,9 @@
 """What a finished run leaves in its folder besides the metrics and checkpoints: the summary,
-the figures and the final parameters (written by ``driver.run``)."""
+and the figures (written by ``driver.run``, which saves the final policy itself)."""
 
 from __future__ import annotations
 
 import json
-from pathlib import Path
 from typing import Any
 
 import jax
@@ -47,8 +46,8 @@ def first_member(result):
 
 
 def write_run_outputs(result) -> dict[str, Any]:
-    """Writes ``learning_curve.png``, on the maze ``policy.png``, ``params/`` and ``summary.json``
-    into ``result.run_dir``; returns the summary."""
+    """Writes ``learning_curve.png``, on the maze ``policy.png``, and ``summary.json`` into
+    ``result.run_dir``; returns the summary."""
     from zospi_jax import plotting
 
     config, run_dir = result.members[0], result.run_dir
@@ -70,40 +69,5 @@ def write_run_outputs(result) -> dict[str, Any]:
             run_dir / "policy.png", positions, actions, values, np.asarray(maze.regions), maze.size,
             f"{config.algo}, seed {config.seed}: nearest region from "
             f"{100 * info['nearest_region_fraction']:.0f}% of starts")
-    save_params(run_dir / "params", result.state)
-    save_policy(run_dir / "policy", result.state)
     (run_dir / "summary.json").write_text(json.dumps(info, indent=2))
     return info
-
-
-def policy_tree(state) -> dict:
-    """What a policy needs besides its config: the actor's parameters and the observation
-    statistics (stacked over members for a population)."""
-    return {"actor": state.actor_params, "obs_stats": state.obs_stats}
-
-
-def save_policy(path: Path, state) -> None:
-    """The final policy (``policy_tree``) with orbax, stacked over members for a population."""
-    import orbax.checkpoint as ocp
-
-    with ocp.Checkpointer(ocp.StandardCheckpointHandler()) as checkpointer:
-        checkpointer.save(Path(path).resolve(), args=ocp.args.StandardSave(jax.device_get(policy_tree(state))),
-                          force=True)
-
-
-def load_policy_tree(path: Path, abstract_state) -> dict:
-    """Reads ``save_policy``'s files into the shapes of ``abstract_state``'s policy tree."""
-    import orbax.checkpoint as ocp
-
-    with ocp.Checkpointer(ocp.StandardCheckpointHandler()) as checkpointer:
-        return checkpointer.restore(Path(path).resolve(),
-                                    args=ocp.args.StandardRestore(policy_tree(abstract_state)))
-
-
-def save_params(path: Path, state) -> None:
-    """Final actor and critic parameters (and their targets) with orbax."""
-    import orbax.checkpoint as ocp
-
-    params = {"actor": state.actor_params, "actor_target": state.actor_target,
-              "critic": state.critic_params, "critic_target": state.critic_target}
-    ocp.PyTreeCheckpointer().save(Path(path).resolve(), jax.device_get(params), force=True)

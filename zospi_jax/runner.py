@@ -38,19 +38,22 @@ class TrainResult:
 
 
 def train(config: Config, *, run_dir: str | Path | None = None, progress: bool = True,
-          resume_from: str | Path | None = None, log_fn: Callable[[dict], None] | None = None) -> TrainResult:
+          resume_from: str | Path | None = None, tensorboard: bool = True,
+          log_fn: Callable[[dict], None] | None = None) -> TrainResult:
     """Trains ``config`` and returns the final state and the metrics history.
 
     Args:
         config: the run's settings (validated when it was built).
         run_dir: if given, a new or empty folder (created if missing) that receives
             ``config.json``, ``metrics.csv``, full-state checkpoints under ``checkpoints/``,
-            ``learning_curve.png``, on the maze ``policy.png``, the final parameters under
-            ``params/`` (orbax) and ``summary.json``.
+            ``learning_curve.png``, on the maze ``policy.png``, a saved policy with every
+            checkpoint under ``policies/<env_steps>/`` (``zospi_jax.policy``), TensorBoard
+            event files and ``summary.json``.
         progress: show a progress bar (steps, return, steps/s, time left) on stderr.
         resume_from: a run folder to continue from its newest complete checkpoint (from the
             start if it has none yet); the run goes on in that folder. ``config`` may differ
             from the run's only in ``checkpointing.SAFE_FIELDS``.
+        tensorboard: with ``run_dir``, also write TensorBoard event files into it.
         log_fn: called with each evaluation's metrics row (a dict of floats), e.g. to send it
             to another logger.
 
@@ -67,12 +70,8 @@ def train(config: Config, *, run_dir: str | Path | None = None, progress: bool =
         if run_dir is not None and Path(run_dir).resolve() != Path(resume_from).resolve():
             raise checkpointing.CheckpointError("a resumed run continues in its own folder: pass run_dir=None")
         run_dir = resume_from
-    result = driver.run([config], run_dir=run_dir, resume=resume_from is not None, progress=progress, log_fn=log_fn)
+    result = driver.run([config], run_dir=run_dir, resume=resume_from is not None, progress=progress, log_fn=log_fn,
+                        tensorboard=tensorboard)
     metrics = {k: (v[0] if v.ndim == 2 else v) for k, v in result.metrics.items()}
     summary = result.summary if result.summary is not None else outputs.summary(result)
     return TrainResult(state=result.state, metrics=metrics, summary=summary, config=config, run_dir=result.run_dir)
-
-
-def save_params(path: Path, state: TrainState) -> None:
-    """Final actor and critic parameters (and their targets) with orbax."""
-    outputs.save_params(path, state)
