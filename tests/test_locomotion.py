@@ -76,7 +76,7 @@ def test_locomotion_script_smallest_setting(tmp_path):
     assert "not run" in (tmp_path / "table.md").read_text()  # TD3 was not asked for
     assert (tmp_path / "curves-hopper.png").stat().st_size > 0
     # The final policies were saved: the same terms come back from them in a later call (on any machine).
-    assert (tmp_path / "runs" / "hopper-zospi" / "policy").is_dir()
+    assert (tmp_path / "runs" / "hopper-zospi" / "policies" / "32").is_dir()
     del run["final_terms"]
     (tmp_path / "runs" / "hopper-zospi.json").write_text(json.dumps(run))
     again = subprocess.run([sys.executable, "-m", "experiments.locomotion", "--out", str(tmp_path),
@@ -204,7 +204,7 @@ def test_a_run_stopped_between_chunks_resumes_exactly(tmp_path, monkeypatch, cap
     first = run_file(broken)
     assert not first["complete"] and first["steps"] == [12]
     assert first["returns"] == [curve[:1] for curve in straight["returns"]]
-    assert (state_dir / "checkpoints" / "12").is_dir() and not (state_dir / "policy").exists()
+    assert (state_dir / "checkpoints" / "12").is_dir() and (state_dir / "policies" / "12").is_dir()
     assert call(broken, "--resume", "--max-chunks", "2") == 0
     assert run_file(broken)["steps"] == [12, 24, 36] and (state_dir / "checkpoints" / "36").is_dir()
     assert not (state_dir / "checkpoints" / "12").exists()  # one kept
@@ -215,7 +215,7 @@ def test_a_run_stopped_between_chunks_resumes_exactly(tmp_path, monkeypatch, cap
     assert [r["at_env_steps"] for r in resumed["resumes"]] == [12, 36]
     assert resumed["versions"] == straight["versions"]
     assert first["run_s"] == 1 and resumed["run_s"] == straight["run_s"] == 4  # one tick per chunk
-    assert not (state_dir / "checkpoints").exists() and (state_dir / "policy").is_dir()
+    assert not (state_dir / "checkpoints").exists() and (state_dir / "policies" / "48").is_dir()
     capsys.readouterr()
     assert call(broken, "--resume") == 0  # finished: skipped, its file untouched
     assert "finished before, skipped" in capsys.readouterr().out and run_file(broken) == resumed

@@ -78,7 +78,7 @@ def test_smallest_setting_runs_every_method_and_writes_every_file(tmp_path):
     from zospi_jax.policy import read_policy
 
     for method in mx.PROJECT_METHODS:  # every seed's final policy is saved, one folder per method
-        saved = read_policy(args.out / "runs" / f"{method}-policy", member=1)
+        saved = read_policy(args.out / "runs" / method, member=1)
         assert saved.env_steps == 2000 and saved.config.algo == method and saved.observation_size == 2
     for run in runs.values():
         assert run["fractions"].shape == (2,) and np.all((0 <= run["fractions"]) & (run["fractions"] <= 1))

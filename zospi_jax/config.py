@@ -35,6 +35,11 @@ from envs import BRAX_BACKENDS, BRAX_ENVS, ENV_NAMES
 ALGOS = ("zospi", "td3", "ddpg", "zospi_ucb")  # Config.algo's choices (its Literal)
 
 
+RETIRED_FIELDS = ("reset_redraw",)
+"""Fields older run folders may hold that no longer change anything: read and dropped.
+reset_redraw chose between two schedules of the same reset-pool redraws (measured equal)."""
+
+
 class ConfigError(ValueError):
     """A configuration value is invalid; the message names the field and what is allowed."""
 
@@ -213,6 +218,7 @@ class Config:
         and type."""
         if not isinstance(values, dict):
             raise ConfigError(f"a config must be a mapping of field names to values, got {type(values).__name__}")
+        values = {k: v for k, v in values.items() if k not in RETIRED_FIELDS}
         _check_keys(values)
         hints = typing.get_type_hints(cls)
         return cls(**{k: _coerce(k, v, hints[k]) for k, v in values.items()})
