@@ -1,6 +1,6 @@
 """Training-step benchmarks on brax tasks, one run on one device, a table printed last.
 
-    python experiments/bench.py --envs hopper --num-envs 1024 --e2e-steps 50000 --out bench.json
+    python -m experiments.bench --envs hopper --num-envs 1024 --e2e-steps 50000 --out bench.json
 
 Measures, side by side in one process:
 1. overhead: env-steps/s of this project's training step with updates switched off (warm-up
@@ -26,37 +26,27 @@ Update throughput (ZOSPI vs TD3 updates/s) is ``experiments/bench_updates.py``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
+import tyro
 
-
-from envs import make_env
+from envs import BRAX_BACKENDS, ENV_NAMES, make_env
+from experiments.common import (ScriptError, best_time, exit_on_script_error, report_head, require_positive, timed,
+                                write_json)
 from zospi_jax import Config
+from zospi_jax.config import ALGOS
 from zospi_jax.replay import make_replay
-from zospi_jax.provenance import versions
 from zospi_jax.training import make_train, make_trainer, trainer_population_axes
 
 NETWORKS = dict(batch_size=256, actor_hidden=(256, 256), critic_hidden=(256, 256))
 SMALL_NETWORKS = dict(batch_size=16, actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=2)
-
-
-def _timed(fn, *args):
-    start = time.perf_counter()
-    out = jax.block_until_ready(fn(*args))
-    return time.perf_counter() - start, out
-
-
-def _best_time(fn, *args, repeats: int = 3) -> float:
-    """Fastest of ``repeats`` timed calls after one warm-up call (the compile): the least noisy
-    estimate of what a call costs on a shared machine."""
-    _timed(fn, *args)
-    return min(_timed(fn, *args)[0] for _ in range(repeats))
 
 
 OVERHEAD_TARGET = 1.10  # issue 6, target 2: at most 10% over bare stepping ...
@@ -80,8 +70,10 @@ def overhead(env_name: str, num_envs: int, iterations: int, backend: str, sizes:
     trainer = make_trainer(config)
     hp = config.hyperparams()
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0), hp)
-    steps = jax.jit(lambda s: trainer.iterate(s, hp, iterations)[0])
-    train_iter = _best_time(steps, state) / iterations
+    def train_steps(s):
+        return trainer.iterate(s, hp, iterations)[0]
+
+    train_iter = best_time(jax.jit(train_steps), state) / iterations
 
     if bare_iter is None:
         bare_iter = bare_step_time(env_name, backend, num_envs, iterations)
@@ -110,7 +102,7 @@ def split_parts(trainer, state, iterations: int, bare_iter: float, train_iter: f
     # What one redraw computes, timed alone: the redraw's share of a step would be a
     # reset_refresh-th of it if the cond around it cost nothing.
     draw = jax.jit(trainer.redraw_pool)
-    return dict(step_ms=step_ms, pool_draw_ms=1e3 * _best_time(draw, jax.random.PRNGKey(2), state.reset_pool))
+    return dict(step_ms=step_ms, pool_draw_ms=1e3 * best_time(draw, jax.random.PRNGKey(2), state.reset_pool))
 
 
 def overhead_rows(env_name: str, num_envs: int, iterations: int, backend: str, sizes: dict = NETWORKS,
@@ -129,7 +121,7 @@ def overhead_rows(env_name: str, num_envs: int, iterations: int, backend: str, s
 def autoreset_step_time(trainer, state, iterations: int, refresh: bool) -> float:
     """Seconds per batched step of ``autoreset_steps``."""
     run = jax.jit(autoreset_steps(trainer, iterations, refresh))
-    return _best_time(run, state.env_state, state.reset_pool, jax.random.PRNGKey(1)) / iterations
+    return best_time(run, state.env_state, state.reset_pool, jax.random.PRNGKey(1)) / iterations
 
 
 def autoreset_steps(trainer, iterations: int, refresh: bool):
@@ -150,6 +142,7 @@ def autoreset_steps(trainer, iterations: int, refresh: bool):
         carry = (env_state, reset_pool, jnp.zeros((), jnp.int32))
         return jax.lax.scan(body, carry, jax.random.split(key, iterations))[0][:2]
 
+    run.__name__ = "autoreset_refresh" if refresh else "autoreset"  # names the program in profiles and dumps
     return run
 
 
@@ -166,7 +159,7 @@ def bare_step_time(env_name: str, backend: str, num_envs: int, iterations: int, 
         return jax.lax.scan(body, states, jax.random.split(key, iterations))[0]
 
     states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), total))
-    return _best_time(jax.jit(bare), states, jax.random.PRNGKey(1)) / iterations
+    return best_time(jax.jit(bare), states, jax.random.PRNGKey(1)) / iterations
 
 
 def profile(env_name: str, backend: str, algo: str, num_envs: int, updates_per_step: int, population: int,
@@ -194,9 +187,12 @@ def profile(env_name: str, backend: str, algo: str, num_envs: int, updates_per_s
     state = jax.jit(jax.vmap(lambda s: learning.iterate(s, hp, fill)[0], in_axes=(axes,), out_axes=axes))(state)
     replay = make_replay(learning.config)
 
-    def scanned(body):
-        return jax.jit(jax.vmap(lambda s, k: jax.lax.scan(body, s, jax.random.split(k, iterations)),
-                                in_axes=(axes, 0), out_axes=(axes, 0)))
+    def scanned(name, body):
+        def part(s, k):
+            return jax.lax.scan(body, s, jax.random.split(k, iterations))
+
+        part.__name__ = name  # names the program in profiles and dumps
+        return jax.jit(jax.vmap(part, in_axes=(axes, 0), out_axes=(axes, 0)))
 
     def sample_sum(s, k):
         batch_sum = sum(jnp.sum(x) for x in jax.tree.leaves(replay.sample(s.replay, k).experience))
@@ -205,15 +201,13 @@ def profile(env_name: str, backend: str, algo: str, num_envs: int, updates_per_s
     def updates(s, k):
         return jax.lax.scan(lambda c, kk: learning.update(c, kk, hp), s, jax.random.split(k, updates_per_step))
 
-    parts = {
-        "full": scanned(lambda s, _: learning.iterate(s, hp, 1)),
-        "no_updates": scanned(lambda s, _: acting.iterate(s, hp, 1)),
-        "updates": scanned(updates),
-        "sampling": scanned(lambda s, k: jax.lax.scan(sample_sum, s, jax.random.split(k, updates_per_step))),
-    }
-    seconds = {}
-    for name, fn in parts.items():
-        seconds[name] = _best_time(fn, state, keys, repeats=2) / iterations
+    parts = [
+        scanned("full", lambda s, _: learning.iterate(s, hp, 1)),
+        scanned("no_updates", lambda s, _: acting.iterate(s, hp, 1)),
+        scanned("updates", updates),
+        scanned("sampling", lambda s, k: jax.lax.scan(sample_sum, s, jax.random.split(k, updates_per_step))),
+    ]
+    seconds = {fn.__name__: best_time(fn, state, keys, repeats=2) / iterations for fn in parts}
     seconds["physics"] = bare_step_time(env_name, backend, num_envs, iterations, population)
     full = seconds["full"]
     return dict(env=env_name, algo=algo, num_envs=num_envs, updates_per_step=updates_per_step,
@@ -249,13 +243,13 @@ def e2e_this_project(steps: int, population: int, backend: str, algo: str = "zos
     start = time.perf_counter()
     compiled = train.lower(keys, hp).compile()
     compile_s = time.perf_counter() - start
-    run_s, (state, metrics) = _timed(compiled, keys, hp)
+    run_s, (state, metrics) = timed(compiled, keys, hp)
     row = dict(method=f"{algo} (zospi-jax)", population=population, steps=steps, compile_s=compile_s, run_s=run_s,
                run_s_per_agent=run_s / population, final_return=float(jnp.mean(metrics.eval_return[:, -1])))
     if time_evaluation:
         evaluate = jax.jit(jax.vmap(make_trainer(config).evaluate))
         eval_keys = jax.random.split(jax.random.PRNGKey(1), population)
-        row["eval_s"] = _best_time(evaluate, state.actor_params, eval_keys, state.obs_stats, repeats=2)
+        row["eval_s"] = best_time(evaluate, state.actor_params, eval_keys, state.obs_stats, repeats=2)
     return row
 
 
@@ -307,7 +301,7 @@ def e2e_rejax_td3(steps: int, population: int, backend: str, time_evaluation: bo
     start = time.perf_counter()
     compiled = train.lower(keys).compile()
     compile_s = time.perf_counter() - start
-    run_s, (_, returns) = _timed(compiled, keys)
+    run_s, (_, returns) = timed(compiled, keys)
     return dict(method="td3 (rejax)", population=population, steps=steps, compile_s=compile_s, run_s=run_s,
                 run_s_per_agent=run_s / population, final_return=float(jnp.mean(returns[1][..., -1, :])))
 
@@ -319,52 +313,90 @@ def e2e_comparisons(rows: list[dict]) -> list[dict]:
     """Per population and step budget with both sides timed: ZOSPI's per-agent run time over rejax
     TD3's (target 3: at most 1, i.e. this project's ZOSPI trains hopper faster per agent), and, where
     this project's TD3 ran too, its time over rejax TD3's (the framework alone: same algorithm)."""
-    timed = {(r["population"], r["steps"], r["method"]): r for r in rows if "skipped" not in r}
+    done = {(r["population"], r["steps"], r["method"]): r for r in rows if "skipped" not in r}
     out = []
-    for (population, steps, method), ours in timed.items():
-        peer = timed.get((population, steps, "td3 (rejax)"))
+    for (population, steps, method), ours in done.items():
+        peer = done.get((population, steps, "td3 (rejax)"))
         if method == "zospi (zospi-jax)" and peer is not None:
             ratio = ours["run_s_per_agent"] / peer["run_s_per_agent"]
             row = dict(population=population, steps=steps, zospi_over_rejax_time=ratio, target_met=ratio <= 1.0)
-            td3 = timed.get((population, steps, "td3 (zospi-jax)"))
+            td3 = done.get((population, steps, "td3 (zospi-jax)"))
             if td3 is not None:
                 row["td3_over_rejax_time"] = td3["run_s_per_agent"] / peer["run_s_per_agent"]
             out.append(row)
     return out
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--envs", nargs="+", default=["hopper"])
-    parser.add_argument("--backend", default="mjx")
-    parser.add_argument("--num-envs", type=int, nargs="+", default=[1024])
-    parser.add_argument("--iterations", type=int, default=50)
-    parser.add_argument("--overhead-parts", action="store_true",
-                        help="also split the overhead: the auto-reset env step with and without the pool "
-                             "redraw (two more compiles per row)")
-    parser.add_argument("--skip", nargs="*", default=[], choices=["overhead", "compile", "e2e", "profile"])
-    parser.add_argument("--e2e-steps", type=int, default=20_000)
-    parser.add_argument("--e2e-population", type=int, nargs="+", default=[1, 64])
-    parser.add_argument("--e2e-methods", nargs="+", default=list(E2E_METHODS), choices=list(E2E_METHODS),
-                        help="which side(s) of the end-to-end comparison to run")
-    parser.add_argument("--e2e-time-evaluation", action="store_true",
-                        help="also time this project's final evaluation on its own (eval_s; rejax's is not separable)")
-    parser.add_argument("--profile-algos", nargs="+", default=["zospi", "td3"])
-    parser.add_argument("--profile-envs", type=int, default=8,
-                        help="envs per agent (8, the 8-env locomotion table's width; experiments/locomotion.py's "
-                             "default is 40)")
-    parser.add_argument("--profile-updates", type=int, default=None,
-                        help="updates per iteration (default: one per interaction, as many as --profile-envs)")
-    parser.add_argument("--profile-population", type=int, default=5, help="seeds vmapped (the table's 5)")
-    parser.add_argument("--small", action="store_true", help="tiny networks and batches (tests)")
-    parser.add_argument("--out", type=Path)
-    args = parser.parse_args(argv)
+PROG = "experiments.bench"
+PARTS = ("overhead", "compile", "e2e", "profile")
+
+
+@dataclass(frozen=True)
+class Args:
+    """The training-step benchmarks' settings (every field a flag: --envs, --num-envs, --skip ...)."""
+
+    envs: tuple[Literal[ENV_NAMES], ...] = ("hopper",)
+    """Tasks of the overhead, compile and profile parts (brax tasks; four_solution_maze in tests)."""
+    backend: Literal[BRAX_BACKENDS] = "mjx"
+    """Physics backend of the brax tasks."""
+    num_envs: tuple[int, ...] = (1024,)
+    """Envs per overhead row (one row per width); the compile part uses the first."""
+    iterations: int = 50
+    """Vectorised steps per compiled scan of the overhead and profile parts."""
+    overhead_parts: bool = False
+    """Also split the overhead: the auto-reset env step with and without the pool redraw (two more
+    compiles per row)."""
+    skip: tuple[Literal[PARTS], ...] = ()
+    """Parts not to run."""
+    e2e_steps: int = 20_000
+    """Env steps of hopper per agent in the end-to-end part."""
+    e2e_population: tuple[int, ...] = (1, 64)
+    """Agents vmapped in one end-to-end call (one row per size and method)."""
+    e2e_methods: tuple[Literal[tuple(E2E_METHODS)], ...] = tuple(E2E_METHODS)
+    """Which side(s) of the end-to-end comparison to run."""
+    e2e_time_evaluation: bool = False
+    """Also time this project's final evaluation on its own (eval_s; rejax's is not separable)."""
+    profile_algos: tuple[Literal[ALGOS], ...] = ("zospi", "td3")
+    """Algorithms profiled."""
+    profile_envs: int = 8
+    """Envs per agent in the profile (8, the 8-env locomotion table's width;
+    experiments/locomotion.py's default is 40)."""
+    profile_updates: int | None = None
+    """Updates per profiled iteration (default: one per interaction, as many as --profile-envs)."""
+    profile_population: int = 5
+    """Seeds vmapped in the profile (the table's 5)."""
+    small: bool = False
+    """Tiny networks and batches (tests)."""
+    out: Path | None = None
+    """The JSON report, rewritten after every row (none when not given)."""
+
+
+def check_args(args: Args) -> None:
+    """Raises ``ScriptError`` naming the first flag whose value cannot run."""
+    for name in ("envs", "e2e_methods", "profile_algos"):
+        if not getattr(args, name):
+            raise ScriptError(f"--{name.replace('_', '-')} needs at least one value")
+    require_positive(args, "num_envs", "iterations", "e2e_steps", "e2e_population", "profile_envs",
+                     "profile_population")
+    if args.profile_updates is not None:
+        require_positive(args, "profile_updates")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = tyro.cli(Args, args=argv, prog=PROG, description=__doc__)
+    with exit_on_script_error(PROG):
+        check_args(args)
+    return benchmark(args)
+
+
+def benchmark(args: Args) -> int:
+    """Runs the parts ``args`` asks for, writes ``args.out`` after every row and prints the table."""
     sizes = SMALL_NETWORKS if args.small else NETWORKS
-    results: dict = {"versions": versions(), "overhead": [], "compile": [], "e2e": [], "profile": []}
+    results: dict = {**report_head(args), "overhead": [], "compile": [], "e2e": [], "profile": []}
 
     def save():
         if args.out:
-            args.out.write_text(json.dumps(results, indent=2))
+            write_json(args.out, results)
 
     for env_name in args.envs:
         if "overhead" not in args.skip:

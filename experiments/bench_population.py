@@ -15,21 +15,26 @@ versions to JSON (default ``experiments/results/bench_population.json``).
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import jax
+import tyro
 
-from zospi_jax.config import Config
+from experiments.common import ScriptError, exit_on_script_error, report_head, require_positive, write_json
 from zospi_jax import driver
+from zospi_jax.config import Config, ConfigError
 from zospi_jax.population import estimate_memory
-from zospi_jax.provenance import versions
+
+PROG = "experiments.bench_population"
 
 BENCH = dict(total_steps=4000, eval_every=2000, start_steps=1000, eval_episodes=16)
 """The maze defaults (N=32, 8 envs, batch 128, 101 candidates, 64-64 networks), shortened so that
 population 64 runs in minutes on a CPU; a quarter of the steps is warm-up."""
+SMALL = dict(eval_every=400, start_steps=400, eval_episodes=4, maze_size=8, batch_size=32, n_local=4, n_global=4,
+             actor_hidden=(16,), critic_hidden=(16,), updates_per_step=1)
+"""--small: an 8x8 maze and tiny networks (tests)."""
 
 
 def bench(config: Config, sizes: list[int]) -> list[dict]:
@@ -52,28 +57,43 @@ def bench(config: Config, sizes: list[int]) -> list[dict]:
     return rows
 
 
+@dataclass(frozen=True)
+class Args:
+    """The population benchmark's settings (every field a flag: --sizes, --total-steps ...)."""
+
+    sizes: tuple[int, ...] = (1, 4, 16, 64)
+    """Population sizes, each trained as one compiled population."""
+    total_steps: int = BENCH["total_steps"]
+    """Env steps per agent."""
+    small: bool = False
+    """Tiny networks and maze (tests)."""
+    out: Path = Path("experiments/results/bench_population.json")
+    """The JSON report."""
+
+
+def config_for(args: Args) -> Config:
+    """The benchmark's maze config at ``args``' budget; ``ScriptError`` if Config refuses it."""
+    settings = {**BENCH, **(SMALL if args.small else {}), "total_steps": args.total_steps}
+    try:
+        return Config(**settings)
+    except ConfigError as err:
+        raise ScriptError(f"--total-steps {args.total_steps}: {err}") from None
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--sizes", type=int, nargs="+", default=[1, 4, 16, 64])
-    parser.add_argument("--total-steps", type=int, default=BENCH["total_steps"])
-    parser.add_argument("--small", action="store_true", help="tiny networks and maze (for the test)")
-    parser.add_argument("--out", default="experiments/results/bench_population.json")
-    args = parser.parse_args(argv)
-    settings = {**BENCH, "total_steps": args.total_steps}
-    if args.small:
-        settings.update(eval_every=400, start_steps=400, eval_episodes=4, maze_size=8, batch_size=32, n_local=4,
-                        n_global=4, actor_hidden=(16,), critic_hidden=(16,), updates_per_step=1)
-    config = Config(**settings)
-    rows = bench(config, args.sizes)
+    args = tyro.cli(Args, args=argv, prog=PROG, description=__doc__)
+    with exit_on_script_error(PROG):
+        require_positive(args, "sizes", "total_steps")
+        config = config_for(args)
+    rows = bench(config, list(args.sizes))
     device = jax.devices()[0]
-    report = {"device": f"{device.platform} {device.device_kind}", "local_devices": jax.local_device_count(),
+    report = {**report_head(args), "device": f"{device.platform} {device.device_kind}",
+              "local_devices": jax.local_device_count(),
               "matmul_precision": str(jax.config.jax_default_matmul_precision or "default"),
-              "config": config.to_dict(), "versions": versions(), "rows": rows}
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=2))
+              "config": config.to_dict(), "rows": rows}
+    write_json(args.out, report)
     print(f"maze training, {config.total_steps} steps per agent, on {report['device']} "
-          f"x{report['local_devices']}; JSON: {out}")
+          f"x{report['local_devices']}; JSON: {args.out}")
     print(f"{'population':>10} {'compile s':>10} {'run s':>9} {'agent-steps/s':>14} {'ratio':>7}")
     for r in rows:
         if "skipped" in r:

@@ -1,6 +1,6 @@
 """Candidate scoring, the hot spot of a ZOSPI update: the split first layer against the plain critic.
 
-    python experiments/bench_scoring.py --out scoring.json
+    python -m experiments.bench_scoring --out scoring.json
 
 For each task's observation/action sizes (brax: hopper 11/3, walker2d and halfcheetah 17/6, ant
 27/8, humanoid 244/17; the maze 2/2), times, side by side in one process, the two ways to score
@@ -16,18 +16,21 @@ input kept live), best of ``--repeats``; prints ms per scoring and the ratio rep
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
-import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
+import tyro
 
-
+from experiments.common import (ScriptError, best_time, exit_on_script_error, markdown_table, report_head,
+                                require_positive, write_json)
 from zospi_jax.networks import Critic, init_critics, low_precision_hidden, score_candidates
-from zospi_jax.provenance import versions
+
+PROG = "experiments.bench_scoring"
 
 SIZES = {"maze": (2, 2), "hopper": (11, 3), "walker2d": (17, 6), "ant": (27, 8), "humanoid": (244, 17)}
 
@@ -62,30 +65,47 @@ def time_scoring(obs_size: int, action_size: int, batch: int, candidates: int, h
                 return total + jnp.sum(jnp.argmax(score(k), axis=1)), None
             return jax.lax.scan(body, jnp.int32(0), jax.random.split(key, calls))[0]
 
-        compiled = jax.jit(many).lower(jax.random.PRNGKey(1)).compile()
-        compiled(jax.random.PRNGKey(1)).block_until_ready()
-        best = float("inf")
-        for r in range(repeats):
-            start = time.perf_counter()
-            compiled(jax.random.PRNGKey(2 + r)).block_until_ready()
-            best = min(best, time.perf_counter() - start)
-        row[f"{name}_ms"] = 1e3 * best / calls
+        many.__name__ = name  # names the program in profiles and dumps
+        row[f"{name}_ms"] = 1e3 * best_time(jax.jit(many), jax.random.PRNGKey(1), repeats=repeats) / calls
     row["repeated_over_split"] = row["repeated_ms"] / row["split_ms"]
     return row
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--tasks", nargs="+", default=list(SIZES), choices=list(SIZES))
-    parser.add_argument("--batch", type=int, default=256)
-    parser.add_argument("--candidates", type=int, default=101)
-    parser.add_argument("--hidden", type=int, default=256)
-    parser.add_argument("--dtype", nargs="+", default=["float32"], choices=["float32", "bfloat16"])
-    parser.add_argument("--calls", type=int, default=20, help="scorings per compiled call")
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--out", type=Path)
-    args = parser.parse_args(argv)
-    report = {"versions": versions(), "rows": []}
+@dataclass(frozen=True)
+class Args:
+    """The scoring benchmark's settings (every field a flag: --tasks, --batch, --dtype ...)."""
+
+    tasks: tuple[Literal[tuple(SIZES)], ...] = tuple(SIZES)
+    """Tasks whose observation and action sizes are scored."""
+    batch: int = 256
+    """States per scoring."""
+    candidates: int = 101
+    """Candidate actions per state."""
+    hidden: int = 256
+    """Width of both hidden layers of the critic."""
+    dtype: tuple[Literal["float32", "bfloat16"], ...] = ("float32",)
+    """Dtypes of the scoring pass (Config.score_dtype)."""
+    calls: int = 20
+    """Scorings per compiled call."""
+    repeats: int = 3
+    """Timed calls after a warm-up call; the fastest is reported."""
+    out: Path | None = None
+    """The JSON report, rewritten after every row (none when not given)."""
+
+
+def check_args(args: Args) -> None:
+    """Raises ``ScriptError`` naming the first flag whose value cannot run."""
+    for name in ("tasks", "dtype"):
+        if not getattr(args, name):
+            raise ScriptError(f"--{name} needs at least one value")
+    require_positive(args, "batch", "candidates", "hidden", "calls", "repeats")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = tyro.cli(Args, args=argv, prog=PROG, description=__doc__)
+    with exit_on_script_error(PROG):
+        check_args(args)
+    report = {**report_head(args), "rows": []}
     for dtype in args.dtype:
         for task in args.tasks:
             row = {"task": task, **time_scoring(*SIZES[task], args.batch, args.candidates, args.hidden, args.calls,
@@ -93,14 +113,12 @@ def main(argv=None) -> int:
             report["rows"].append(row)
             print(json.dumps(row), flush=True)
             if args.out:
-                args.out.write_text(json.dumps(report, indent=2))
+                write_json(args.out, report)
     print(f"\ndevice: {report['versions']['device']}  jax {report['versions']['jax']}  batch {args.batch}  "
           f"candidates {args.candidates}  hidden {args.hidden}x{args.hidden}")
-    print("| task | obs | act | dtype | repeated ms | split ms | repeated/split |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
-    for r in report["rows"]:
-        print(f"| {r['task']} | {r['obs_size']} | {r['action_size']} | {r['dtype']} | {r['repeated_ms']:.3f} | "
-              f"{r['split_ms']:.3f} | {r['repeated_over_split']:.2f} |")
+    print(markdown_table(["task", "obs", "act", "dtype", "repeated ms", "split ms", "repeated/split"],
+                         [[r["task"], r["obs_size"], r["action_size"], r["dtype"], f"{r['repeated_ms']:.3f}",
+                           f"{r['split_ms']:.3f}", f"{r['repeated_over_split']:.2f}"] for r in report["rows"]]), end="")
     return 0
 
 

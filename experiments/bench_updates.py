@@ -2,34 +2,42 @@
 
 One run measures every setting on the same device, so the ratios are meaningful:
 
-    python experiments/bench_updates.py                        # CPU default: batch 256, 101 candidates
-    python experiments/bench_updates.py --batch 25 256 1024 --candidates 11 101 1001 \
+    python -m experiments.bench_updates                        # CPU default: batch 256, 101 candidates
+    python -m experiments.bench_updates --batch 25 256 1024 --candidates 11 101 1001 \
         --population 1 64 --precision default highest --out bench_updates.json
 
 For each (precision, population, batch, candidates) it times ``repeats`` compiled calls of a
 ``lax.scan`` over ``updates`` gradient updates (ZOSPI: critic step + zeroth-order actor step
 every update; TD3: critic step every update, actor and targets every 2nd), after a warm-up
 call, on a replay buffer filled with random maze transitions. The table (printed last) gives
-updates/s per agent and the ZOSPI/TD3 time ratio.
+updates/s per agent and the ZOSPI/TD3 time ratio; rows at population 1, batch 256 and 101
+candidates also say whether the ratio meets ``TARGET`` (``target_met``).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
+import tyro
 
-
+from experiments.common import ScriptError, exit_on_script_error, report_head, require_positive, write_json
 from zospi_jax import Config
 from zospi_jax.algorithms import Transition
 from zospi_jax.replay import make_replay
-from zospi_jax.provenance import versions
 from zospi_jax.training import make_trainer, trainer_population_axes
+
+PROG = "experiments.bench_updates"
+TARGET = 1.5
+"""ZOSPI's update may take at most this many times TD3's at batch 256 and 101 candidates."""
+TARGET_SETTING = (1, 256, 101)
+"""(population, batch, candidates) of the target."""
 
 
 def filled_state(trainer, key, fill: int):
@@ -106,21 +114,42 @@ def time_updates(algo: str, batch: int, candidates: int, population: int, update
     return (time.perf_counter() - start) / (repeats * updates * population)
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--batch", type=int, nargs="+", default=[256])
-    parser.add_argument("--candidates", type=int, nargs="+", default=[101],
-                        help="candidates per state (1 current + local + global)")
-    parser.add_argument("--population", type=int, nargs="+", default=[1])
-    parser.add_argument("--precision", nargs="+", default=["default"], choices=["default", "high", "highest"])
-    parser.add_argument("--score-dtype", nargs="+", default=["float32"], choices=["float32", "bfloat16"],
-                        help="Config.score_dtype of the ZOSPI runs (TD3 has no scoring pass)")
-    parser.add_argument("--hidden", type=int, default=256)
-    parser.add_argument("--updates", type=int, default=50, help="updates per compiled call")
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--out", type=Path)
-    args = parser.parse_args(argv)
+@dataclass(frozen=True)
+class Args:
+    """The update benchmark's settings (every field a flag: --batch, --candidates, --population ...)."""
 
+    batch: tuple[int, ...] = (256,)
+    """Replay batch sizes."""
+    candidates: tuple[int, ...] = (101,)
+    """Candidates per state (1 current + local + global), at least 2."""
+    population: tuple[int, ...] = (1,)
+    """Agents vmapped in one call."""
+    precision: tuple[Literal["default", "high", "highest"], ...] = ("default",)
+    """jax_default_matmul_precision of the runs."""
+    score_dtype: tuple[Literal["float32", "bfloat16"], ...] = ("float32",)
+    """Config.score_dtype of the ZOSPI runs (TD3 has no scoring pass)."""
+    hidden: int = 256
+    """Width of both hidden layers of actor and critic."""
+    updates: int = 50
+    """Updates per compiled call."""
+    repeats: int = 3
+    """Timed calls per setting, after a warm-up call (the mean is reported)."""
+    out: Path | None = None
+    """The JSON report (none when not given)."""
+
+
+def check_args(args: Args) -> None:
+    """Raises ``ScriptError`` naming the first flag whose value cannot run."""
+    require_positive(args, "batch", "candidates", "population", "hidden", "updates", "repeats")
+    for name in ("precision", "score_dtype"):
+        if not getattr(args, name):
+            raise ScriptError(f"--{name.replace('_', '-')} needs at least one value")
+    if min(args.candidates) < 2:
+        raise ScriptError(f"--candidates must be at least 2 (the current action and one more), got {min(args.candidates)}")
+
+
+def measure(args: Args) -> list[dict]:
+    """One row per (precision, population, batch, candidates, score dtype), each printed as timed."""
     rows = []
     for precision in args.precision:
         with jax.default_matmul_precision(precision):
@@ -136,14 +165,24 @@ def main(argv=None) -> int:
                             row = dict(precision=precision, population=population, batch=batch,
                                        candidates=candidates, score_dtype=score_dtype,
                                        zospi_updates_per_s=1.0 / zospi, td3_updates_per_s=1.0 / td3,
-                                       zospi_over_td3_time=zospi / td3, scoring_fraction=scoring / zospi)
+                                       zospi_over_td3_time=zospi / td3, scoring_fraction=scoring / zospi,
+                                       target_met=(bool(zospi / td3 <= TARGET)
+                                                   if (population, batch, candidates) == TARGET_SETTING else None))
                             rows.append(row)
                             print(json.dumps(row), flush=True)
-    info = versions()
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = tyro.cli(Args, args=argv, prog=PROG, description=__doc__)
+    with exit_on_script_error(PROG):
+        check_args(args)
+    report = {**report_head(args), "hidden": args.hidden}
+    report["rows"] = rows = measure(args)
     if args.out:
-        args.out.write_text(json.dumps({"versions": info, "hidden": args.hidden, "rows": rows}, indent=2))
-    print(f"\ndevice: {info['device']}  jax {info['jax']}  networks {args.hidden}x{args.hidden}  "
-          f"(updates/s per agent; TD3 steps its actor every 2nd update, ZOSPI every update)")
+        write_json(args.out, report)
+    print(f"\ndevice: {report['versions']['device']}  jax {report['versions']['jax']}  networks "
+          f"{args.hidden}x{args.hidden}  (updates/s per agent; TD3 steps its actor every 2nd update, ZOSPI every update)")
     print("(scoring = the zeroth-order actor loss alone, as a share of the ZOSPI update; population 1 only)")
     print(f"{'precision':>9} {'pop':>4} {'batch':>5} {'cands':>5} {'dtype':>8} {'ZOSPI upd/s':>12} "
           f"{'TD3 upd/s':>10} {'ZOSPI/TD3 time':>15} {'scoring share':>13}")
@@ -152,9 +191,9 @@ def main(argv=None) -> int:
               f"{r['zospi_updates_per_s']:>12.1f} {r['td3_updates_per_s']:>10.1f} {r['zospi_over_td3_time']:>15.2f} "
               f"{r['scoring_fraction']:>13.2f}")
     for r in rows:
-        if (r["population"], r["batch"], r["candidates"]) == (1, 256, 101):
-            verdict = "met" if r["zospi_over_td3_time"] <= 1.5 else "MISSED"
-            print(f"target ZOSPI/TD3 <= 1.5x at batch 256, 101 candidates ({r['precision']}, {r['score_dtype']}): "
+        if r["target_met"] is not None:
+            verdict = "met" if r["target_met"] else "MISSED"
+            print(f"target ZOSPI/TD3 <= {TARGET}x at batch 256, 101 candidates ({r['precision']}, {r['score_dtype']}): "
                   f"{r['zospi_over_td3_time']:.2f}x {verdict}")
     return 0
 

@@ -1,13 +1,15 @@
-"""Pieces the experiment scripts share: the one-line error exit, the records they write and the
-markdown tables they print."""
+"""Pieces the experiment scripts share: the one-line error exit, argument checks, the timing
+helpers of the benchmarks, the records they write and the markdown tables they print."""
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import sys
+import time
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 from zospi_jax.provenance import provenance
 
@@ -26,16 +28,62 @@ def exit_on_script_error(prog: str) -> Iterator[None]:
         raise SystemExit(2) from None
 
 
+def require_positive(args: Any, *fields: str) -> None:
+    """Raises ``ScriptError`` naming the flag when a field of ``args`` (an int, or every int of a
+    tuple) is not positive, or a tuple field is empty."""
+    for name in fields:
+        value = getattr(args, name)
+        values = value if isinstance(value, tuple) else (value,)
+        flag = "--" + name.replace("_", "-")
+        if not values:
+            raise ScriptError(f"{flag} needs at least one value")
+        bad = [v for v in values if v <= 0]
+        if bad:
+            raise ScriptError(f"{flag} must be positive, got {bad[0]}")
+
+
+def timed(fn: Callable, *args: Any) -> tuple[float, Any]:
+    """Seconds of one call of ``fn(*args)`` up to ``block_until_ready``, and its output."""
+    import jax
+
+    start = time.perf_counter()
+    out = jax.block_until_ready(fn(*args))
+    return time.perf_counter() - start, out
+
+
+def best_time(fn: Callable, *args: Any, repeats: int = 3) -> float:
+    """Fastest of ``repeats`` timed calls after one warm-up call (the compile): the least noisy
+    estimate of what a call costs on a shared machine."""
+    timed(fn, *args)
+    return min(timed(fn, *args)[0] for _ in range(repeats))
+
+
+def _as_dict(args: Any) -> dict[str, Any]:
+    return dataclasses.asdict(args) if dataclasses.is_dataclass(args) else dict(vars(args))
+
+
+def report_head(args: Any) -> dict[str, Any]:
+    """The first keys of a benchmark's JSON report: ``versions`` (libraries and device),
+    ``provenance`` (command, date, commit, versions, device) and the script's ``args``."""
+    record = provenance()
+    return {"versions": record["versions"], "provenance": record, "args": _as_dict(args)}
+
+
+def write_json(path: Path, data: Any) -> Path:
+    """Writes ``data`` as indented JSON to ``path`` (parents created) through a temporary file, so
+    that a call cut short never leaves half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=str))
+    tmp.replace(path)
+    return path
+
+
 def write_versions(out: Path, args: Any, **extra: Any) -> Path:
     """``versions.json`` in ``out``: this process's provenance (command, date, commit, versions,
     device) and the script's arguments."""
-    import dataclasses
-
-    values = dataclasses.asdict(args) if dataclasses.is_dataclass(args) else dict(vars(args))
-    path = Path(out) / "versions.json"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps({**provenance(), "args": values, **extra}, indent=2, default=str))
-    return path
+    return write_json(Path(out) / "versions.json", {**provenance(), "args": _as_dict(args), **extra})
 
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:

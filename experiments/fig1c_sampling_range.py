@@ -17,16 +17,20 @@ mean and std of the objective over seeds, fraction of seeds on the global peak).
 
 from __future__ import annotations
 
-import argparse
 import csv
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import tyro
 
+from experiments.common import exit_on_script_error, require_positive
 from zospi_jax.sampling import best_candidates, sample_candidates
+
+PROG = "experiments.fig1c_sampling_range"
 
 RANGES = (0.01, 0.1, 0.3, 0.5, 1.0, 2.0)
 START = -0.7
@@ -63,14 +67,25 @@ def run(ranges=RANGES, seeds: int = 100, iterations: int = 50, samples: int = 10
     return np.asarray(sweep(jnp.asarray(ranges, jnp.float32)))
 
 
+@dataclass(frozen=True)
+class Args:
+    """The figure's settings (every field a flag: --seeds, --iterations, --samples, --out)."""
+
+    seeds: int = 100
+    """Seeds per sampling range; the curves are their mean."""
+    iterations: int = 50
+    """Zeroth-order steps from the start point."""
+    samples: int = 10
+    """Uniform samples per iteration."""
+    out: Path = Path("experiments/results/fig1c")
+    """Folder of the figure and the CSV (created)."""
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seeds", type=int, default=100)
-    parser.add_argument("--iterations", type=int, default=50)
-    parser.add_argument("--samples", type=int, default=10, help="uniform samples per iteration")
-    parser.add_argument("--out", default="experiments/results/fig1c")
-    args = parser.parse_args(argv)
-    out = Path(args.out)
+    args = tyro.cli(Args, args=argv, prog=PROG, description=__doc__)
+    with exit_on_script_error(PROG):
+        require_positive(args, "seeds", "iterations", "samples")
+    out = args.out
     out.mkdir(parents=True, exist_ok=True)
     values = run(RANGES, args.seeds, args.iterations, args.samples)
     global_value = float(objective(jnp.asarray(GLOBAL_PEAK)))

@@ -147,17 +147,49 @@ def test_fig1c_script_in_its_smallest_setting(tmp_path):
     assert np.all(np.diff(values, axis=2) >= -1e-6)
 
 
-def test_population_benchmark_in_its_smallest_setting(tmp_path, capsys):
+def test_population_benchmark_agent_steps_per_second_from_known_chunk_times(tmp_path, capsys, monkeypatch):
+    """The real runs of populations 1 and 4 on a clock that moves only by what each compile and each
+    chunk is said to take: 2 chunks of 0.5 s (population 1) and of 1.0 s (population 4), so 800
+    agent-steps/s against 4 x 800 / 2 = 1600, a ratio of 2."""
+    import dataclasses
+    from types import SimpleNamespace
+
     from experiments import bench_population
+    from zospi_jax import driver
 
+    compile_s, chunk_s = {1: 2.0, 4: 3.0}, {1: 0.5, 4: 1.0}
+    clock = SimpleNamespace(now=1000.0)
+    clock.perf_counter = lambda: clock.now
+    real_prepare = driver.prepare
 
+    def prepare(members, **kw):
+        program, size = real_prepare(members, **kw), len(members)
+
+        def lower(*args):
+            lowered = program.chunk.lower(*args)
+
+            def compile_():
+                compiled = lowered.compile()
+                clock.now += compile_s[size]
+
+                def call(*a):
+                    clock.now += chunk_s[size]
+                    return compiled(*a)
+                return call
+            return SimpleNamespace(compile=compile_)
+        return dataclasses.replace(program, chunk=SimpleNamespace(lower=lower))
+
+    monkeypatch.setattr(driver, "time", clock)
+    monkeypatch.setattr(driver, "prepare", prepare)
     out = tmp_path / "bench.json"
-    assert bench_population.main(["--sizes", "1", "2", "--total-steps", "400", "--small", "--out", str(out)]) == 0
+    assert bench_population.main(["--sizes", "1", "4", "--total-steps", "800", "--small", "--out", str(out)]) == 0
     report = json.loads(out.read_text())
-    rows = report["rows"]
-    assert [r["population"] for r in rows] == [1, 2]
-    assert rows[0]["ratio_to_population_1"] == 1.0 and rows[1]["agent_steps_per_s"] > 0
-    assert report["versions"]["jax"] and report["device"].startswith("cpu")
-    last = capsys.readouterr().out.strip().splitlines()[-1].split()
-    assert last[0] == "2"
-
+    assert report["config"]["total_steps"] == 800 and report["config"]["eval_every"] == 400  # two chunks
+    assert report["versions"]["jax"] and report["device"].startswith("cpu") and report["provenance"]["command"]
+    assert report["rows"] == [
+        {"population": 1, "devices": 1, "compile_s": 2.0, "run_s": 1.0, "agent_steps_per_s": 800.0,
+         "ratio_to_population_1": 1.0},
+        {"population": 4, "devices": 1, "compile_s": 3.0, "run_s": 2.0, "agent_steps_per_s": 1600.0,
+         "ratio_to_population_1": 2.0}]
+    table = capsys.readouterr().out.strip().splitlines()[-2:]
+    assert [line.split() for line in table] == [["1", "2.0", "1.00", "800", "1.00"], ["4", "3.0", "2.00", "1600", "2.00"]]

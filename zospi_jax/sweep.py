@@ -38,7 +38,6 @@ process 0 writes ``results.csv`` and the figures once all have finished.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import io
 import itertools
@@ -47,9 +46,10 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
+import tyro
 
 from zospi_jax.config import Config, ConfigError
 
@@ -369,18 +369,43 @@ def run_sweep(path: str | Path, out: str | Path | None = None, *, progress: bool
     return out
 
 
+@dataclass(frozen=True)
+class SweepArgs:
+    """``zospi sweep``'s arguments."""
+
+    file: tyro.conf.Positional[Annotated[Path, tyro.conf.arg(metavar="FILE")]]
+    """The sweep YAML file."""
+    out: Path | None = None
+    """Results folder (default: sweeps/<name>); rerun to resume."""
+    progress: bool = True
+    """A progress bar over the sweep's members on stderr (--no-progress: none)."""
+    coordinator: str | None = None
+    """HOST:PORT of process 0, for jax.distributed.initialize (multi-host)."""
+    num_processes: int | None = None
+    """With --coordinator: how many processes in all."""
+    process_id: int | None = None
+    """With --coordinator: this process's rank, 0..N-1."""
+
+
+def _check_args(args: SweepArgs) -> None:
+    """Raises ``ConfigError`` naming the multi-host flag that is missing or out of range."""
+    multi = (args.num_processes, args.process_id)
+    if args.coordinator is None:
+        if multi != (None, None):
+            raise ConfigError("--num-processes and --process-id go with --coordinator HOST:PORT")
+        return
+    if None in multi:
+        raise ConfigError("--coordinator needs --num-processes and --process-id")
+    if args.num_processes < 1 or not 0 <= args.process_id < args.num_processes:
+        raise ConfigError(f"--process-id must be in 0..{args.num_processes - 1} and --num-processes >= 1; got "
+                          f"--process-id {args.process_id} --num-processes {args.num_processes}")
+
+
 def main(argv: list[str] | None = None) -> int:
     """``zospi sweep FILE [--out DIR] [--no-progress] [multi-host options]``."""
-    parser = argparse.ArgumentParser(prog="zospi sweep", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("file", help="the sweep YAML file")
-    parser.add_argument("--out", help="results folder (default: sweeps/<name>); rerun to resume")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--coordinator", help="HOST:PORT of process 0, for jax.distributed.initialize")
-    parser.add_argument("--num-processes", type=int, help="with --coordinator: how many processes in all")
-    parser.add_argument("--process-id", type=int, help="with --coordinator: this process's rank, 0..N-1")
-    args = parser.parse_args(argv)
+    args = tyro.cli(SweepArgs, args=argv, prog="zospi sweep", description=__doc__)
     try:
+        _check_args(args)
         load_sweep(args.file)
     except ConfigError as err:
         print(f"zospi: error: {err}", file=sys.stderr)
@@ -393,7 +418,7 @@ def main(argv: list[str] | None = None) -> int:
     from zospi_jax.population import PopulationMemoryError
 
     try:
-        out = run_sweep(args.file, args.out, progress=not args.no_progress)
+        out = run_sweep(args.file, args.out, progress=args.progress)
     except (ConfigError, PopulationMemoryError) as err:
         print(f"zospi: error: {err}", file=sys.stderr)
         return 2
