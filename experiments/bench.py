@@ -49,7 +49,7 @@ NETWORKS = dict(batch_size=256, actor_hidden=(256, 256), critic_hidden=(256, 256
 SMALL_NETWORKS = dict(batch_size=16, actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=2)
 
 
-OVERHEAD_TARGET = 1.10  # issue 6, target 2: at most 10% over bare stepping ...
+OVERHEAD_TARGET = 1.10  # the training step's target: at most 10% over bare stepping ...
 OVERHEAD_TARGET_MIN_ENVS = 1024  # ... at 1024 envs and more
 
 
@@ -70,6 +70,7 @@ def overhead(env_name: str, num_envs: int, iterations: int, backend: str, sizes:
     trainer = make_trainer(config)
     hp = config.hyperparams()
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0), hp)
+
     def train_steps(s):
         return trainer.iterate(s, hp, iterations)[0]
 
@@ -289,7 +290,7 @@ def e2e_rejax_td3(steps: int, population: int, backend: str, time_evaluation: bo
     del time_evaluation
     try:
         td3 = rejax_td3_class()
-    except ImportError as error:  # say why, loudly: a silent skip cost a GPU call once (a wheel was missing)
+    except ImportError as error:  # say why, loudly: a silent skip hides a missing wheel
         reason = f"{type(error).__name__}: {error}"
         print(f"td3 (rejax) skipped: rejax could not be imported ({reason})", file=sys.stderr, flush=True)
         return dict(method="td3 (rejax)", population=population, steps=steps, skipped=reason)
@@ -311,7 +312,7 @@ E2E_METHODS = {"zospi": e2e_zospi, "td3": e2e_td3, "rejax": e2e_rejax_td3}
 
 def e2e_comparisons(rows: list[dict]) -> list[dict]:
     """Per population and step budget with both sides timed: ZOSPI's per-agent run time over rejax
-    TD3's (target 3: at most 1, i.e. this project's ZOSPI trains hopper faster per agent), and, where
+    TD3's (the target: at most 1, i.e. this project's ZOSPI trains hopper faster per agent), and, where
     this project's TD3 ran too, its time over rejax TD3's (the framework alone: same algorithm)."""
     done = {(r["population"], r["steps"], r["method"]): r for r in rows if "skipped" not in r}
     out = []

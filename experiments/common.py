@@ -8,8 +8,9 @@ import dataclasses
 import json
 import sys
 import time
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any
 
 from zospi_jax.provenance import provenance
 

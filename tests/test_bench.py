@@ -6,7 +6,6 @@ import json
 import os
 import subprocess
 from pathlib import Path
-from types import SimpleNamespace
 
 import jax
 import numpy as np
@@ -125,19 +124,20 @@ def test_training_step_benchmark_figures_from_known_costs(tmp_path, capsys, monk
 
     lines = capsys.readouterr().out.splitlines()
     table = lines[lines.index("") + 1:]  # the JSON rows are printed first, the table after a blank line
+    pad = " " * 22  # under "overhead  " and the 12-wide env column
     assert table[1:] == [
-        f"overhead  {MAZE} envs=    8  train step        5333 steps/s  bare        8000 steps/s  ratio 1.500 "
-        "(+0.500 ms/step)  target <= 1.10: MISSED",
-        f"          {'':>12} ms/step: physics 1.000, + reset-pool select +0.200, + pool redraw +0.100, "
-        "+ acting/insert/bookkeeping +0.200 = training step 1.500",
-        f"          {'':>12} one pool draw alone: 0.800 ms, every 16 steps = 0.050 ms/step",
-        f"overhead  {MAZE} envs= 1024  train step      487619 steps/s  bare      512000 steps/s  ratio 1.050 "
-        "(+0.100 ms/step)  target <= 1.10: met",
-        f"          {'':>12} ms/step: physics 2.000, + reset-pool select +0.050, + pool redraw +0.030, "
-        "+ acting/insert/bookkeeping +0.020 = training step 2.100",
-        f"          {'':>12} one pool draw alone: 0.800 ms, every 16 steps = 0.050 ms/step",
-        f"profile   {MAZE}    td3 1 envs x2 3 upd/iter: 10.00 ms/iter = physics 20%, acting+insert 20%, "
-        "updates 55% (sampling 10%); 300k steps ~3000 s",
+        (f"overhead  {MAZE} envs=    8  train step        5333 steps/s  bare        8000 steps/s  ratio 1.500 "
+         "(+0.500 ms/step)  target <= 1.10: MISSED"),
+        (f"{pad} ms/step: physics 1.000, + reset-pool select +0.200, + pool redraw +0.100, "
+         "+ acting/insert/bookkeeping +0.200 = training step 1.500"),
+        f"{pad} one pool draw alone: 0.800 ms, every 16 steps = 0.050 ms/step",
+        (f"overhead  {MAZE} envs= 1024  train step      487619 steps/s  bare      512000 steps/s  ratio 1.050 "
+         "(+0.100 ms/step)  target <= 1.10: met"),
+        (f"{pad} ms/step: physics 2.000, + reset-pool select +0.050, + pool redraw +0.030, "
+         "+ acting/insert/bookkeeping +0.020 = training step 2.100"),
+        f"{pad} one pool draw alone: 0.800 ms, every 16 steps = 0.050 ms/step",
+        (f"profile   {MAZE}    td3 1 envs x2 3 upd/iter: 10.00 ms/iter = physics 20%, acting+insert 20%, "
+         "updates 55% (sampling 10%); 300k steps ~3000 s"),
     ]
 
 
@@ -332,7 +332,7 @@ def test_every_flag_of_the_gpu_benchmark_pass_parses(tmp_path):
     env = {**os.environ, "PATH": f"{fake}:{os.environ['PATH']}", "CALLS": str(calls), "OUT": str(tmp_path / "out"),
            "OVERHEAD_PARTS": "1", "PROFILE_ALGOS": "zospi td3", "LOCO_REWARD_TERMS": "1", "LOCO_CHECKPOINT": "1",
            "LOCO_RESUME": "1", "LOCO_MAX_CHUNKS": "2"}
-    parts = "updates scoring split overhead profile e2e maze locomotion population".split()
+    parts = ["updates", "scoring", "split", "overhead", "profile", "e2e", "maze", "locomotion", "population"]
     subprocess.run(["bash", str(ROOT / "experiments/gpu/bench_all.sh"), *parts], env=env, cwd=tmp_path, check=True,
                    capture_output=True)
     argvs = [line.rstrip("\t").split("\t") for line in calls.read_text().splitlines()]

@@ -118,6 +118,20 @@ def test_a_sweep_that_cannot_fit_is_refused_before_anything_compiles(tmp_path, m
     assert not any((tmp_path / "out" / "members").iterdir())
 
 
+@pytest.mark.parametrize("flags, message", [
+    (["--coordinator", "127.0.0.1:1"], "--coordinator needs --num-processes and --process-id"),
+    (["--num-processes", "2", "--process-id", "0"], "--num-processes and --process-id go with --coordinator HOST:PORT"),
+    (["--coordinator", "127.0.0.1:1", "--num-processes", "2", "--process-id", "2"],
+     "--process-id must be in 0..1 and --num-processes >= 1; got --process-id 2 --num-processes 2"),
+])
+def test_sweep_command_refuses_incomplete_multi_host_flags(sweep_file, flags, message, capsys, tmp_path):
+    from zospi_jax.sweep import main
+
+    assert main([str(sweep_file), "--out", str(tmp_path / "out"), "--no-progress", *flags]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [f"zospi: error: {message}"]
+    assert not (tmp_path / "out").exists()
+
+
 def test_sweep_random_draws_and_labels(tmp_path):
     path = tmp_path / "r.yaml"
     path.write_text("base: {maze_size: 8}\nseeds: 2\nrandom:\n  n: 3\n  seed: 1\n  fields:\n"
