@@ -59,7 +59,7 @@ def _best_time(fn, *args, repeats: int = 3) -> float:
     return min(_timed(fn, *args)[0] for _ in range(repeats))
 
 
-OVERHEAD_TARGET = 1.10  # issue 6, target 2: at most 10% over bare stepping ...
+OVERHEAD_TARGET = 1.10  # the overhead target: at most 10% over bare stepping ...
 OVERHEAD_TARGET_MIN_ENVS = 1024  # ... at 1024 envs and more
 
 
@@ -316,8 +316,8 @@ E2E_METHODS = {"zospi": e2e_zospi, "td3": e2e_td3, "rejax": e2e_rejax_td3}
 
 
 def e2e_comparisons(rows: list[dict]) -> list[dict]:
-    """Per population and step budget with both sides timed: ZOSPI's per-agent run time over rejax
-    TD3's (target 3: at most 1, i.e. this project's ZOSPI trains hopper faster per agent), and, where
+    """Per population and step count with both sides timed: ZOSPI's per-agent run time over rejax
+    TD3's (the end-to-end target: at most 1, i.e. this project's ZOSPI trains hopper faster per agent), and, where
     this project's TD3 ran too, its time over rejax TD3's (the framework alone: same algorithm)."""
     timed = {(r["population"], r["steps"], r["method"]): r for r in rows if "skipped" not in r}
     out = []

@@ -53,13 +53,13 @@ from zospi_jax.provenance import versions
 from zospi_jax.training import greedy_episode_terms, make_trainer
 
 TASKS = ("hopper", "walker2d", "halfcheetah", "ant", "humanoid")
-# ../shared/REFERENCE.md, read from the paper's figure at 300k interactions (gym MuJoCo -v2).
+# The paper's returns at 300k interactions (gym MuJoCo -v2), read from its learning-curve figure.
 PAPER = {"hopper": (2784, 2317), "walker2d": (3776, 1679), "halfcheetah": (8334, 7014),
          "ant": (2131, 892), "humanoid": (3288, 663)}
-# The authors' settings (REFERENCE.md), adapted to batched envs: 40 envs with 40 updates per
-# vectorised step keep one update per interaction (TD3's ratio; the width of docs/locomotion.md's
-# complete table); batch 256 for both (the authors' ZOSPI used batch 25 with 10 updates per
-# step); 10k random steps instead of 25k at this budget; ZOSPI: 50 local (uniform, +-0.25, the
+# The authors' settings, adapted to batched envs: 40 envs with 40 updates per vectorised
+# step keep one update per interaction (TD3's ratio; the width of docs/results/locomotion.md's
+# table); batch 256 for both (the authors' ZOSPI used batch 25 with 10 updates per
+# step); 10k random steps instead of 25k for 300k-step runs; ZOSPI: 50 local (uniform, +-0.25, the
 # authors' code) + 50 global candidates, eps_uniform 0.1 as in their code. TD3 keeps its
 # defaults (no uniform exploration).
 SETTINGS = dict(num_envs=40, updates_per_step=40, batch_size=256, actor_hidden=(256, 256),

@@ -1,4 +1,4 @@
-"""Figure 2 of the paper: six methods on the Four-Solution-Maze, several seeds, one budget.
+"""Figure 2 of the paper: six methods on the Four-Solution-Maze, several seeds, one interaction count.
 
 ZOSPI, ZOSPI-UCB, TD3 and DDPG are this project's trainers; the seeds of each run as ONE
 vmapped population through the run driver (``zospi_jax.driver.run``; seed i uses
@@ -9,7 +9,7 @@ loops are Python loops around ``pmap``, not vmappable). Every method gets the sa
 environment interactions and is evaluated with the same greedy score: the mean undiscounted
 return of deterministic episodes from uniform random starts.
 
-    # the paper's budget (300k interactions, 5 seeds): the GPU machine
+    # the paper's setting (300k interactions, 5 seeds): wants a GPU
     python -m experiments.maze_experiment --out results/maze
     # the smallest setting (CI): tiny networks on an 8x8 maze
     python -m experiments.maze_experiment --out /tmp/maze --smoke --total-steps 2000 --eval-every 1000 --seeds 2
@@ -124,7 +124,7 @@ def maze_settings(args: Args) -> dict[str, Any]:
 
 
 def project_config(args: Args, algo: str) -> Config:
-    """This project's config for ``algo``: the Config defaults (or SMOKE) at the given budget."""
+    """This project's config for ``algo``: the Config defaults (or SMOKE) at the given step count."""
     return Config(algo=algo, total_steps=args.total_steps, eval_every=args.eval_every, **maze_settings(args))
 
 

@@ -32,7 +32,7 @@ if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
 # folder, so every run, CI's included, starts cold; set JAX_COMPILATION_CACHE_DIR yourself to
 # keep one between runs. A size cap turns on jax's file lock, so the two workers never read an
 # entry while the other is writing it.
-# Without filelock (installed by the `test` extra) the cache stays off: jax refuses a size cap
+# Without filelock (installed by the `test` extra) the cache stays off: jax rejects a size cap
 # without it, and unlocked entries could be read half-written.
 try:
     import filelock  # noqa: F401

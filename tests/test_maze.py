@@ -44,7 +44,7 @@ def test_time_limit_is_truncation_not_termination():
 def test_optimal_return_is_computed_and_matches_the_reference_scale():
     maze = FourSolutionMaze(size=32)
     optimal = maze.optimal_return(num_starts=4096)
-    # REFERENCE.md: about 563 for N=32 with a tiny penalty; a start inside a region gives 640.
+    # The paper's reference: about 563 for N=32 with a tiny penalty; a start inside a region gives 640.
     assert 540.0 < optimal < 600.0
     assert maze.nearest_region_fraction(maze.optimal_action, points_per_side=16) == 1.0
     # A policy that always walks to the bottom region is worse and fails the nearest-region score.

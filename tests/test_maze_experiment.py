@@ -69,7 +69,7 @@ def test_smallest_setting_runs_every_method_and_writes_every_file(tmp_path):
     for method in mx.METHODS:
         mine = [r for r in rows if r["method"] == method]
         assert {r["seed"] for r in mine} == {"0", "1"}
-        # Every method ends at the same budget.
+        # Every method ends at the same step count.
         assert max(int(r["env_steps"]) for r in mine) == 2000, method
         assert all(np.isfinite(float(r["eval_return"])) for r in mine)
     table = (args.out / "table.md").read_text()

@@ -2,7 +2,7 @@
 
 ``brax.training.agents.sac`` / ``ppo`` (and ``brax.training.pmap``) call
 ``jax.device_put_replicated(tree, devices)``, which jax removed in 0.10 (the CPU here runs
-0.10.2, the GPU machine 0.11.2). ``install()`` provides it again, with the old semantics:
+0.10.2, jax 0.11.2 on the GPU). ``install()`` provides it again, with the old semantics:
 every leaf gets a new leading axis of size ``len(devices)``, slice i lives on ``devices[i]``,
 which is the layout brax's ``pmap``-ed training steps expect.
 """

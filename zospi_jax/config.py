@@ -1,7 +1,7 @@
 """Run configuration: one frozen dataclass drives the CLI, ``train(config)`` and sweeps.
 
 Every field is documented where it is declared (tyro turns these docstrings into ``--help``).
-The fields come in five groups, in this order: what to run (env, algo, seed), the budget
+The fields come in five groups, in this order: what to run (env, algo, seed), the run length
 (steps, evaluations, checkpoints), the algorithm (replay, updates, networks, exploration, the
 zeroth-order step, ZOSPI-UCB), the env's settings, and performance (how the same computation
 is run: scoring dtype, reset pool, matmul precision).
@@ -55,7 +55,7 @@ class Config:
     seed: int = 0
     """Random seed; the same seed gives the same run."""
 
-    # --- budget: how long, how often to evaluate and checkpoint --------------------------------
+    # --- run length: how long, how often to evaluate and checkpoint --------------------------------
     total_steps: int = 48_000
     """Environment interactions in total (summed over the parallel envs)."""
     num_envs: int = 8

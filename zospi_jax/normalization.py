@@ -8,7 +8,7 @@ Why not brax's ``training.acme.running_statistics``: it computes the same statis
 stream of 4000 three-dimensional observations in batches of 10, its mean and std agree with
 these to 5e-7), but its state holds a Python float leaf (``std_eps``) beside the arrays and
 splits its count into two uint32 leaves. A population vmaps and slices the training state leaf
-by leaf (``training.population_axes``, ``driver.Program``), and ``jax.vmap`` refuses that float
+by leaf (``training.population_axes``, ``driver.Program``), and ``jax.vmap`` rejects that float
 leaf ("vmap was requested to map its argument along axis 0 ... rank ... only 0"). These 30
 lines keep every leaf an array of the member's shape.
 """

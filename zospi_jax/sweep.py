@@ -292,7 +292,7 @@ def plan_calls(sweep: Sweep, owned: list[int]) -> list[list[int]]:
     """The compiled calls: members grouped by static fields, at most ``max_population`` each.
 
     Planned over every owned member, done or not, so that a resumed sweep runs the missing
-    calls with the same members as the first attempt would have (same batch, same floats).
+    calls with the same members as the first run would have (same batch, same floats).
     """
     from zospi_jax.population import group_members
 

@@ -1,18 +1,18 @@
 #!/usr/bin/env bash
-# The GPU benchmark pass behind docs/benchmarks.md, one call on one card. Writes logs and
+# The GPU benchmark pass behind docs/performance.md, one call on one card. Writes logs and
 # JSON under $OUT (default ./bench-out). Usage: bash experiments/gpu/bench_all.sh [part ...]
 # parts: updates scoring split overhead profile e2e maze locomotion population (default: updates overhead)
-# Wheels for the GPU machine (once per checkout): bash experiments/gpu/wheels.sh
+# Wheels for a GPU machine without network (once per checkout): bash experiments/gpu/wheels.sh
 set -u
 OUT=${OUT:-bench-out}; mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1
 parts=${*:-updates overhead}
-# DEADLINE (seconds from the start of this script) caps every part's timeout, so that one call
-# fits the device's 10-minute limit whatever the parts before took; a part with no time left is skipped.
-cap() { local left=$(( ${DEADLINE:-100000} - SECONDS )); echo $(( $1 < left ? $1 : left )); }
+# TIME_LIMIT (seconds from the start of this script) caps every part's timeout, so that the whole
+# pass fits a fixed wall-clock limit whatever the parts before took; a part with no time left is skipped.
+cap() { local left=$(( ${TIME_LIMIT:-100000} - SECONDS )); echo $(( $1 < left ? $1 : left )); }
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader > "$OUT/gpu.txt" 2>&1 || echo cpu > "$OUT/gpu.txt"
 for part in $parts; do
-  if [ "$(cap 1)" -le 0 ]; then echo "skipped $part: DEADLINE reached"; continue; fi
+  if [ "$(cap 1)" -le 0 ]; then echo "skipped $part: TIME_LIMIT reached"; continue; fi
   echo "== $part (${SECONDS}s)"
   case $part in
     updates)
@@ -34,7 +34,7 @@ for part in $parts; do
       tail -n 12 "$OUT/scoring_split.log" ;;
     locomotion)
       # LOCO_OUT (default $OUT/locomotion): a folder in the checkout, e.g. results/loco8 (ignored
-      # by git, so it stays on a warm machine between calls), lets LOCO_CHECKPOINT=1 save each
+      # by git, so it stays on the machine between calls), lets LOCO_CHECKPOINT=1 save each
       # run's whole state after every chunk and a next call's LOCO_RESUME=1 go on from it; what
       # it holds but the states is copied to $OUT/locomotion after the run.
       loco_out=${LOCO_OUT:-$OUT/locomotion}

@@ -1,5 +1,5 @@
 # Figure 3, last panel, in the paper's setting: Walker2d, 100k interactions (paper: ZOSPI 681;
-# Gaussian std 0.1: 533, 0.3: 554, 0.5: 606; uniform 0.5: 570; TD3 342). For the GPU machine.
+# Gaussian std 0.1: 533, 0.3: 554, 0.5: 606; uniform 0.5: 570; TD3 342). Wants a GPU.
 # Networks, Adam 3e-4, eps_uniform 0.1 and the default's uniform +-0.25 local samples follow the
 # authors' MuJoCo settings; revisit the rest when the locomotion issue lands.
 #   zospi sweep experiments/sweeps/fig3_local_range_walker2d.yaml --out sweeps/fig3_walker2d
