@@ -1,4 +1,4 @@
-"""Brax/MJX tasks on the CPU, a few steps each (the real runs are on the GPU: docs/benchmarks.md).
+"""Brax/MJX tasks on the CPU, a few steps each (the real runs want a GPU: docs/results/locomotion.md).
 
 Compiling MJX's step for one task costs 40-100 s on this 2-core CPU (humanoid 100 s) against
 12-20 s for brax's positional pipeline, so each task is stepped with ``positional`` here and the
@@ -7,7 +7,6 @@ MJX backend (the default) is exercised end to end on hopper by the locomotion sc
 
 import argparse
 import json
-import shutil
 import subprocess
 import sys
 import types
@@ -128,35 +127,38 @@ def test_num_envs_keeps_one_update_per_interaction():
         locomotion.main(["--out", "/tmp/unused-loco", "--tasks", "hopper", "--num-envs", "32"])
 
 
-@pytest.mark.parametrize("folder, num_envs", [("locomotion-cpu", 8), ("locomotion-40envs", 0)])
-def test_committed_table_rows_rebuild_from_their_run_files(tmp_path, folder, num_envs):
-    """docs/locomotion.md's tables are what ``report`` makes of the committed run files, and those
-    runs used the script's settings at the folder's width (so the doc's description of them holds);
-    each run's device and versions are on record, and a run cut short is one the table marks."""
+def test_report_builds_the_table_and_the_tidy_csv_from_run_files(tmp_path):
+    """``report`` on hand-made run files: final return mean +- population std over seeds, a run cut
+    short marked with where it stopped, a missing algorithm "not run", the paper's columns, tasks
+    in the script's order, and one CSV row per (seed, evaluation)."""
     from experiments import locomotion
 
-    data = ROOT / "docs" / "data" / folder
-    shutil.copytree(data / "runs", tmp_path / "runs")
+    runs = tmp_path / "runs"
+    runs.mkdir()
+
+    def write(task, algo, steps, returns, complete=True):
+        record = dict(task=task, algo=algo, steps=steps, returns=returns, complete=complete)
+        (runs / f"{task}-{algo}.json").write_text(json.dumps(record))
+
+    # Finals 100, 200, 300: mean 200, population std sqrt(20000 / 3) = 81.65.
+    write("walker2d", "zospi", [10, 20], [[5.0, 100.0], [6.0, 200.0], [7.0, 300.0]])
+    # Finals 1000, 1010: mean 1005, std 5; stopped at 10 of 20 steps.
+    write("walker2d", "td3", [10], [[1000.0], [1010.0]], complete=False)
+    # Finals -3.4, -1.4: mean -2.4, std 1.0.
+    write("hopper", "td3", [10, 20], [[0.0, -3.4], [0.0, -1.4]])
+
     table = locomotion.report(tmp_path)
-    assert table == (data / "table.md").read_text()
-    assert (tmp_path / "returns.csv").read_text() == (data / "returns.csv").read_text()
-    doc = (ROOT / "docs" / "locomotion.md").read_text()
-    for row in table.splitlines()[2:]:
-        assert row in doc
-    for path in (data / "runs").glob("*.json"):
-        run = json.loads(path.read_text())
-        expected = locomotion.config_for(run["task"], run["algo"], _script_args(num_envs=num_envs))
-        assert len(run["returns"]) == 5 and run["steps"][-1] <= 300_000
-        assert run["complete"] == (run["steps"][-1] == 300_000)
-        if not run["complete"]:
-            assert f"(partial: {run['steps'][-1]} steps)" in table
-        if "versions" not in run:  # runs before 66a7298 carry no record: the call's versions file beside them
-            record = data / f"versions-{path.stem}.json"
-            record = record if record.exists() else data / "versions.json"
-            run["versions"] = json.loads(record.read_text())["versions"]
-        assert run["versions"]["device"]
-        for field in ("num_envs", "updates_per_step", "batch_size", "start_steps", "eval_episodes", "backend"):
-            assert run["config"][field] == getattr(expected, field), field
+    h_zospi, h_td3 = locomotion.PAPER["hopper"]
+    w_zospi, w_td3 = locomotion.PAPER["walker2d"]
+    assert table.splitlines()[2:] == [
+        f"| hopper | 20 | 2 | not run | -2 +- 1 | {h_zospi} | {h_td3} |",
+        f"| walker2d | 20 | 3 | 200 +- 82 | 1005 +- 5 (partial: 10 steps) | {w_zospi} | {w_td3} |",
+    ]
+    assert (tmp_path / "table.md").read_text() == table
+    rows = (tmp_path / "returns.csv").read_text().splitlines()
+    assert rows[0] == "task,algo,seed,env_steps,eval_return"
+    assert len(rows) == 1 + 4 + 1 * 2 + 2 * 3  # hopper-td3, walker2d-td3, walker2d-zospi
+    assert "walker2d,zospi,2,20,300.000" in rows and "walker2d,td3,1,10,1010.000" in rows
 
 
 def test_a_run_stopped_between_chunks_resumes_exactly(tmp_path, monkeypatch, capsys):

@@ -24,16 +24,23 @@ def test_candidates_inside_the_box_and_current_action_first(dist, low, high):
     assert global_part.min() < low + 0.2 * (high - low) and global_part.max() > high - 0.2 * (high - low)
 
 
-def test_local_samples_follow_local_std():
-    key = jax.random.PRNGKey(2)
-    current = jnp.zeros((1,))
-    for dist, expected_std in [("gaussian", 0.1), ("uniform", 0.1 / np.sqrt(3.0))]:
-        cands = sample_candidates(key, current, n_local=20000, n_global=0, local_std=jnp.float32(0.1),
-                                  local_dist=dist, action_low=-1.0, action_high=1.0)
-        local = np.asarray(cands[1:, 0])
-        assert abs(local.std() - expected_std) < 0.01 * 3
+@pytest.mark.parametrize("low,high", [(-1.0, 1.0), (2.0, 6.0)])
+def test_local_samples_follow_local_std_times_the_half_range(low, high):
+    # local_std is a fraction of the half-range: on [2, 6] (half-range 2) a local_std of 0.1 is a
+    # Gaussian std of 0.2, or a uniform half-width of 0.2 (std 0.2 / sqrt(3)). The sample std of n
+    # Gaussian draws has a standard error of about sigma / sqrt(2n) (a uniform's is smaller), so
+    # 5 standard errors is the tolerance; the full range or no factor would be off by 100 of them.
+    n, half = 20000, (high - low) / 2
+    centre = jnp.full((1,), (low + high) / 2)  # far from the box's edges, so nothing is clipped
+    for dist, expected_std in [("gaussian", 0.1 * half), ("uniform", 0.1 * half / np.sqrt(3.0))]:
+        cands = sample_candidates(jax.random.PRNGKey(2), centre, n_local=n, n_global=0, local_std=jnp.float32(0.1),
+                                  local_dist=dist, action_low=low, action_high=high)
+        local = np.asarray(cands[1:, 0]) - float(centre[0])
+        standard_error = expected_std / np.sqrt(2 * n)
+        assert abs(local.std() - expected_std) < 5 * standard_error, (dist, local.std(), expected_std)
+        assert abs(local.mean()) < 5 * expected_std / np.sqrt(n)
         if dist == "uniform":
-            assert np.abs(local).max() <= 0.1 + 1e-6
+            assert np.abs(local).max() <= 0.1 * half + 1e-5
 
 
 def test_argmax_matches_numpy_brute_force_on_random_critics():

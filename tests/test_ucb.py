@@ -103,7 +103,7 @@ def test_masks_drop_exactly_the_masked_transitions_from_each_critics_loss():
     assert float(loss) == pytest.approx(by_hand, rel=1e-5)
 
 
-def test_global_max_target_is_at_least_the_target_of_any_single_sampled_action():
+def test_sampled_max_target_is_each_critics_max_over_its_own_sampled_actions():
     critic, params = Critic((8,)), _ensemble(7)
     next_obs = jax.random.normal(jax.random.PRNGKey(8), (B, OBS))
     actions = uniform_target_actions(jax.random.PRNGKey(9), K, B, N_SAMPLES, ACT, -1.0, 1.0)
@@ -111,8 +111,9 @@ def test_global_max_target_is_at_least_the_target_of_any_single_sampled_action()
     singles = jax.jit(lambda p: jnp.stack([
         jax.vmap(critic.apply)(p, jnp.broadcast_to(next_obs, (K, B, OBS)), actions[:, :, i])
         for i in range(N_SAMPLES)]))(params)  # [n, K, B]
-    reward, gamma = jnp.linspace(-1.0, 1.0, B), 0.99
-    assert bool(jnp.all(reward + gamma * best >= reward + gamma * singles - 1e-6))
+    # Critic k's value is at least that of every action sampled for it (not a mean, not another
+    # critic's samples) ...
+    assert bool(jnp.all(best[None] >= singles - 1e-6))
     # ... and it is attained: the max is one of the sampled actions' values, not a bound.
     np.testing.assert_allclose(best, jnp.max(singles, axis=0), rtol=1e-6)
     assert bool(jnp.all(jnp.abs(singles - best[None]).min(axis=0) < 1e-6))
@@ -214,6 +215,26 @@ def test_ucb_chunk_traces_once_and_stores_a_mask_per_transition(chunk_traced_onc
     assert np.isfinite(float(metrics.critic_loss))
 
 
+def _nearest_region_return(size: int, step_penalty: float = 0.1, grid: int = 1000) -> float:
+    """Expected return of the nearest-region policy from a uniform start, from geometry alone.
+
+    An action moves at most one unit along each axis, so from a start at Chebyshev distance d of
+    the nearest region the policy arrives on step n = ceil(d). A step earns +10 when it ends inside a
+    region, so p = max(n - 1, 0) steps pay -step_penalty and the other 2N - p of the 2N steps earn
+    +10. The regions are the unit squares at the edge midpoints; the mean over uniform starts is a
+    midpoint rule on a grid.
+    """
+    n, mid = float(size), size / 2
+    boxes = [((mid - 0.5, 0.0), (mid + 0.5, 1.0)), ((mid - 0.5, n - 1), (mid + 0.5, n)),
+             ((0.0, mid - 0.5), (1.0, mid + 0.5)), ((n - 1, mid - 0.5), (n, mid + 0.5))]
+    x, y = np.meshgrid((np.arange(grid) + 0.5) * n / grid, (np.arange(grid) + 0.5) * n / grid)
+    distance = np.min([np.maximum(np.maximum.reduce([lo[0] - x, x - hi[0], np.zeros_like(x)]),
+                                  np.maximum.reduce([lo[1] - y, y - hi[1], np.zeros_like(y)]))
+                       for lo, hi in boxes], axis=0)
+    penalised = np.maximum(np.ceil(distance) - 1, 0)
+    return float(np.mean(10.0 * (2 * size - penalised) - step_penalty * penalised))
+
+
 @pytest.mark.slow
 def test_zospi_ucb_learns_the_maze(optimised):
     settings = dict(algo="zospi_ucb", maze_size=16, total_steps=8000, eval_every=2000, start_steps=2000,
@@ -236,4 +257,6 @@ print(json.dumps(dict(returns=[m["eval_return"].tolist() for m in metrics.values
     assert returns.shape == (2, 4)
     assert np.all(returns[:, 0] < 100)  # after 2000 steps, still the untrained policy
     assert returns[:, -1].mean() > 200 and np.all(returns[:, -1] > 150), returns
-    assert result["optimal_return"] == pytest.approx(292.1, abs=1.0)
+    # The env's Monte-Carlo optimum (4096 starts, standard error about 0.3) against the expectation
+    # worked out from the maze's geometry.
+    assert result["optimal_return"] == pytest.approx(_nearest_region_return(16), abs=1.5)
