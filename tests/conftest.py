@@ -14,7 +14,7 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # Most of the suite's time is compiling programs that then run a few steps, so XLA's CPU backend
 # runs LLVM at -O0 (--xla_backend_optimization_level=0): the same programs in less optimised
 # machine code (results may differ from -O2's in the last bits). On 2 cores the suite took 924 s
-# instead of 1,144 s (docs/benchmarks.md), though the learning tests ran 1.2-2.5x slower; the two
+# instead of 1,144 s, though the learning tests ran 1.2-2.5x slower; the two
 # maze learning tests therefore train at -O2 in a fresh process (the `optimised` fixture below).
 # Workers and the subprocesses tests start inherit it; an XLA_FLAGS of yours that sets the
 # level is kept.
@@ -56,7 +56,7 @@ def pytest_unconfigure(config):
 def optimised():
     """Runs a Python snippet in a fresh process at XLA's default LLVM level and returns the JSON it
     prints last. For the learning tests, whose time is running, not compiling: at the suite's -O0
-    the ZOSPI one ran 2.3x slower alone (115 s against 49 s, docs/benchmarks.md). An optimisation
+    the ZOSPI one ran 2.3x slower alone (115 s against 49 s). An optimisation
     level you set yourself is kept."""
     def run(code: str):
         env = dict(os.environ)
