@@ -241,8 +241,8 @@ def test_zospi_ucb_learns_the_maze(optimised):
                     eval_episodes=32, batch_size=64, n_local=16, n_global=16, actor_hidden=(32, 32),
                     critic_hidden=(32, 32))
     # Two seeds in one vmapped call: a single seed's final return moves by tens with any change of
-    # float rounding (splitting the critic's first layer took seed 0 from 227 to 186, seed 1 from
-    # 265 to 269), so the claim is the seeds' mean, with a floor for each.
+    # float rounding (a reordered sum in the critic moved one seed by 41), so the claim is the
+    # seeds' mean, with a floor for each.
     result = optimised(f"""
 import json
 from zospi_jax import Config
