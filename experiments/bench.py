@@ -317,7 +317,7 @@ E2E_METHODS = {"zospi": e2e_zospi, "td3": e2e_td3, "rejax": e2e_rejax_td3}
 
 def e2e_comparisons(rows: list[dict]) -> list[dict]:
     """Per population and step count with both sides timed: ZOSPI's per-agent run time over rejax
-    TD3's (the end-to-end target: at most 1, i.e. this project's ZOSPI trains hopper faster per agent), and, where
+    TD3's (the end-to-end target: at most 1, i.e. ZOSPI trains hopper faster per agent), and, where
     this project's TD3 ran too, its time over rejax TD3's (the framework alone: same algorithm)."""
     timed = {(r["population"], r["steps"], r["method"]): r for r in rows if "skipped" not in r}
     out = []

@@ -55,7 +55,7 @@ class Config:
     seed: int = 0
     """Random seed; the same seed gives the same run."""
 
-    # --- run length: how long, how often to evaluate and checkpoint --------------------------------
+    # --- run length: how long, how often to evaluate and checkpoint ----------------------------
     total_steps: int = 48_000
     """Environment interactions in total (summed over the parallel envs)."""
     num_envs: int = 8
