@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The GPU benchmark pass behind docs/benchmarks.md, one call on one card. Writes logs and
+# The GPU benchmark pass behind docs/performance.md, one call on one card. Writes logs and
 # JSON under $OUT (default ./bench-out). Usage: bash experiments/gpu/bench_all.sh [part ...]
 # parts: updates scoring split overhead profile e2e maze locomotion peers width fig3 population (default: updates overhead)
 # A part that trains into a folder writes it to $OUT as one archive (<part>.tgz, training states left out).
@@ -8,9 +8,9 @@ set -u
 OUT=${OUT:-bench-out}; mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1
 parts=${*:-updates overhead}
-# DEADLINE (seconds from the start of this script) caps every part's timeout, so that one call
-# fits the device's 10-minute limit whatever the parts before took; a part with no time left is skipped.
-cap() { local left=$(( ${DEADLINE:-100000} - SECONDS )); echo $(( $1 < left ? $1 : left )); }
+# TIME_LIMIT (seconds from the start of this script) caps every part's timeout, so that the whole
+# pass fits a fixed wall-clock limit whatever the parts before took; a part with no time left is skipped.
+cap() { local left=$(( ${TIME_LIMIT:-100000} - SECONDS )); echo $(( $1 < left ? $1 : left )); }
 # pack DIR NAME: DIR (less its *-state checkpoints) as $OUT/NAME.tgz, so that $OUT stays a few flat files.
 pack() { [ -d "$1" ] && tar -C "$1" --exclude='*-state' -czf "$OUT/$2.tgz" . ; }
 # loco NAME ALGOS: experiments/locomotion.py with the LOCO_* settings into LOCO_OUT (default
@@ -28,7 +28,7 @@ loco() {
 }
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader > "$OUT/gpu.txt" 2>&1 || echo cpu > "$OUT/gpu.txt"
 for part in $parts; do
-  if [ "$(cap 1)" -le 0 ]; then echo "skipped $part: DEADLINE reached"; continue; fi
+  if [ "$(cap 1)" -le 0 ]; then echo "skipped $part: TIME_LIMIT reached"; continue; fi
   echo "== $part (${SECONDS}s)"
   case $part in
     updates)

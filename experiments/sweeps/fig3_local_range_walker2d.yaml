@@ -1,5 +1,5 @@
 # Figure 3, last panel, in the paper's setting: Walker2d, 100k interactions (paper: ZOSPI 681;
-# Gaussian std 0.1: 533, 0.3: 554, 0.5: 606; uniform 0.5: 570; TD3 342). For the GPU machine.
+# Gaussian std 0.1: 533, 0.3: 554, 0.5: 606; uniform 0.5: 570; TD3 342). Wants a GPU.
 # Networks, Adam 3e-4, eps_uniform 0.1 and the default's uniform +-0.25 local samples follow the
 # authors' MuJoCo settings; width, batch, random steps and evaluation are experiments/locomotion.py's
 # (40 envs with 40 updates per vectorised step: one update per interaction, as the paper's one env
