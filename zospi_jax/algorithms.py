@@ -28,7 +28,7 @@ from zospi_jax.bootstrap import (masked_ensemble_loss, sampled_max_next_value, u
                                  upper_confidence_bound)
 from zospi_jax.config import Config, HyperParams
 from zospi_jax.networks import Actor, Critic, Params, apply_critics, score_candidates
-from zospi_jax.sampling import zeroth_order_targets
+from zospi_jax.sampling import zeroth_order_search
 
 
 @flax.struct.dataclass
@@ -111,8 +111,8 @@ def make_critic_loss(nets: Networks, next_value: NextValue):
 
 # --- policy improvement 1: deterministic policy gradient (TD3, DDPG) ----------------------------
 def make_dpg_actor_loss(nets: Networks, config: Config) -> ActorLoss:
-    def dpg_actor_loss(actor_params, critic_params, obs, key, hp):
-        del key, hp
+    def dpg_actor_loss(actor_params, critic_params, obs, key, hp, actor_target=None, critic_target=None):
+        del key, hp, actor_target, critic_target
         first_critic = jax.tree.map(lambda p: p[0], critic_params)
         q = nets.critic.apply(first_critic, obs, nets.actor.apply(actor_params, obs))
         return -jnp.mean(q), jnp.mean(q)
@@ -145,8 +145,19 @@ def make_ucb_actor_loss(nets: Networks, config: Config) -> ActorLoss:
 def _make_zeroth_order_actor_loss(nets: Networks, config: Config,
                                   reduce: Callable[[jax.Array, HyperParams], jax.Array],
                                   first_member_only: bool = False) -> ActorLoss:
-    def zospi_actor_loss(actor_params, critic_params, obs, key, hp):
+    def zospi_actor_loss(actor_params, critic_params, obs, key, hp, actor_target=None, critic_target=None):
+        """The L2 regression of pi(s) onto a+ (Eq. 2); the switches zo_critic, zo_center,
+        zo_mask, global_range, clip_candidates and zo_search choose how a+ is found and which
+        states count. ``actor_target``/``critic_target`` are needed only by the target switches."""
         current = nets.actor.apply(actor_params, obs)
+        if config.zo_center == "target":
+            _require(actor_target, "zo_center=target")
+            centre = nets.actor.apply(actor_target, obs)
+        else:
+            centre = current
+        if config.zo_critic == "target":
+            _require(critic_target, "zo_critic=target")
+            critic_params = critic_target
 
         # Scoring is the hot spot (batch x candidates rows): evaluate only the members used.
         scoring_params = (jax.tree.map(lambda p: p[:1], critic_params)
@@ -155,15 +166,30 @@ def _make_zeroth_order_actor_loss(nets: Networks, config: Config,
         def score(o, candidates):
             return reduce(score_candidates(config.score_dtype, scoring_params, o, candidates), hp)
 
-        best, best_q = zeroth_order_targets(
-            key, obs, jax.lax.stop_gradient(current), score,
+        refine = dict(steps=config.refine_steps, n_samples=config.n_refine, scale=config.refine_scale,
+                      step_size=config.refine_step)
+        found = zeroth_order_search(
+            key, obs, jax.lax.stop_gradient(centre), score,
+            search=config.zo_search, refine=refine,
             n_local=config.n_local, n_global=config.n_global, local_std=hp.local_std,
             local_dist=config.local_dist, action_low=nets.action_low, action_high=nets.action_high,
+            global_range=config.global_half_width(nets.actor.action_size),
+            clip_global=config.clip_candidates,
         )
-        loss = jnp.mean(jnp.sum((current - best) ** 2, axis=-1))
-        return loss, jnp.mean(best_q)
+        errors = jnp.sum((current - found.action) ** 2, axis=-1)
+        if config.zo_mask:
+            improved = (found.score > found.centre_score).astype(errors.dtype)
+            loss = jnp.sum(improved * errors) / jnp.maximum(jnp.sum(improved), 1.0)
+        else:
+            loss = jnp.mean(errors)
+        return loss, jnp.mean(found.score)
 
     return zospi_actor_loss
+
+
+def _require(params, switch: str) -> None:
+    if params is None:
+        raise ValueError(f"{switch} needs the target parameters: call the actor loss with actor_target and critic_target")
 
 
 # --- the table -------------------------------------------------------------------------------

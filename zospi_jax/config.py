@@ -118,6 +118,45 @@ class Config:
     zo_score: Literal["first", "min", "mean"] = "first"
     """Which critic value ranks the candidates: the first critic, min or mean over critics
     (zospi_ucb ranks by its upper bound instead)."""
+    zo_critic: Literal["online", "target"] = "online"
+    """Which critic parameters score the candidates (zospi, zospi_ucb; static): online (the
+    critic just updated) or target (its Polyak average; the authors' code scores with the
+    target critic's Q1)."""
+    zo_center: Literal["online", "target"] = "online"
+    """Which actor's action is candidate 0 and the centre of the local samples (zospi,
+    zospi_ucb; static): online pi(s), or target pi'(s) (the authors' code). The online actor is
+    regressed onto a+ either way."""
+    zo_mask: bool = False
+    """Regress only on the states where Q(s, a+) > Q(s, centre action) under the scoring critic
+    (the authors' code); the loss is averaged over those states, and is 0 when there is none
+    (static). Off: every state of the batch."""
+    global_range: float = 1.0
+    """Half-width of the box the global samples are drawn from, as a multiple of the action
+    half-range, around the box's centre (static). 1.0: the action box itself."""
+    global_range_per_action_dim: bool = False
+    """Multiply global_range by the action dimension (static). The authors' code draws
+    (U - 0.5) * action_dim * max_action, i.e. global_range 0.5 with this on: a box that grows
+    with the action dimension (which looks like a bug; the paper says uniform over the action
+    space)."""
+    clip_candidates: bool = True
+    """Clip the global samples (and refined points) into the action box (static). The
+    current action and the local samples are always clipped; the authors' code leaves the
+    global samples unclipped."""
+    zo_search: Literal["sample", "refine"] = "sample"
+    """How a+ is searched (static): sample (Algorithm 1: one argmax over the candidates) or
+    refine (the paper's Algorithm 3, consistent iteration: each global sample is first moved by
+    refine_steps steps of local search; a+ is the best of pi(s), the local samples and the
+    refined points). refine scores n_global * n_refine extra candidates per step and state."""
+    refine_steps: int = 3
+    """m, the local-search steps of each global sample (zo_search=refine; static)."""
+    n_refine: int = 8
+    """Gaussian samples drawn around each point per refinement step (zo_search=refine; static)."""
+    refine_scale: float = 0.1
+    """mu, the std of the refinement samples, as a fraction of the action half-range
+    (zo_search=refine; static)."""
+    refine_step: float = 1.0
+    """h in (0, 1], the fraction of the way to the best refinement sample taken per step
+    (zo_search=refine; static)."""
     score_dtype: Literal["float32", "bfloat16"] = "float32"
     """Number format of the candidate scoring pass (zospi, zospi_ucb; static). bfloat16 runs the
     critic's hidden layers on the batch x candidates rows in bfloat16 (half the memory traffic
@@ -186,6 +225,10 @@ class Config:
     @property
     def num_candidates(self) -> int:
         return 1 + self.n_local + self.n_global
+
+    def global_half_width(self, action_size: int) -> float:
+        """The global box's half-width as a multiple of the action half-range."""
+        return self.global_range * (action_size if self.global_range_per_action_dim else 1)
 
     def hyperparams(self) -> "HyperParams":
         return HyperParams.from_config(self)
@@ -356,6 +399,16 @@ def validate(config: Config) -> None:
     for name in ("actor_lr", "critic_lr", "local_std"):
         if not (math.isfinite(getattr(c, name)) and getattr(c, name) > 0.0):
             raise ConfigError(f"{name} must be a positive finite number, got {getattr(c, name)}")
+    for name in ("global_range", "refine_scale"):
+        if not (math.isfinite(getattr(c, name)) and getattr(c, name) > 0.0):
+            raise ConfigError(f"{name} must be a positive finite number, got {getattr(c, name)}")
+    if not 0.0 < c.refine_step <= 1.0:
+        raise ConfigError(f"refine_step must be in (0, 1], got {c.refine_step}")
+    for name in ("refine_steps", "n_refine"):
+        if getattr(c, name) <= 0:
+            raise ConfigError(f"{name} must be a positive integer, got {getattr(c, name)}")
+    if c.zo_search == "refine" and c.n_global == 0:
+        raise ConfigError("n_global must be >= 1 for zo_search=refine (no global samples to refine)")
     for name in ("expl_noise", "target_noise", "target_noise_clip", "maze_step_penalty", "phi"):
         if not (math.isfinite(getattr(c, name)) and getattr(c, name) >= 0.0):
             raise ConfigError(f"{name} must be a finite number >= 0, got {getattr(c, name)}")

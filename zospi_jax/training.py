@@ -319,7 +319,7 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
 
         def actor_step(_):
             (loss, _), grads = jax.value_and_grad(actor_loss_fn, has_aux=True)(
-                state.actor_params, critic_params, batch.obs, k_actor, hp
+                state.actor_params, critic_params, batch.obs, k_actor, hp, state.actor_target, state.critic_target
             )
             params, opt = _adam_step(optimizer, state.actor_params, state.actor_opt, grads, hp.actor_lr)
             return params, opt, loss
