@@ -46,6 +46,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from zospi_jax import Config, checkpointing  # noqa: E402
+from zospi_jax.presets import load_preset  # noqa: E402
 from zospi_jax.runner import versions  # noqa: E402
 from zospi_jax.training import greedy_episode_terms, make_trainer, trainer_population_axes  # noqa: E402
 
@@ -59,11 +60,12 @@ PAPER = {"hopper": (2784, 2317), "walker2d": (3776, 1679), "halfcheetah": (8334,
 # step); 10k random steps instead of 25k at this budget; ZOSPI: 50 local (uniform, +-0.25, the
 # authors' code) + 50 global candidates, eps_uniform 0.1 as in their code. TD3 keeps its
 # defaults (no uniform exploration).
-SETTINGS = dict(num_envs=40, updates_per_step=40, batch_size=256, actor_hidden=(256, 256),
-                critic_hidden=(256, 256), actor_lr=3e-4, critic_lr=3e-4, start_steps=10_000,
-                buffer_size=1_000_000, eval_episodes=16, backend="mjx")
-ALGO_SETTINGS = {"zospi": dict(n_local=50, n_global=50, local_dist="uniform", local_std=0.25, eps_uniform=0.1),
-                 "td3": dict()}
+# The values live in the "locomotion" preset (zospi_jax/presets/locomotion.yaml); the run sets
+# env, algo, total_steps and eval_every itself, and TD3 gets the shared values only.
+_PRESET = load_preset("locomotion").values
+_ZOSPI_ONLY = ("n_local", "n_global", "local_dist", "local_std", "eps_uniform")
+SETTINGS = {k: v for k, v in _PRESET.items() if k not in (*_ZOSPI_ONLY, "env", "algo", "total_steps", "eval_every")}
+ALGO_SETTINGS = {"zospi": {k: _PRESET[k] for k in _ZOSPI_ONLY}, "td3": dict()}
 SMOKE = dict(num_envs=2, updates_per_step=1, batch_size=16, actor_hidden=(8,), critic_hidden=(8,), start_steps=16,
              buffer_size=256, eval_episodes=1, n_local=2, n_global=2, episode_length=8)
 

@@ -3,6 +3,7 @@
     zospi train                                  # ZOSPI on the maze, CPU, ~1-2 minutes
     zospi train --algo td3 --total-steps 100000  # any Config field as a flag
     zospi train --config-file my.yaml --seed 3   # a YAML/JSON file, flags override it
+    zospi train --preset authors --env hopper    # a named preset (zospi presets lists them)
     zospi train --resume runs/RUN --total-steps 96000   # continue a stopped or finished run
 
 Bad input (an unknown flag or key, a wrong type, an out-of-range value, a missing or
@@ -23,10 +24,12 @@ USAGE = """usage: zospi COMMAND [options]
 
 commands:
   train    train one agent (zospi train --help for every option)
+  presets  list the named presets (zospi train --preset NAME)
   sweep    train the populations of a sweep file (zospi sweep --help)
 """
 
 RUN_OPTIONS = """run options (besides the config fields below):
+  --preset NAME        a named preset (zospi presets); --config-file and flags override it
   --config-file FILE   YAML or JSON mapping of config fields; flags override it
   --run-dir DIR        the run folder (default: RUNS_ROOT/<env>-<algo>-<timestamp>); must not exist
   --runs-root DIR      where default run folders go (default: runs)
@@ -55,9 +58,10 @@ def _new_run_dir(root: Path, env: str, algo: str) -> Path:
 def _train(argv: list[str]) -> int:
     import tyro
 
-    from zospi_jax.config import Config, ConfigError
+    from zospi_jax.config import Config, ConfigError, read_config_file
 
     pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--preset")
     pre.add_argument("--config-file")
     pre.add_argument("--run-dir")
     pre.add_argument("--runs-root", default="runs")
@@ -65,9 +69,9 @@ def _train(argv: list[str]) -> int:
     pre.add_argument("--resume")
     pre.add_argument("--overwrite", action="store_true")
     opts, rest = pre.parse_known_args(argv)
-    if opts.resume and (opts.run_dir or opts.config_file or opts.overwrite):
+    if opts.resume and (opts.run_dir or opts.config_file or opts.preset or opts.overwrite):
         return _error("--resume continues RUN_DIR with its saved config: it takes no --run-dir, "
-                      "--config-file or --overwrite (change total_steps, checkpoint_every or "
+                      "--preset, --config-file or --overwrite (change total_steps, checkpoint_every or "
                       "keep_checkpoints with flags)")
 
     from zospi_jax.checkpointing import CheckpointError, run_config
@@ -76,7 +80,9 @@ def _train(argv: list[str]) -> int:
         if opts.resume:
             base = run_config(Path(opts.resume))
         else:
-            base = Config.from_file(opts.config_file) if opts.config_file else Config()
+            # Precedence: preset < config file < flags.
+            values = read_config_file(opts.config_file) if opts.config_file else {}
+            base = Config.from_preset(opts.preset, **values) if opts.preset else Config.from_dict(values)
         config = tyro.cli(Config, args=rest, default=base, prog="zospi train",
                           description=f"Train one agent.\n\n{RUN_OPTIONS}")
     except (ConfigError, CheckpointError) as err:
@@ -117,6 +123,18 @@ def _train(argv: list[str]) -> int:
     return 0
 
 
+def _presets(argv: list[str]) -> int:
+    if argv:
+        return _error(f"zospi presets takes no arguments, got {' '.join(argv)}")
+    from zospi_jax.presets import load_preset, preset_names
+
+    names = preset_names()
+    width = max(map(len, names))
+    for name in names:
+        print(f"{name:<{width}}  {load_preset(name).description}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
@@ -125,11 +143,13 @@ def main(argv: list[str] | None = None) -> int:
     command, rest = argv[0], argv[1:]
     if command == "train":
         return _train(rest)
+    if command == "presets":
+        return _presets(rest)
     if command == "sweep":
         from zospi_jax.sweep import main as sweep_main
 
         return sweep_main(rest)
-    return _error(f"unknown command {command!r}; commands: train, sweep")
+    return _error(f"unknown command {command!r}; commands: train, presets, sweep")
 
 
 if __name__ == "__main__":

@@ -42,7 +42,8 @@ class Config:
 
     # --- what to run ------------------------------------------------------------------------
     env: str = "four_solution_maze"
-    """Environment: four_solution_maze, probe_two_peak, probe_quadratic, probe_constant,
+    """Environment: four_solution_maze, the one-step bandits probe_two_peak, probe_narrow_far,
+    probe_multi_peak_6d and probe_quadratic (known optima, envs/probes.py), probe_constant,
     probe_nan (NaN reward at a known step, to test the guards), or a brax task (hopper,
     walker2d, halfcheetah, ant, humanoid)."""
     algo: Literal[ALGOS] = "zospi"
@@ -244,27 +245,46 @@ class Config:
     def from_dict(cls, values: dict[str, Any]) -> "Config":
         """Builds a config from plain values (a parsed YAML/JSON file), checking every key
         and type."""
-        if not isinstance(values, dict):
-            raise ConfigError(f"a config must be a mapping of field names to values, got {type(values).__name__}")
-        _check_keys(values)
-        hints = typing.get_type_hints(cls)
-        return cls(**{k: _coerce(k, v, hints[k]) for k, v in values.items()})
+        return cls(**coerce_values(values))
 
     @classmethod
     def from_file(cls, path: str | Path) -> "Config":
         """Reads a YAML or JSON config file (a mapping of field names to values)."""
-        import yaml
+        return cls.from_dict(read_config_file(path))
 
-        path = Path(path)
-        if not path.is_file():
-            raise ConfigError(f"config file {str(path)!r} does not exist")
-        try:
-            text = path.read_text()
-            values = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError, yaml.YAMLError) as err:
-            first = str(err).splitlines()[0] if str(err) else type(err).__name__
-            raise ConfigError(f"config file {str(path)!r} is not valid YAML/JSON: {first}") from None
-        return cls.from_dict(values if values is not None else {})
+    @classmethod
+    def from_preset(cls, name: str, **overrides) -> "Config":
+        """Preset ``name`` (``zospi_jax/presets/NAME.yaml``; ``zospi presets`` lists them) with
+        ``overrides`` (Config fields) on top."""
+        from zospi_jax.presets import load_preset
+
+        return cls.from_dict({**load_preset(name).values, **overrides})
+
+
+def coerce_values(values: Any) -> dict[str, Any]:
+    """Checks a mapping of Config fields (keys and types; ints are accepted for floats, lists
+    for tuples) and returns it with the values coerced to the fields' types."""
+    if not isinstance(values, dict):
+        raise ConfigError(f"a config must be a mapping of field names to values, got {type(values).__name__}")
+    _check_keys(values)
+    hints = typing.get_type_hints(Config)
+    return {k: _coerce(k, v, hints[k]) for k, v in values.items()}
+
+
+def read_config_file(path: str | Path) -> dict[str, Any]:
+    """The checked mapping of a YAML or JSON config file (``coerce_values``)."""
+    import yaml
+
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file {str(path)!r} does not exist")
+    try:
+        text = path.read_text()
+        values = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, yaml.YAMLError) as err:
+        first = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise ConfigError(f"config file {str(path)!r} is not valid YAML/JSON: {first}") from None
+    return coerce_values(values if values is not None else {})
 
 
 @flax.struct.dataclass

@@ -1,0 +1,98 @@
+"""Presets: the shipped YAML files, Config.from_preset, `zospi train --preset` and `zospi presets`."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from zospi_jax import Config
+from zospi_jax.cli import main
+from zospi_jax.config import ConfigError
+from zospi_jax.presets import load_preset, preset_names
+
+
+def test_shipped_presets_load_and_maze_is_the_defaults():
+    assert {"maze", "locomotion", "authors", "refine"} <= set(preset_names())
+    for name in preset_names():
+        preset = load_preset(name)
+        assert preset.description and "\n" not in preset.description
+        Config.from_preset(name)  # every preset is a valid config
+    assert Config.from_preset("maze") == Config()
+
+
+def test_authors_preset_holds_the_authors_values():
+    c = Config.from_preset("authors")
+    assert (c.zo_critic, c.zo_center, c.zo_mask, c.zo_score) == ("target", "target", True, "first")
+    assert (c.local_dist, c.local_std, c.n_local, c.n_global) == ("uniform", 0.25, 50, 50)
+    assert (c.global_range, c.global_range_per_action_dim, c.clip_candidates) == (0.5, True, False)
+    assert c.global_half_width(6) == 3.0  # (U - 0.5) * action_dim * max_action
+    assert (c.eps_uniform, c.start_steps, c.batch_size, c.updates_per_step, c.num_envs) == (0.1, 25_000, 25, 10, 1)
+    assert c.actor_hidden == c.critic_hidden == (256, 256) and c.actor_lr == c.critic_lr == 3e-4
+
+
+def test_from_preset_overrides_and_unknown_name():
+    c = Config.from_preset("authors", env="probe_two_peak", batch_size=8, actor_hidden=[8])
+    assert (c.env, c.batch_size, c.actor_hidden, c.zo_mask) == ("probe_two_peak", 8, (8,), True)
+    with pytest.raises(ConfigError, match=r"^unknown preset 'nope'; available presets: authors, locomotion, maze"):
+        Config.from_preset("nope")
+    with pytest.raises(ConfigError, match="unknown config key"):
+        Config.from_preset("maze", not_a_field=1)
+
+
+def test_locomotion_script_reads_its_settings_from_the_preset():
+    from experiments.locomotion import ALGO_SETTINGS, SETTINGS
+
+    # The values experiments/locomotion.py held before the preset existed.
+    assert SETTINGS == dict(num_envs=40, updates_per_step=40, batch_size=256, actor_hidden=(256, 256),
+                            critic_hidden=(256, 256), actor_lr=3e-4, critic_lr=3e-4, start_steps=10_000,
+                            buffer_size=1_000_000, eval_episodes=16, backend="mjx")
+    assert ALGO_SETTINGS == {"zospi": dict(n_local=50, n_global=50, local_dist="uniform", local_std=0.25,
+                                           eps_uniform=0.1), "td3": dict()}
+
+
+def _cli_config(monkeypatch, args):
+    """The config `zospi train ARGS` would train, without training."""
+    import zospi_jax.runner
+
+    seen = {}
+
+    def fake_train(config, **kwargs):
+        seen["config"] = config
+        raise SystemExit(0)
+
+    monkeypatch.setattr(zospi_jax.runner, "train", fake_train)
+    with pytest.raises(SystemExit):
+        main(["train", *args])
+    return seen["config"]
+
+
+def test_train_preset_then_config_file_then_flags(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "c.yaml").write_text("batch_size: 7\nlocal_std: 0.4\n")
+    c = _cli_config(monkeypatch, ["--preset", "authors", "--no-progress", "--run-dir", "r1"])
+    assert (c.batch_size, c.local_std, c.zo_mask) == (25, 0.25, True)
+    c = _cli_config(monkeypatch, ["--preset", "authors", "--config-file", "c.yaml", "--no-progress",
+                                  "--run-dir", "r2"])
+    assert (c.batch_size, c.local_std, c.zo_mask) == (7, 0.4, True)  # the file beats the preset
+    c = _cli_config(monkeypatch, ["--preset", "authors", "--config-file", "c.yaml", "--batch-size", "9",
+                                  "--no-zo-mask", "--no-progress", "--run-dir", "r3"])
+    assert (c.batch_size, c.local_std, c.zo_mask) == (9, 0.4, False)  # flags beat both
+
+
+def test_cli_presets_lists_names_and_an_unknown_preset_is_one_error_line(tmp_path, capsys):
+    assert main(["presets"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in lines] == list(preset_names())
+    assert all(len(line.split(None, 1)) == 2 for line in lines)
+    proc = subprocess.run([sys.executable, "-m", "zospi_jax.cli", "train", "--preset", "nope", "--run-dir",
+                           str(tmp_path / "run")], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        f"zospi: error: unknown preset 'nope'; available presets: {', '.join(preset_names())}"]
+    assert not (tmp_path / "run").exists()
+
+
+def test_presets_ship_as_package_data():
+    text = (Path(__file__).parents[1] / "pyproject.toml").read_text()
+    assert '"zospi_jax.presets" = ["*.yaml"]' in text and '"zospi_jax.presets"' in text.split("packages = ")[1]

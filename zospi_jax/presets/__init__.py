@@ -1,0 +1,39 @@
+"""Named settings: YAML files of Config values shipped inside the package.
+
+A preset file holds ``description`` (one line, listed by ``zospi presets``) and ``config`` (a
+mapping of Config fields). ``Config.from_preset(NAME, **overrides)`` and ``zospi train --preset
+NAME`` apply one; a config file and flags override it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from importlib import resources
+from typing import Any
+
+from zospi_jax.config import ConfigError, coerce_values
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    description: str
+    values: dict[str, Any]
+    """Config fields, checked and coerced (lists of widths as tuples)."""
+
+
+def preset_names() -> tuple[str, ...]:
+    """The shipped presets, sorted."""
+    return tuple(sorted(p.name[:-5] for p in resources.files(__package__).iterdir() if p.name.endswith(".yaml")))
+
+
+def load_preset(name: str) -> Preset:
+    """Reads preset ``name``; an unknown name raises ``ConfigError`` naming the available ones."""
+    import yaml
+
+    if name not in preset_names():
+        raise ConfigError(f"unknown preset {name!r}; available presets: {', '.join(preset_names())}")
+    data = yaml.safe_load(resources.files(__package__).joinpath(f"{name}.yaml").read_text())
+    if not isinstance(data, dict) or set(data) != {"description", "config"}:
+        raise ConfigError(f"preset {name!r} must be a mapping with exactly the keys description and config")
+    return Preset(name, str(data["description"]), coerce_values(data["config"] or {}))

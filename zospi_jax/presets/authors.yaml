@@ -1,0 +1,34 @@
+description: ZOSPI as the authors' code ran it (target scoring and centring, mask, unclipped global box of half-width action_dim/2, batch 25 x 10 updates, 25k start steps); sources in docs/authors_variant.md
+config:
+  algo: zospi
+  # the zeroth-order step
+  zo_critic: target
+  zo_center: target
+  zo_score: first
+  zo_mask: true
+  n_local: 50
+  n_global: 50
+  local_dist: uniform
+  local_std: 0.25
+  global_range: 0.5
+  global_range_per_action_dim: true
+  clip_candidates: false
+  # exploration
+  expl_noise: 0.1
+  eps_uniform: 0.1
+  start_steps: 25000
+  # updates
+  num_envs: 1
+  batch_size: 25
+  updates_per_step: 10
+  buffer_size: 1000000
+  policy_delay: 2
+  target_noise: 0.2
+  target_noise_clip: 0.5
+  gamma: 0.99
+  tau: 0.005
+  # networks and optimiser
+  actor_hidden: [256, 256]
+  critic_hidden: [256, 256]
+  actor_lr: 0.0003
+  critic_lr: 0.0003

@@ -1,0 +1,2 @@
+description: ZOSPI on the Four-Solution-Maze, the project's defaults (Config() as it is)
+config: {}
