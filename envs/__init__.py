@@ -18,7 +18,8 @@ from envs.maze import FourSolutionMaze
 from envs.probes import ConstantReward, NanReward, OneStepBandit
 
 MAZE = "four_solution_maze"
-PROBE_ENVS = ("probe_two_peak", "probe_quadratic", "probe_constant", "probe_nan")
+PROBE_ENVS = ("probe_two_peak", "probe_quadratic", "probe_narrow_far", "probe_multi_peak_6d", "probe_constant",
+              "probe_nan")
 BRAX_ENVS = ("hopper", "walker2d", "halfcheetah", "ant", "humanoid")
 BRAX_BACKENDS = ("mjx", "generalized", "positional", "spring")
 ENV_NAMES = (MAZE, *PROBE_ENVS, *BRAX_ENVS)
@@ -56,8 +57,8 @@ def make_env(
         length = raw.episode_length
     elif name == "probe_two_peak":
         raw, length = OneStepBandit("two_peak"), OneStepBandit.episode_length
-    elif name == "probe_quadratic":
-        raw, length = OneStepBandit("quadratic"), OneStepBandit.episode_length
+    elif name in ("probe_quadratic", "probe_narrow_far", "probe_multi_peak_6d"):
+        raw, length = OneStepBandit(name.removeprefix("probe_")), OneStepBandit.episode_length
     elif name == "probe_constant":
         raw, length = ConstantReward(), ConstantReward.episode_length
     elif name == "probe_nan":
