@@ -21,7 +21,8 @@ count (the authors' 25k random steps would outlast the run), and keeps every oth
 
 "Within tolerance" is read from the greedy evaluation return: the peaks are isotropic, so the
 return is at least ``OneStepBandit.success_return(tol)`` exactly when the action is within tol of
-the optimum (up to the other peaks' tails). The final actions are checked against the distance
+the optimum (up to the other peaks' tails, which stretch the 6-D set to at most 1.09 tol on one
+side; tests/test_probes.py). The final actions are checked against the distance
 directly (``final_check`` in provenance.json).
 """
 

@@ -39,7 +39,7 @@ def test_known_optimum_and_gradient_from_the_initial_action_climbs_a_local_peak(
     size = best.shape[0]
     # The optimum: gradient ascent started there stays (within the other peaks' tails), and no
     # random action beats it.
-    np.testing.assert_allclose(_ascend(bandit.reward_fn, best), best, atol=0.01)
+    np.testing.assert_allclose(_ascend(bandit.reward_fn, best, steps=2000, lr=1e-3), best, atol=0.01)  # lr below 2 / curvature
     x = jax.random.uniform(jax.random.PRNGKey(0), (100_000, size), minval=-1, maxval=1)
     assert float(jnp.max(jax.vmap(bandit.reward_fn)(x))) <= float(bandit.reward_fn(best)) + 1e-5
     # From the initial policy's action (about 0) the gradient climbs the low peak.
@@ -58,8 +58,11 @@ def test_success_return_separates_the_optimum_from_every_other_peak(name, tol):
     x = jnp.concatenate([x, bandit.optimum + tol * 1.1 * jax.random.normal(jax.random.PRNGKey(2), (20_000, size))])
     success = jax.vmap(bandit.reward_fn)(x) >= threshold
     dist = jnp.linalg.norm(x - bandit.optimum, axis=1)
-    # Above the threshold only within the tolerance (1% slack for the other peaks' tails).
-    assert float(jnp.max(jnp.where(success, dist, 0.0))) <= tol * 1.01
+    # Above the threshold only near the tolerance ball: the other peaks' tails tilt the global
+    # peak a little (1-D: 1% of tol; 6-D: the wide peak's tail stretches the set to 1.09 tol
+    # towards it), and the whole ball is inside (the threshold is the ball's lowest reward).
+    slack = 1.01 if size == 1 else 1.1
+    assert float(jnp.max(jnp.where(success, dist, 0.0))) <= tol * slack
     assert int(jnp.sum(success)) > 0
 
 
