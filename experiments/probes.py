@@ -132,7 +132,18 @@ def _median_stay(cell: dict) -> str:
     return f"> {int(cell['steps'][-1])}" if not np.isfinite(med) else f"{int(med)}"
 
 
-def write_outputs(cells: list[dict], args: Args, argv: list[str], started: str) -> None:
+def git_commit() -> str | None:
+    """``git rev-parse HEAD`` with " (dirty)" when tracked files differ from it; None outside git."""
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                               text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return commit + (" (dirty)" if dirty else "")
+
+
+def write_outputs(cells: list[dict], args: Args, argv: list[str], started: str, commit: str | None) -> None:
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     report = [s for s in REPORT_STEPS if s <= args.total_steps]
@@ -151,10 +162,6 @@ def write_outputs(cells: list[dict], args: Args, argv: list[str], started: str) 
                 for step, r, s in zip(c["steps"], rets, succ):
                     w.writerow([c["variant"], c["probe"], seed, int(step), f"{r:.6f}", int(s)])
     _plot(cells, out / "success.png")
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        commit = None
     provenance = dict(
         command="python -m experiments.probes " + " ".join(argv), started=started,
         written=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"), commit=commit,
@@ -202,6 +209,7 @@ def main(argv: list[str] | None = None) -> None:
         for p in args.probes:
             config_for(v, p, args)
     started = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+    commit = git_commit()  # the code that runs, taken before anything trains
     cells = []
     for probe in args.probes:
         for variant in args.variants:
@@ -209,7 +217,7 @@ def main(argv: list[str] | None = None) -> None:
             c = cells[-1]
             print(f"{probe} {variant}: found at the end by {int(c['success'][:, -1].sum())}/{args.seeds} seeds "
                   f"({c['wall_s']:.0f} s)", flush=True)
-            write_outputs(cells, args, argv, started)
+            write_outputs(cells, args, argv, started, commit)
 
 
 if __name__ == "__main__":
