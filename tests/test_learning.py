@@ -1,8 +1,9 @@
 """Known-answer learning, the maze, determinism and the single trace of the jitted step.
 
 Thresholds were measured on the 2-core CPU (seeds as below) and set with a margin:
-* probe_two_peak (optimum a=0.8, a trap at a=-0.5): ZOSPI ends at 0.797-0.799 on seeds 0-2;
-  TD3 with seed 0 ends at -0.52 (stuck on the wide low peak), so the trap is real.
+* probe_two_peak (optimum a=0.8, a trap at a=-0.5): the settings and rates of
+  ``experiments/probes.py`` (docs/results/probes.md, 16 seeds at its shared small scale); the
+  tests train seeds 0-7 of the same settings as one vmapped population.
 * probe_constant (r=1, gamma=0.9, time limit 10): Q(s, a) = 9.98-9.99 after 8000 steps; a
   time limit treated as termination would give about 4.1.
 * maze N=32, 16k steps, ZOSPI seed 0: eval return 537 (random policy: about 8; optimum 572).
@@ -14,7 +15,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from envs import make_env
 from zospi_jax import Config, train
+from zospi_jax.population import train_population
 from zospi_jax.networks import apply_critics
 from zospi_jax.training import make_train, make_trainer, trainer_population_axes
 
@@ -22,21 +25,34 @@ PROBE = dict(num_envs=8, total_steps=4000, eval_every=1000, start_steps=1000, ba
              eval_episodes=4, n_local=16, n_global=16, actor_hidden=(32, 32), critic_hidden=(64, 64))
 
 
-def _final_action(result):
-    return float(make_trainer(result.config).nets.actor.apply(result.state.actor_params, jnp.ones(1))[0])
+def _probe_population(variant, seeds=8):
+    """Seeds 0..seeds-1 of experiments/probes.py's (variant, probe_two_peak) cell, 20k steps:
+    (final greedy actions [seeds], found the optimum within its tolerance [seeds])."""
+    from experiments.probes import TOLERANCE, Args, config_for
+
+    config = config_for(variant, "probe_two_peak", Args(total_steps=20_000))
+    (result,) = train_population(config, seeds=range(seeds))
+    actions = jax.vmap(lambda p: make_trainer(config).nets.actor.apply(p, jnp.ones(1)))(result.state.actor_params)
+    found = np.asarray(result.metrics["eval_return"])[:, -1] >= make_env("probe_two_peak").raw.success_return(
+        TOLERANCE["probe_two_peak"])
+    return np.asarray(actions)[:, 0], found
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_zospi_finds_the_global_peak_of_a_two_peaked_reward(seed):
-    result = train(Config(env="probe_two_peak", algo="zospi", seed=seed, **PROBE), progress=False)
-    assert abs(_final_action(result) - 0.8) < 0.05
-    assert result.metrics["eval_return"][-1] > 0.95
+@pytest.mark.slow
+def test_zospi_finds_the_global_peak_of_a_two_peaked_reward():
+    # experiments/probes.py, 16 seeds: ZOSPI within 0.05 of a=0.8 at 20k steps in 9/16 seeds
+    # (Wilson 95% [0.33, 0.77]); 11/16 end within 0.1 of it. At the interval's low end, 3 of 8.
+    actions, found = _probe_population("zospi")
+    assert found.sum() >= 3
+    assert np.sum(np.abs(actions - 0.8) < 0.1) >= 4
 
 
 def test_gradient_ascent_gets_stuck_on_the_two_peaked_reward():
-    result = train(Config(env="probe_two_peak", algo="td3", seed=0, **PROBE), progress=False)
-    assert abs(_final_action(result) + 0.5) < 0.1
-    assert result.metrics["eval_return"][-1] < 0.55
+    # experiments/probes.py, 16 seeds: TD3 ends within 0.1 of the low peak a=-0.5 in 11/16
+    # seeds (Wilson 95% [0.44, 0.86]), at the optimum in 5/16. At the interval's low end, 3 of 8.
+    actions, found = _probe_population("td3")
+    assert np.sum(np.abs(actions + 0.5) < 0.1) >= 3
+    assert found.sum() <= 5
 
 
 def test_q_bootstraps_through_truncation():
@@ -53,7 +69,9 @@ MAZE = dict(total_steps=16_000, eval_every=4000, start_steps=4000, eval_episodes
 def test_zospi_learns_the_maze(optimised):
     result = optimised(f"""
 import json
+from envs import make_env
 from zospi_jax import Config, train
+from zospi_jax.population import train_population
 result = train(Config(algo="zospi", **{MAZE!r}), progress=False)
 print(json.dumps(dict(eval_return=result.metrics["eval_return"].tolist(),
                       optimal_return=float(result.summary["optimal_return"]))))

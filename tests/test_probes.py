@@ -73,3 +73,15 @@ def test_new_probes_are_registered():
         assert info.raw.action_size == size and info.episode_length == 1
         state = info.env.step(info.env.reset(jax.random.PRNGKey(0)), info.raw.optimum)
         assert float(state.reward) > 0.99 and float(state.done) == 1.0
+
+
+def test_probe_script_statistics():
+    from experiments.probes import stay_step, wilson
+
+    steps = np.array([500, 1000, 1500, 2000])
+    assert stay_step(steps, np.array([False, True, False, True])) == 2000
+    assert stay_step(steps, np.array([True, True, True, True])) == 500
+    assert stay_step(steps, np.array([True, True, True, False])) == float("inf")
+    low, high = wilson(9, 16)  # (p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n), z = 1.96
+    np.testing.assert_allclose([low, high], [0.3318, 0.7690], atol=1e-3)
+    assert wilson(0, 16)[0] == 0.0 and abs(wilson(0, 16)[1] - 0.1936) < 1e-3
