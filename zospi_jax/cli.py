@@ -3,6 +3,7 @@
     zospi train                                  # ZOSPI on the maze, CPU, ~1-2 minutes
     zospi train --algo td3 --total-steps 100000  # any Config field as a flag
     zospi train --config-file my.yaml --seed 3   # a YAML/JSON file, flags override it
+    zospi train --preset authors --env hopper    # a named preset (zospi presets lists them)
     zospi train --resume runs/RUN --total-steps 96000   # continue a stopped or finished run
     zospi eval runs/RUN --episodes 128           # the saved greedy policy: mean +- std return
     zospi render runs/RUN --out policy.mp4       # a video of it (GIF without ffmpeg)
@@ -26,6 +27,7 @@ USAGE = """usage: zospi COMMAND [options]
 
 commands:
   train    train one agent (zospi train --help for every option)
+  presets  list the named presets (zospi train --preset NAME)
   sweep    train the populations of a sweep file (zospi sweep --help)
   eval     evaluate a run's saved greedy policy (zospi eval --help)
   render   a video of a run's saved greedy policy (zospi render --help)
@@ -33,6 +35,7 @@ commands:
 """
 
 RUN_OPTIONS = """run options (besides the config fields below):
+  --preset NAME        a named preset (zospi presets); --config-file and flags override it
   --config-file FILE   YAML or JSON mapping of config fields; flags override it
   --run-dir DIR        the run folder (default: RUNS_ROOT/<env>-<algo>-<timestamp>); must not exist
   --runs-root DIR      where default run folders go (default: runs)
@@ -62,9 +65,10 @@ def _new_run_dir(root: Path, env: str, algo: str) -> Path:
 def _train(argv: list[str]) -> int:
     import tyro
 
-    from zospi_jax.config import Config, ConfigError
+    from zospi_jax.config import Config, ConfigError, read_config_file
 
     pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--preset")
     pre.add_argument("--config-file")
     pre.add_argument("--run-dir")
     pre.add_argument("--runs-root", default="runs")
@@ -73,9 +77,9 @@ def _train(argv: list[str]) -> int:
     pre.add_argument("--resume")
     pre.add_argument("--overwrite", action="store_true")
     opts, rest = pre.parse_known_args(argv)
-    if opts.resume and (opts.run_dir or opts.config_file or opts.overwrite):
+    if opts.resume and (opts.run_dir or opts.config_file or opts.preset or opts.overwrite):
         return _error("--resume continues RUN_DIR with its saved config: it takes no --run-dir, "
-                      "--config-file or --overwrite (change total_steps, checkpoint_every or "
+                      "--preset, --config-file or --overwrite (change total_steps, checkpoint_every or "
                       "keep_checkpoints with flags)")
 
     from zospi_jax.checkpointing import CheckpointError, run_config
@@ -84,7 +88,9 @@ def _train(argv: list[str]) -> int:
         if opts.resume:
             base = run_config(Path(opts.resume))
         else:
-            base = Config.from_file(opts.config_file) if opts.config_file else Config()
+            # Precedence: preset < config file < flags.
+            values = read_config_file(opts.config_file) if opts.config_file else {}
+            base = Config.from_preset(opts.preset, **values) if opts.preset else Config.from_dict(values)
         config = tyro.cli(Config, args=rest, default=base, prog="zospi train",
                           description=f"Train one agent.\n\n{RUN_OPTIONS}")
     except (ConfigError, CheckpointError) as err:
@@ -199,6 +205,18 @@ def _compare(argv: list[str]) -> int:
     return 0
 
 
+def _presets(argv: list[str]) -> int:
+    if argv:
+        return _error(f"zospi presets takes no arguments, got {' '.join(argv)}")
+    from zospi_jax.presets import load_preset, preset_names
+
+    names = preset_names()
+    width = max(map(len, names))
+    for name in names:
+        print(f"{name:<{width}}  {load_preset(name).description}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
@@ -207,6 +225,8 @@ def main(argv: list[str] | None = None) -> int:
     command, rest = argv[0], argv[1:]
     if command == "train":
         return _train(rest)
+    if command == "presets":
+        return _presets(rest)
     if command == "sweep":
         from zospi_jax.sweep import main as sweep_main
 
@@ -214,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
     commands = {"eval": _eval, "render": _render, "compare": _compare}
     if command in commands:
         return commands[command](rest)
-    return _error(f"unknown command {command!r}; commands: train, sweep, eval, render, compare")
+    return _error(f"unknown command {command!r}; commands: train, presets, sweep, eval, render, compare")
 
 
 if __name__ == "__main__":
