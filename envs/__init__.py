@@ -1,79 +1,62 @@
-"""Environment registry: every env the trainer runs, behind brax's ``Env`` interface.
+"""Environments: every env the trainer runs, behind brax's ``Env`` interface, by name or as an object.
 
-``make_env`` returns the env wrapped in brax's ``EpisodeWrapper``, which counts steps and
-marks the time limit in ``state.info["truncation"]`` separately from ``state.done``; the
-trainer does its own auto-reset so that it can keep the true final observation.
+The names come from a registry (``envs.registry``) that users extend with ``register_env``;
+this module registers the built-in ones the same way: the Four-Solution-Maze and the probe
+envs (source zospi_jax), brax's locomotion tasks (brax) and, when gymnax is installed
+(``pip install -e '.[gymnax]'``), its continuous-action classic-control tasks as
+``gymnax/<name>`` (gymnax). ``make_env(name)`` builds a registered env and ``wrap_env(env)``
+wraps any brax ``Env`` object: both return an ``EnvInfo`` whose env sits in brax's
+``EpisodeWrapper`` (time limit as truncation); the trainer does its own auto-reset so that it
+can keep the true final observation. Optional diagnostics an env may offer are described in
+``envs.protocols``.
 """
 
 from __future__ import annotations
 
-import functools
-from dataclasses import dataclass
-
-import jax
-from brax.envs.base import Env
-from brax.envs.wrappers.training import EpisodeWrapper
+import importlib.util
 
 from envs.maze import FourSolutionMaze
 from envs.probes import ConstantReward, NanReward, OneStepBandit
+from envs.registry import (
+    DEFAULT_EPISODE_LENGTH, EnvError, EnvInfo, EnvSpec, check_env_kwargs, describe, env_names, get_spec, make_env,
+    register_env, wrap_env,
+)
 
 MAZE = "four_solution_maze"
+DEFAULT_ENV = MAZE
+"""``Config.env``'s default."""
 PROBE_ENVS = ("probe_two_peak", "probe_quadratic", "probe_constant", "probe_nan")
 BRAX_ENVS = ("hopper", "walker2d", "halfcheetah", "ant", "humanoid")
 BRAX_BACKENDS = ("mjx", "generalized", "positional", "spring")
-ENV_NAMES = (MAZE, *PROBE_ENVS, *BRAX_ENVS)
 BRAX_EPISODE_LENGTH = 1000
 
-
-@dataclass(frozen=True)
-class EnvInfo:
-    """An env ready for the trainer, and the facts about it the trainer needs."""
-
-    env: Env
-    """The env wrapped in ``EpisodeWrapper`` (time limit as truncation)."""
-    raw: Env
-    """The unwrapped env (for known answers such as the maze's optimal return)."""
-    episode_length: int
-    """Steps of an evaluation episode (the training time limit too, except for probe_nan)."""
-    action_low: float
-    action_high: float
-
-    @functools.cached_property
-    def observation_size(self) -> int:
-        """Length of an observation. Found by tracing ``reset`` (``jax.eval_shape``), not by
-        brax's ``env.observation_size``, which runs a reset op by op: hundreds of small compiles,
-        over a minute for MJX hopper on 2 CPU cores."""
-        return jax.eval_shape(self.env.reset, jax.random.PRNGKey(0)).obs.shape[-1]
+__all__ = [
+    "BRAX_BACKENDS", "BRAX_ENVS", "DEFAULT_ENV", "DEFAULT_EPISODE_LENGTH", "EnvError", "EnvInfo", "EnvSpec", "MAZE", "PROBE_ENVS",
+    "check_env_kwargs", "describe", "env_names", "get_spec", "make_env", "register_env", "wrap_env",
+]
 
 
-def make_env(
-    name: str, *, maze_size: int = 32, maze_step_penalty: float = 0.1, backend: str = "mjx",
-    episode_length: int = 0,
-) -> EnvInfo:
-    """Builds env ``name`` (one of ``ENV_NAMES``); ``episode_length`` > 0 overrides its time limit."""
-    if name == MAZE:
-        raw = FourSolutionMaze(size=maze_size, step_penalty=maze_step_penalty)
-        length = raw.episode_length
-    elif name == "probe_two_peak":
-        raw, length = OneStepBandit("two_peak"), OneStepBandit.episode_length
-    elif name == "probe_quadratic":
-        raw, length = OneStepBandit("quadratic"), OneStepBandit.episode_length
-    elif name == "probe_constant":
-        raw, length = ConstantReward(), ConstantReward.episode_length
-    elif name == "probe_nan":
-        raw, length = NanReward(), NanReward.episode_length
-    elif name in BRAX_ENVS:
+def _brax_factory(name: str):
+    def factory(backend: str = "mjx", **kwargs):
         from brax import envs as brax_envs
 
-        raw = brax_envs.get_environment(name, backend=backend)
-        length = BRAX_EPISODE_LENGTH
-    else:
-        raise ValueError(f"unknown env {name!r}; choose one of {', '.join(ENV_NAMES)}")
-    length = episode_length or length
-    return EnvInfo(
-        env=EpisodeWrapper(raw, episode_length=getattr(raw, "train_episode_length", length), action_repeat=1),
-        raw=raw,
-        episode_length=length,
-        action_low=-1.0,
-        action_high=1.0,
-    )
+        return brax_envs.get_environment(name, backend=backend, **kwargs)
+
+    factory.__doc__ = f"brax's {name} (keyword arguments: the brax env class's own)."
+    return factory
+
+
+register_env(MAZE, FourSolutionMaze, episode_length=None, source="zospi_jax")
+register_env("probe_two_peak", lambda: OneStepBandit("two_peak"), episode_length=OneStepBandit.episode_length,
+             source="zospi_jax")
+register_env("probe_quadratic", lambda: OneStepBandit("quadratic"), episode_length=OneStepBandit.episode_length,
+             source="zospi_jax")
+register_env("probe_constant", ConstantReward, episode_length=ConstantReward.episode_length, source="zospi_jax")
+register_env("probe_nan", NanReward, episode_length=NanReward.episode_length, source="zospi_jax")
+for _name in BRAX_ENVS:
+    register_env(_name, _brax_factory(_name), episode_length=BRAX_EPISODE_LENGTH, source="brax")
+if importlib.util.find_spec("gymnax") is not None:
+    from envs.gymnax_adapter import GYMNAX_ENVS, register_gymnax
+
+    for _name in GYMNAX_ENVS:
+        register_gymnax(_name)

@@ -13,10 +13,12 @@ termination.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from brax.envs.base import Env, State
 
 REGION_REWARD = 10.0
@@ -31,8 +33,10 @@ class FourSolutionMaze(Env):
     """
 
     def __init__(self, size: int = 32, step_penalty: float = 0.1):
-        if size < 2:
-            raise ValueError(f"maze size must be >= 2, got {size}")
+        if isinstance(size, bool) or not isinstance(size, int) or size < 2:
+            raise ValueError(f"maze size must be an integer >= 2, got {size!r}")
+        if not (isinstance(step_penalty, (int, float)) and 0.0 <= step_penalty < float("inf")):
+            raise ValueError(f"maze step_penalty must be a finite number >= 0, got {step_penalty!r}")
         self.size = float(size)
         self.step_penalty = float(step_penalty)
         self.episode_length = 2 * int(size)
@@ -164,3 +168,58 @@ class FourSolutionMaze(Env):
             return jnp.mean(reached == nearest)
 
         return float(jax.jit(score)(starts))
+
+    # --- diagnostics (envs.protocols) --------------------------------------------------------
+    def policy_scores(self, policy: Callable[[jax.Array], jax.Array]) -> dict[str, float]:
+        """``nearest_region_fraction`` of the greedy ``policy`` on a 16 x 16 start grid."""
+        return {"nearest_region_fraction": self.nearest_region_fraction(policy)}
+
+    def describe_scores(self, scores: dict[str, float]) -> str:
+        return f"greedy rollout reaches the nearest region from {100 * scores['nearest_region_fraction']:.0f}% of starts"
+
+    def policy_grid(self, policy: Callable[[jax.Array], jax.Array], value: Callable[[jax.Array, jax.Array], jax.Array],
+                    points_per_side: int = 16) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions [M, 2], greedy actions [M, 2] and values ``value(obs, action)`` [M] on a start grid."""
+        positions = self.start_grid(points_per_side)
+
+        @jax.jit
+        def grid(positions):
+            obs = jax.vmap(self.obs_from_position)(positions)
+            actions = policy(obs)
+            return actions, value(obs, actions)
+
+        actions, values = grid(positions)
+        return np.asarray(positions), np.asarray(actions), np.asarray(values)
+
+    def draw_policy(self, ax, positions: np.ndarray, actions: np.ndarray, values: np.ndarray, title: str):
+        """Arrows of the greedy action on a grid of positions, over the learned value; returns the image."""
+        import matplotlib.pyplot as plt
+
+        side = int(round(np.sqrt(len(positions))))
+        image = ax.imshow(np.asarray(values).reshape(side, side), origin="lower", extent=(0, self.size, 0, self.size),
+                          cmap="viridis")
+        ax.quiver(positions[:, 0], positions[:, 1], actions[:, 0], actions[:, 1], color="w",
+                  angles="xy", scale_units="xy", scale=0.8, width=0.004)
+        for (x0, y0), (x1, y1) in np.asarray(self.regions):
+            ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="r", lw=1.5))
+        ax.set_xlim(0, self.size)
+        ax.set_ylim(0, self.size)
+        ax.set_aspect("equal")
+        ax.set_title(title, fontsize=9)
+        return image
+
+    def policy_figure(self, path: Path, policy: Callable[[jax.Array], jax.Array],
+                      value: Callable[[jax.Array, jax.Array], jax.Array], title: str) -> None:
+        """The greedy policy's arrows over its value on a 16 x 16 grid."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        positions, actions, values = self.policy_grid(policy, value)
+        fig, ax = plt.subplots(figsize=(5.5, 5))
+        image = self.draw_policy(ax, positions, actions, values, title)
+        fig.colorbar(image, ax=ax, label="Q(s, pi(s))")
+        fig.tight_layout()
+        fig.savefig(path, dpi=120)
+        plt.close(fig)

@@ -50,11 +50,12 @@ class Transition:
 class Networks:
     actor: Actor
     critic: Critic
-    action_low: float
-    action_high: float
+    action_low: float | jax.Array
+    """The box's lower end: a float, or [A] per dimension (``networks.as_box``)."""
+    action_high: float | jax.Array
 
     @property
-    def half_range(self) -> float:
+    def half_range(self) -> float | jax.Array:
         return (self.action_high - self.action_low) / 2.0
 
 

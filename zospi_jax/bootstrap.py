@@ -59,10 +59,11 @@ def masked_ensemble_loss(q: jax.Array, target: jax.Array, mask: jax.Array) -> ja
 
 
 def uniform_target_actions(key: jax.Array, ensemble_size: int, batch: int, num_samples: int,
-                           action_size: int, action_low: float, action_high: float) -> jax.Array:
-    """Independent uniform actions for every critic and next state: [K, B, n, A]."""
+                           action_size: int, action_low, action_high) -> jax.Array:
+    """Independent uniform actions for every critic and next state: [K, B, n, A]; the box's
+    ends are floats or [A] arrays."""
     return jax.random.uniform(key, (ensemble_size, batch, num_samples, action_size),
-                              minval=action_low, maxval=action_high)
+                              minval=jnp.asarray(action_low), maxval=jnp.asarray(action_high))
 
 
 def sampled_max_next_value(target_params: Params, next_obs: jax.Array, actions: jax.Array) -> jax.Array:

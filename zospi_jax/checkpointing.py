@@ -183,10 +183,11 @@ def claim_new_run_dir(run_dir: Path) -> None:
             "(resume_from / --resume), choose another folder, or pass --overwrite")
 
 
-def write_run_config(run_dir: Path, config: Config, versions: dict, resumes: list) -> None:
-    """Writes ``config.json`` (config, versions, resume record) atomically."""
+def write_run_config(run_dir: Path, config: Config, versions: dict, resumes: list,
+                     env_class: str | None = None) -> None:
+    """Writes ``config.json`` (config, the env's class name, versions, resume record) atomically."""
     _atomic_write(run_dir / "config.json", json.dumps(
-        {"config": config.to_dict(), "versions": versions, "resumes": resumes}, indent=2))
+        {"config": config.to_dict(), "env_class": env_class, "versions": versions, "resumes": resumes}, indent=2))
 
 
 def rewrite_metrics(path: Path, history: dict[str, list[float]]) -> None:

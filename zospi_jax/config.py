@@ -26,7 +26,7 @@ from typing import Any, Literal
 import flax.struct
 import jax.numpy as jnp
 
-from envs import BRAX_BACKENDS, ENV_NAMES
+from envs import BRAX_BACKENDS, DEFAULT_ENV, EnvError, EnvInfo, check_env_kwargs, get_spec, make_env, wrap_env
 
 ALGOS = ("zospi", "td3", "ddpg", "zospi_ucb")  # Config.algo's choices (its Literal)
 RESET_REDRAWS = ("cond", "blocked")  # Config.reset_redraw's choices (its Literal)
@@ -41,10 +41,16 @@ class Config:
     """Everything a run needs. Defaults: ZOSPI on the Four-Solution-Maze, sized for a CPU."""
 
     # --- what to run ------------------------------------------------------------------------
-    env: str = "four_solution_maze"
-    """Environment: four_solution_maze, probe_two_peak, probe_quadratic, probe_constant,
-    probe_nan (NaN reward at a known step, to test the guards), or a brax task (hopper,
-    walker2d, halfcheetah, ant, humanoid)."""
+    env: str = DEFAULT_ENV
+    """Environment: a registered name (``zospi envs`` lists them all: the maze and the probe
+    envs, brax's locomotion tasks, gymnax's classic control as gymnax/<name>; add your own
+    with ``envs.register_env``), or only a label when an env object is passed to
+    ``train(config, env=...)``."""
+    env_kwargs: tuple[str, ...] = ()
+    """The env's own settings as key=value pairs, e.g. ``--env-kwargs size=16 step_penalty=0.1``
+    for the maze; a value reads as an integer, a number, true/false or else text. Python and
+    YAML may give a mapping instead (``env_kwargs={"size": 16}``); it is stored as sorted
+    key=value text, so that the field is hashable and round-trips through JSON."""
     algo: Literal[ALGOS] = "zospi"
     """Policy-improvement rule: zospi (zeroth-order regression onto the best sampled action),
     td3 (deterministic policy gradient, twin critics, delayed updates), ddpg, or zospi_ucb
@@ -135,17 +141,13 @@ class Config:
     """Uniform actions a' in the critic target max_a' Q'_k(s', a'); 0 means n_global."""
 
     # --- environment options -------------------------------------------------------------------
-    maze_size: int = 32
-    """Side N of the Four-Solution-Maze (episodes last 2N steps)."""
-    maze_step_penalty: float = 0.1
-    """Reward on maze steps outside every region is -maze_step_penalty."""
     backend: str = "mjx"
     """Physics backend of brax tasks: mjx (MuJoCo's own solver, as in the paper's MuJoCo tasks;
     the default), generalized, positional or spring."""
     normalize_obs: bool = False
     """Normalise observations by running mean and std (off by default, as in the paper)."""
     episode_length: int = 0
-    """Time limit in steps (truncation); 0 means the env's own (maze: 2N, brax tasks: 1000)."""
+    """Time limit in steps (truncation); 0 means the env's own (``zospi envs`` lists them)."""
     reset_refresh: int = 16
     """Vectorised steps between redraws of the pool of reset states that finished envs restart
     from (static). One batched reset per this many steps instead of one on nearly every step;
@@ -162,9 +164,15 @@ class Config:
     2 x reset_refresh iterations old; statistically the same)."""
 
     def __post_init__(self):
+        object.__setattr__(self, "env_kwargs", canonical_env_kwargs(self.env_kwargs))
         validate(self)
 
     # --- derived ---------------------------------------------------------------------------
+    @property
+    def env_settings(self) -> dict[str, Any]:
+        """``env_kwargs`` as the keyword arguments of the env's factory."""
+        return dict(_parse_setting(item) for item in self.env_kwargs)
+
     @property
     def replay_capacity(self) -> int:
         return self.buffer_size or min(self.total_steps, 1_000_000)
@@ -275,6 +283,11 @@ def _coerce(name: str, value: Any, hint: Any) -> Any:
         if value not in allowed:
             raise ConfigError(f"{name} must be one of {', '.join(map(str, allowed))}; got {value!r}")
         return value
+    if origin is tuple and typing.get_args(hint)[0] is str:
+        try:
+            return canonical_env_kwargs(value)
+        except ConfigError as err:
+            raise ConfigError(f"{name}: {err}") from None
     if origin is tuple:
         if not isinstance(value, (list, tuple)) or not all(
             isinstance(v, int) and not isinstance(v, bool) for v in value
@@ -307,14 +320,14 @@ def validate(config: Config) -> None:
         _coerce(f.name, getattr(config, f.name), hints[f.name])
 
     c = config
-    if c.env not in ENV_NAMES:
-        raise ConfigError(f"env must be one of {', '.join(ENV_NAMES)}; got {c.env!r}")
+    if not c.env:
+        raise ConfigError("env must be a registered name (`zospi envs`) or a label, got ''")
     if c.algo not in ALGOS:
         raise ConfigError(f"algo must be one of {', '.join(ALGOS)}; got {c.algo!r}")
     if c.backend not in BRAX_BACKENDS:
         raise ConfigError(f"backend must be one of {', '.join(BRAX_BACKENDS)}; got {c.backend!r}")
     positive = ("total_steps", "num_envs", "eval_every", "eval_episodes", "batch_size",
-                "updates_per_step", "policy_delay", "maze_size", "keep_checkpoints", "ensemble_size",
+                "updates_per_step", "policy_delay", "keep_checkpoints", "ensemble_size",
                 "reset_refresh")
     for name in positive:
         if getattr(c, name) <= 0:
@@ -331,8 +344,6 @@ def validate(config: Config) -> None:
         raise ConfigError("n_target_samples must be >= 1 for algo=zospi_ucb when n_global is 0 (empty max in the target)")
     if not c.actor_hidden or not c.critic_hidden or min(c.actor_hidden + c.critic_hidden) <= 0:
         raise ConfigError("actor_hidden and critic_hidden must be non-empty lists of positive widths")
-    if c.maze_size < 2:
-        raise ConfigError(f"maze_size must be >= 2, got {c.maze_size}")  # positive is not enough
     if c.eval_every < c.num_envs:
         raise ConfigError(
             f"eval_every ({c.eval_every}) must be >= num_envs ({c.num_envs}): a chunk is at least one vectorised step"
@@ -356,6 +367,79 @@ def validate(config: Config) -> None:
     for name in ("actor_lr", "critic_lr", "local_std"):
         if not (math.isfinite(getattr(c, name)) and getattr(c, name) > 0.0):
             raise ConfigError(f"{name} must be a positive finite number, got {getattr(c, name)}")
-    for name in ("expl_noise", "target_noise", "target_noise_clip", "maze_step_penalty", "phi"):
+    for name in ("expl_noise", "target_noise", "target_noise_clip", "phi"):
         if not (math.isfinite(getattr(c, name)) and getattr(c, name) >= 0.0):
             raise ConfigError(f"{name} must be a finite number >= 0, got {getattr(c, name)}")
+
+
+# --- env settings ------------------------------------------------------------------------------
+def _parse_value(text: str) -> Any:
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return {"true": True, "false": False}.get(text.lower(), text)
+
+
+def _render_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float, str)):
+        return repr(value) if isinstance(value, float) else str(value)
+    raise ConfigError(f"an env setting must be a number, true/false or text, got {value!r}")
+
+
+def _parse_setting(item: str) -> tuple[str, Any]:
+    key, sep, text = item.partition("=")
+    if not sep or not key.isidentifier():
+        raise ConfigError(f"env_kwargs entries must read key=value with a Python name as key, got {item!r}")
+    return key, _parse_value(text)
+
+
+def canonical_env_kwargs(value: Any) -> tuple[str, ...]:
+    """``Config.env_kwargs`` in its stored form: sorted ``key=value`` text, one entry per key.
+
+    Args:
+        value: a mapping, or a sequence of ``key=value`` strings or ``(key, value)`` pairs.
+    """
+    if isinstance(value, dict):
+        pairs = list(value.items())
+    elif isinstance(value, (list, tuple)):
+        pairs = [_parse_setting(v) if isinstance(v, str) else tuple(v) for v in value]
+    else:
+        raise ConfigError(f"env_kwargs must be key=value pairs or a mapping, got {value!r}")
+    keys = [k for k, _ in pairs]
+    if len(set(keys)) != len(keys):
+        raise ConfigError(f"env_kwargs gives a key twice: {sorted(k for k in keys if keys.count(k) > 1)[0]!r}")
+    items = sorted(f"{k}={_render_value(v)}" for k, v in pairs)
+    for item in items:
+        _parse_setting(item)
+    return tuple(items)
+
+
+def check_env(config: Config) -> None:
+    """Refuses a ``config.env`` that is not registered (naming the closest names) or
+    ``env_kwargs`` its factory does not take; nothing is built. ``train`` calls it when no env
+    object is given."""
+    try:
+        get_spec(config.env)
+        check_env_kwargs(config.env, config.env_settings)
+    except EnvError as err:
+        raise ConfigError(str(err)) from None
+
+
+def resolve_env(config: Config, env: Any = None) -> EnvInfo:
+    """The ``EnvInfo`` a run trains on: ``env`` (a brax ``Env`` object, wrapped, with
+    ``config.episode_length`` > 0 as its time limit; or an ``EnvInfo``), else the registered
+    ``config.env`` built with its settings, checked first. Raises ``ConfigError``."""
+    if isinstance(env, EnvInfo):
+        return env
+    check_env(config) if env is None else None
+    try:
+        if env is not None:
+            return wrap_env(env, episode_length=config.episode_length)
+        return make_env(config.env, env_kwargs=config.env_settings, backend=config.backend,
+                        episode_length=config.episode_length)
+    except EnvError as err:
+        raise ConfigError(str(err)) from None

@@ -28,19 +28,26 @@ class MLP(nn.Module):
         return nn.Dense(self.out)(x)
 
 
+def as_box(bound: float | Sequence[float]) -> float | jax.Array:
+    """An end of the action box for arithmetic: a float stays a float (one bound for every
+    dimension), a per-dimension sequence becomes a float32 array [A] that broadcasts over [..., A]."""
+    return bound if isinstance(bound, float) else jnp.asarray(bound, jnp.float32)
+
+
 class Actor(nn.Module):
-    """Deterministic policy: MLP -> tanh -> scaled into the action box [low, high]."""
+    """Deterministic policy: MLP -> tanh -> scaled into the action box [low, high] (floats, or
+    per-dimension tuples: module fields stay hashable)."""
 
     hidden: Sequence[int]
     action_size: int
-    action_low: float = -1.0
-    action_high: float = 1.0
+    action_low: float | tuple[float, ...] = -1.0
+    action_high: float | tuple[float, ...] = 1.0
 
     @nn.compact
     def __call__(self, obs):
         raw = jnp.tanh(MLP(self.hidden, self.action_size)(obs))
-        half = (self.action_high - self.action_low) / 2.0
-        return self.action_low + half * (raw + 1.0)
+        low, high = as_box(self.action_low), as_box(self.action_high)
+        return low + (high - low) / 2.0 * (raw + 1.0)
 
 
 class Critic(nn.Module):

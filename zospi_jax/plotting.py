@@ -1,4 +1,5 @@
-"""Figures of a run: the learning curve and, on the maze, the greedy policy over its value."""
+"""Figures of a run: the learning curve, and several methods' curves (env-specific figures
+come from the env itself, ``envs.protocols.PolicyFigure``)."""
 
 from __future__ import annotations
 
@@ -25,32 +26,6 @@ def plot_learning_curve(metrics: Mapping[str, np.ndarray], path: str | Path, *, 
     ax.set_ylabel("return")
     ax.set_title(title)
     ax.legend(loc="lower right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
-def draw_maze_policy(ax, positions: np.ndarray, actions: np.ndarray, values: np.ndarray,
-                     regions: np.ndarray, size: float, title: str) -> None:
-    """Arrows of the greedy action on a grid of positions, over the learned value."""
-    side = int(round(np.sqrt(len(positions))))
-    image = ax.imshow(values.reshape(side, side), origin="lower", extent=(0, size, 0, size), cmap="viridis")
-    ax.quiver(positions[:, 0], positions[:, 1], actions[:, 0], actions[:, 1], color="w",
-              angles="xy", scale_units="xy", scale=0.8, width=0.004)
-    for (x0, y0), (x1, y1) in regions:
-        ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="r", lw=1.5))
-    ax.set_xlim(0, size)
-    ax.set_ylim(0, size)
-    ax.set_aspect("equal")
-    ax.set_title(title, fontsize=9)
-    return image
-
-
-def plot_maze_policy(path: str | Path, positions, actions, values, regions, size, title: str) -> None:
-    fig, ax = plt.subplots(figsize=(5.5, 5))
-    image = draw_maze_policy(ax, np.asarray(positions), np.asarray(actions), np.asarray(values),
-                             np.asarray(regions), size, title)
-    fig.colorbar(image, ax=ax, label="Q(s, pi(s))")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

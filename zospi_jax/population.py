@@ -157,7 +157,8 @@ def device_capacity(device: jax.Device) -> tuple[int, str, bool]:
     return int(ram), f"the host ({device.platform} devices share its RAM)", True
 
 
-def estimate_memory(config: Config, population: int, devices: Sequence[jax.Device] | None = None) -> MemoryEstimate:
+def estimate_memory(config: Config, population: int, devices: Sequence[jax.Device] | None = None,
+                    env: Any = None) -> MemoryEstimate:
     """Estimates the peak bytes of training ``population`` members of ``config`` at once.
 
     Shapes come from ``jax.eval_shape`` of the trainer's ``init``: nothing is compiled or
@@ -165,7 +166,7 @@ def estimate_memory(config: Config, population: int, devices: Sequence[jax.Devic
     (batch x candidates x widest layer, for every critic) dominates them.
     """
     devices = list(devices or jax.local_devices())
-    trainer = make_trainer(config)
+    trainer = make_trainer(config, env)
     hp = config.hyperparams()
     state = jax.eval_shape(trainer.init, jax.random.PRNGKey(0), hp)
     state_bytes = _tree_bytes(state)
@@ -216,7 +217,8 @@ class GroupCall:
     devices: list
 
 
-def prepare_group(configs: Sequence[Config], devices: Sequence[jax.Device] | None = None) -> GroupCall:
+def prepare_group(configs: Sequence[Config], devices: Sequence[jax.Device] | None = None,
+                  env: Any = None) -> GroupCall:
     """Builds the call of ``train_group`` without running it (the benchmark times its parts).
 
     One member: the plain ``jit(make_train(config))`` on one device, with no batch axis, so
@@ -227,7 +229,7 @@ def prepare_group(configs: Sequence[Config], devices: Sequence[jax.Device] | Non
     configs = list(configs)
     devices = list(devices or jax.local_devices())
     population = len(configs)
-    train = make_train(configs[0])
+    train = make_train(configs[0], env)
     keys, hp = stack_inputs(configs)
     if population == 1:
         args = jax.device_put((keys[0], jax.tree.map(lambda x: x[0], hp)), devices[0])
@@ -247,7 +249,8 @@ def prepare_group(configs: Sequence[Config], devices: Sequence[jax.Device] | Non
 
 
 def train_group(configs: Sequence[Config], *, indices: Sequence[int] | None = None,
-                devices: Sequence[jax.Device] | None = None, check_memory: bool = True) -> GroupResult:
+                devices: Sequence[jax.Device] | None = None, check_memory: bool = True,
+                env: Any = None) -> GroupResult:
     """Trains members that share every static field in one ``jit(vmap(train))`` call.
 
     Args:
@@ -255,6 +258,7 @@ def train_group(configs: Sequence[Config], *, indices: Sequence[int] | None = No
         indices: their positions in a larger member list (default ``0..P-1``).
         devices: the devices to shard the population over (default: all local devices).
         check_memory: refuse before compiling when ``estimate_memory`` says it cannot fit.
+        env: a brax ``Env`` object to train on instead of the registered ``config.env``.
 
     Returns:
         A ``GroupResult``; member i equals ``runner.train(configs[i])`` up to float rounding.
@@ -273,12 +277,12 @@ def train_group(configs: Sequence[Config], *, indices: Sequence[int] | None = No
     indices = list(range(len(configs)) if indices is None else indices)
     population = len(configs)
     if check_memory:
-        estimate = estimate_memory(configs[0], population, devices)
+        estimate = estimate_memory(configs[0], population, devices, env)
         if not estimate.fits:
             raise PopulationMemoryError(
                 f"a population of {population} member(s) of this config does not fit: {estimate.describe()}. "
                 "Train fewer members per call, lower buffer_size, or use more devices.")
-    call = prepare_group(configs, devices)
+    call = prepare_group(configs, devices, env)
     state, metrics = call.unbatch(call.fn(*call.args))
     metrics = {k: np.asarray(v) for k, v in dataclasses.asdict(jax.device_get(metrics)).items()}
     return GroupResult(indices=indices, configs=configs, state=state, metrics=metrics)
@@ -286,7 +290,8 @@ def train_group(configs: Sequence[Config], *, indices: Sequence[int] | None = No
 
 def train_population(config: Config, seeds: Iterable[int] | None = None,
                      sweep: Mapping[str, Sequence[Any]] | None = None, *,
-                     devices: Sequence[jax.Device] | None = None, check_memory: bool = True) -> list[GroupResult]:
+                     devices: Sequence[jax.Device] | None = None, check_memory: bool = True,
+                     env: Any = None) -> list[GroupResult]:
     """Trains the cross product of ``sweep`` values and ``seeds``: one compiled call per group
     of members sharing their static fields.
 
@@ -298,6 +303,7 @@ def train_population(config: Config, seeds: Iterable[int] | None = None,
             static fields (``STATIC_FIELDS``) split the population into groups.
         devices: local devices to shard each group over (default: all).
         check_memory: refuse a group that ``estimate_memory`` says cannot fit.
+        env: a brax ``Env`` object every member trains on instead of the registered ``config.env``.
 
     Returns:
         One ``GroupResult`` per group, with the members this process owns (all of them on
@@ -309,7 +315,7 @@ def train_population(config: Config, seeds: Iterable[int] | None = None,
     for group in group_members([members[i] for i in owned]):
         idx = [owned[j] for j in group]
         results.append(train_group([members[i] for i in idx], indices=idx, devices=devices,
-                                   check_memory=check_memory))
+                                   check_memory=check_memory, env=env))
     return results
 
 

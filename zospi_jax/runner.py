@@ -25,9 +25,8 @@ from typing import Any
 import jax
 import numpy as np
 
-from zospi_jax import checkpointing, guards
+from zospi_jax import checkpointing, diagnostics, guards
 from zospi_jax.config import Config
-from zospi_jax.evaluation import maze_nearest_region_fraction, maze_policy_grid
 from zospi_jax.training import ChunkMetrics, TrainState, make_trainer
 
 METRIC_FIELDS = tuple(f.name for f in dataclasses.fields(ChunkMetrics))
@@ -85,7 +84,7 @@ def _progress(total: int, enabled: bool):
 
 
 def train(config: Config, *, run_dir: str | Path | None = None, progress: bool = True,
-          resume_from: str | Path | None = None) -> TrainResult:
+          resume_from: str | Path | None = None, env: Any = None) -> TrainResult:
     """Trains ``config`` and returns the final state and the metrics history.
 
     Args:
@@ -113,7 +112,8 @@ def train(config: Config, *, run_dir: str | Path | None = None, progress: bool =
             raise checkpointing.CheckpointError("a resumed run continues in its own folder: pass run_dir=None")
         run_dir = resume_from
     run_dir = Path(run_dir) if run_dir is not None else None
-    trainer = make_trainer(config)
+    trainer = make_trainer(config, env)
+    env_class = type(trainer.env_info.raw).__name__
     hp = config.hyperparams()
     train_chunk = jax.jit(trainer.train_chunk)
     key = jax.random.PRNGKey(config.seed)
@@ -129,7 +129,8 @@ def train(config: Config, *, run_dir: str | Path | None = None, progress: bool =
     log = store = None
     if run_dir is not None:
         run_dir.mkdir(parents=True, exist_ok=True)
-        checkpointing.write_run_config(run_dir, config, versions(), point.resumes if point is not None else [])
+        checkpointing.write_run_config(run_dir, config, versions(), point.resumes if point is not None else [],
+                                       env_class=env_class)
         if point is not None:
             checkpointing.rewrite_metrics(run_dir / "metrics.csv", history)
         log = MetricsLog(run_dir / "metrics.csv")
@@ -178,15 +179,13 @@ def train(config: Config, *, run_dir: str | Path | None = None, progress: bool =
 
     metrics = {k: np.asarray(v) for k, v in history.items()}
     summary: dict[str, Any] = {
-        "env": config.env, "algo": config.algo, "seed": config.seed,
+        "env": config.env, "env_class": env_class, "algo": config.algo, "seed": config.seed,
         "env_steps": int(metrics["env_steps"][-1]),
         "final_eval_return": float(metrics["eval_return"][-1]),
         "best_eval_return": float(np.max(metrics["eval_return"])),
         "wall_time_s": float(metrics["wall_time"][-1]),
     }
-    if config.env == "four_solution_maze":
-        summary["optimal_return"] = trainer.env_info.raw.optimal_return()
-        summary["nearest_region_fraction"] = maze_nearest_region_fraction(trainer, state)
+    summary.update(diagnostics.summary(trainer, state))
     if run_dir is not None:
         _write_outputs(run_dir, trainer, state, metrics, summary, config)
     return TrainResult(state=state, metrics=metrics, summary=summary, config=config, run_dir=run_dir)
@@ -207,12 +206,7 @@ def _write_outputs(run_dir, trainer, state, metrics, summary, config) -> None:
     title = f"{config.algo} on {config.env} (seed {config.seed})"
     plotting.plot_learning_curve(metrics, run_dir / "learning_curve.png", title=title,
                                  optimal_return=summary.get("optimal_return"))
-    if config.env == "four_solution_maze":
-        maze = trainer.env_info.raw
-        positions, actions, values = maze_policy_grid(trainer, state)
-        plotting.plot_maze_policy(
-            run_dir / "policy.png", positions, actions, values, np.asarray(maze.regions), maze.size,
-            f"{config.algo}, seed {config.seed}: nearest region from "
-            f"{100 * summary['nearest_region_fraction']:.0f}% of starts")
+    scores = diagnostics.describe(trainer, summary)
+    diagnostics.write_figures(run_dir, trainer, state, f"{config.algo}, seed {config.seed}" + (f": {scores}" if scores else ""))
     save_params(run_dir / "params", state)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))

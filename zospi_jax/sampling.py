@@ -24,8 +24,8 @@ def sample_candidates(
     n_global: int,
     local_std: jax.Array,
     local_dist: str,
-    action_low: float,
-    action_high: float,
+    action_low: float | jax.Array,
+    action_high: float | jax.Array,
 ) -> jax.Array:
     """Candidate actions for ONE state (vmap for a batch).
 
@@ -37,13 +37,15 @@ def sample_candidates(
         local_std: local scale as a fraction of the half-range (traced).
         local_dist: "gaussian" (std local_std, paper) or "uniform" (half-width local_std,
             authors' code).
-        action_low, action_high: the action box.
+        action_low, action_high: the action box: floats, or [A] arrays per dimension.
 
     Returns:
         [1 + n_local + n_global, A]; row 0 is ``current_action`` itself.
     """
     chex.assert_rank(current_action, 1)
     action_size = current_action.shape[0]
+    if not isinstance(action_low, float):
+        action_low, action_high = jnp.asarray(action_low), jnp.asarray(action_high)
     half = (action_high - action_low) / 2.0
     k_local, k_global = jax.random.split(key)
     if local_dist == "gaussian":

@@ -23,14 +23,15 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 import optax
+from brax.envs.base import Env
 
-from envs import EnvInfo, make_env
+from envs import EnvInfo
 from zospi_jax import guards
 from zospi_jax.algorithms import AlgorithmSpec, Networks, Transition, algorithm_spec, make_critic_loss
 from zospi_jax.bootstrap import draw_masks
 from zospi_jax.normalization import RunningStats, init_stats, normalize, update_stats
-from zospi_jax.config import Config, HyperParams
-from zospi_jax.networks import Actor, Critic, Params, init_critics
+from zospi_jax.config import Config, HyperParams, resolve_env
+from zospi_jax.networks import Actor, Critic, Params, as_box, init_critics
 from zospi_jax.replay import make_replay
 
 
@@ -185,21 +186,26 @@ def _polyak(target, online, tau):
     return jax.tree.map(lambda t, o: (1.0 - tau) * t + tau * o, target, online)
 
 
-def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
-    """Builds the pure training functions for ``config`` (see the module docstring)."""
-    env_info = env_info or make_env(
-        config.env, maze_size=config.maze_size, maze_step_penalty=config.maze_step_penalty,
-        backend=config.backend, episode_length=config.episode_length,
-    )
+def make_trainer(config: Config, env: Env | EnvInfo | None = None) -> Trainer:
+    """Builds the pure training functions for ``config`` (see the module docstring).
+
+    Args:
+        config: the run's settings.
+        env: a brax ``Env`` object to train on (then ``config.env`` is only a label; see
+            ``envs.wrap_env`` for its time limit and action box), or an ``EnvInfo``; None builds
+            the registered ``config.env`` with ``config.env_kwargs``.
+    """
+    env_info = resolve_env(config, env)
     env = env_info.env
     low, high = env_info.action_low, env_info.action_high
     obs_size, action_size = env_info.observation_size, env.action_size
     nets = Networks(
         actor=Actor(config.actor_hidden, action_size, low, high),
         critic=Critic(config.critic_hidden),
-        action_low=low,
-        action_high=high,
+        action_low=as_box(low),
+        action_high=as_box(high),
     )
+    low, high = nets.action_low, nets.action_high
     spec = algorithm_spec(config)
     critic_loss_fn = make_critic_loss(nets, spec.make_next_value(nets, config, spec))
     actor_loss_fn = spec.make_actor_loss(nets, config)
@@ -461,13 +467,14 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
                    redraw_pool)
 
 
-def make_train(config: Config):
+def make_train(config: Config, env: Env | EnvInfo | None = None):
     """The whole run as one pure function ``train(key, hp) -> (TrainState, ChunkMetrics)``.
 
     Metrics leaves are stacked over chunks ([num_chunks]). Jit it, or vmap it over keys and
-    ``HyperParams`` leaves to train a population in one compiled call.
+    ``HyperParams`` leaves to train a population in one compiled call. ``env``: as in
+    ``make_trainer``.
     """
-    trainer = make_trainer(config)
+    trainer = make_trainer(config, env)
 
     def train(key: jax.Array, hp: HyperParams):
         state = trainer.init(key, hp)

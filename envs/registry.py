@@ -1,0 +1,218 @@
+"""A registry of env factories that users extend, and the wrapping every env gets.
+
+``register_env(name, factory, ...)`` makes ``Config(env=name)`` and ``zospi train --env name``
+build ``factory(**env_kwargs)``; the built-in envs register themselves the same way (in
+``envs/__init__.py``). ``wrap_env`` turns any brax ``Env`` object into the ``EnvInfo`` the
+trainer runs: the env inside brax's ``EpisodeWrapper``, which counts steps and marks the time
+limit in ``state.info["truncation"]`` separately from ``state.done``; the trainer does its own
+auto-reset so that it can keep the true final observation.
+
+A dict of specs rather than a library: brax's own registry (``brax.envs.register_environment``)
+takes only a class and keeps no time limit, action box or source, which the trainer and
+``zospi envs`` need.
+"""
+
+from __future__ import annotations
+
+import difflib
+import functools
+import inspect
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Sequence, Union
+
+import jax
+import numpy as np
+from brax.envs.base import Env
+from brax.envs.wrappers.training import EpisodeWrapper
+
+Bound = Union[float, tuple[float, ...]]
+"""One end of the action box: a float for every action dimension, or one float per dimension."""
+
+DEFAULT_EPISODE_LENGTH = 1000
+"""Time limit of an env object that states none (brax's ``train`` default)."""
+
+
+class EnvError(ValueError):
+    """An env name, its settings or an env object is unusable; the message says what is allowed."""
+
+
+@dataclass(frozen=True)
+class EnvInfo:
+    """An env ready for the trainer, and the facts about it the trainer needs."""
+
+    env: Env
+    """The env wrapped in ``EpisodeWrapper`` (time limit as truncation)."""
+    raw: Env
+    """The unwrapped env: it answers the optional diagnostics (``envs.protocols``)."""
+    episode_length: int
+    """Steps of an evaluation episode (the training time limit too, unless the raw env has a
+    ``train_episode_length``)."""
+    action_low: Bound
+    action_high: Bound
+
+    @functools.cached_property
+    def observation_size(self) -> int:
+        """Length of an observation. Found by tracing ``reset`` (``jax.eval_shape``), not by
+        brax's ``env.observation_size``, which runs a reset op by op: hundreds of small compiles,
+        over a minute for MJX hopper on 2 CPU cores."""
+        return jax.eval_shape(self.env.reset, jax.random.PRNGKey(0)).obs.shape[-1]
+
+    @property
+    def action_size(self) -> int:
+        return self.env.action_size
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """A registered env: how to build it and the facts ``wrap_env`` needs about it."""
+
+    name: str
+    factory: Callable[..., Env]
+    episode_length: int | None
+    """Time limit in steps; None: the built env's own ``episode_length`` attribute."""
+    action_low: Bound | None
+    """None: the built env's own ``action_low`` attribute (or -1)."""
+    action_high: Bound | None
+    source: str
+    """Where the env comes from: zospi_jax, brax, gymnax, or whatever the registering code says."""
+    meta: Mapping[str, Any] = field(default_factory=dict)
+
+
+_REGISTRY: dict[str, EnvSpec] = {}
+
+
+def register_env(name: str, factory: Callable[..., Env], *, episode_length: int | None,
+                 action_low: Bound | Sequence[float] | None = -1.0,
+                 action_high: Bound | Sequence[float] | None = 1.0, source: str = "user",
+                 overwrite: bool = False, **meta) -> EnvSpec:
+    """Registers ``factory`` under ``name`` for ``Config(env=name)``.
+
+    Args:
+        name: the name users give (``Config.env``, ``zospi train --env``).
+        factory: ``factory(**env_kwargs) -> brax Env`` whose observations are flat vectors;
+            its keyword arguments are the env's settings (``Config.env_kwargs``), checked
+            against its signature before anything is built.
+        episode_length: time limit in steps (truncation, not termination); None reads the
+            built env's ``episode_length`` attribute (for limits that depend on a setting).
+        action_low, action_high: the action box, a float or one float per action dimension;
+            None reads the built env's ``action_low`` / ``action_high`` attributes.
+        source: shown by ``zospi envs``.
+        overwrite: replace an existing registration instead of refusing it.
+        **meta: free-form facts kept on the spec.
+
+    Returns:
+        The registered ``EnvSpec``.
+    """
+    if not overwrite and name in _REGISTRY:
+        raise EnvError(f"env {name!r} is already registered (pass overwrite=True to replace it)")
+    if episode_length is not None and (not isinstance(episode_length, int) or episode_length <= 0):
+        raise EnvError(f"episode_length of env {name!r} must be a positive integer or None, got {episode_length!r}")
+    spec = EnvSpec(name, factory, episode_length, _bound(action_low), _bound(action_high), source, dict(meta))
+    _REGISTRY[name] = spec
+    return spec
+
+
+def env_names() -> tuple[str, ...]:
+    """Every registered name, in order of registration."""
+    return tuple(_REGISTRY)
+
+
+def get_spec(name: str) -> EnvSpec:
+    """The spec of ``name``; an unknown name raises ``EnvError`` naming the closest ones."""
+    if name not in _REGISTRY:
+        close = difflib.get_close_matches(name, list(_REGISTRY), n=3, cutoff=0.5)
+        hint = f"did you mean {', '.join(close)}?" if close else f"registered: {', '.join(_REGISTRY)}"
+        raise EnvError(f"unknown env {name!r}; {hint} (`zospi envs` lists them all)")
+    return _REGISTRY[name]
+
+
+def check_env_kwargs(name: str, env_kwargs: Mapping[str, Any]) -> None:
+    """Refuses settings that ``name``'s factory does not take (``EnvError``), before building it."""
+    spec = get_spec(name)
+    params = inspect.signature(spec.factory).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        return
+    allowed = [n for n, p in params.items()
+               if p.kind in (inspect.Parameter.KEYWORD_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
+               and n != "backend"]
+    unknown = sorted(set(env_kwargs) - set(allowed))
+    if unknown:
+        raise EnvError(f"env {name!r} takes no setting {', '.join(map(repr, unknown))}; "
+                       f"env_kwargs allowed: {', '.join(allowed) or 'none'}")
+
+
+def make_env(name: str, *, env_kwargs: Mapping[str, Any] | None = None, backend: str = "mjx",
+             episode_length: int = 0) -> EnvInfo:
+    """Builds registered env ``name`` with its settings and wraps it (``wrap_env``).
+
+    Args:
+        name: a registered name (``env_names()``).
+        env_kwargs: the factory's keyword arguments.
+        backend: the physics backend, passed to factories that take a ``backend`` argument.
+        episode_length: > 0 overrides the env's time limit.
+    """
+    spec = get_spec(name)
+    env_kwargs = dict(env_kwargs or {})
+    check_env_kwargs(name, env_kwargs)
+    if "backend" in inspect.signature(spec.factory).parameters:
+        env_kwargs["backend"] = backend
+    try:
+        raw = spec.factory(**env_kwargs)
+    except (TypeError, ValueError) as err:
+        raise EnvError(f"env {name!r} with env_kwargs {env_kwargs}: {err}") from None
+    return wrap_env(raw, episode_length=episode_length or spec.episode_length,
+                    action_low=spec.action_low, action_high=spec.action_high)
+
+
+def wrap_env(env: Env, *, episode_length: int | None = None, action_low: Bound | Sequence[float] | None = None,
+             action_high: Bound | Sequence[float] | None = None) -> EnvInfo:
+    """Wraps any brax ``Env`` object for the trainer.
+
+    Args:
+        env: the env (flat observation vectors, actions in a box). Episodes may end by the env's
+            own ``done`` (termination) and by the time limit (truncation).
+        episode_length: the time limit; None or 0: ``env.episode_length`` if it has one, else
+            ``DEFAULT_EPISODE_LENGTH``.
+        action_low, action_high: the box; None: ``env.action_low`` / ``env.action_high`` if it
+            has them, else -1 and 1.
+
+    Returns:
+        The ``EnvInfo``; the training time limit is ``env.train_episode_length`` where the env
+        sets one (a probe env's long training episodes), else ``episode_length``.
+    """
+    if not isinstance(env, Env):
+        raise EnvError(f"env must be a brax.envs.base.Env instance, got {type(env).__name__}")
+    length = episode_length or getattr(env, "episode_length", None) or DEFAULT_EPISODE_LENGTH
+    low = _bound(action_low if action_low is not None else getattr(env, "action_low", -1.0))
+    high = _bound(action_high if action_high is not None else getattr(env, "action_high", 1.0))
+    size = env.action_size
+    for end, value in (("action_low", low), ("action_high", high)):
+        if isinstance(value, tuple) and len(value) != size:
+            raise EnvError(f"{end} of {type(env).__name__} has {len(value)} entries; the env has {size} actions")
+    if not np.all(np.asarray(high) > np.asarray(low)):
+        raise EnvError(f"action box of {type(env).__name__} is empty: action_high {high} must exceed action_low {low}")
+    wrapped = EpisodeWrapper(env, episode_length=getattr(env, "train_episode_length", length), action_repeat=1)
+    return EnvInfo(env=wrapped, raw=env, episode_length=int(length), action_low=low, action_high=high)
+
+
+def describe(name: str) -> dict[str, Any]:
+    """The facts ``zospi envs`` lists for ``name`` with its default settings: observation and
+    action sizes (from a traced reset, nothing compiled), time limit, action box and source."""
+    spec = get_spec(name)
+    info = make_env(name)
+    return {"name": name, "observation_size": info.observation_size, "action_size": info.action_size,
+            "episode_length": info.episode_length, "action_low": info.action_low,
+            "action_high": info.action_high, "source": spec.source}
+
+
+def _bound(value) -> Bound | None:
+    """A float, or a tuple of floats for per-dimension bounds (hashable, for flax modules)."""
+    if value is None:
+        return None
+    array = np.asarray(value, dtype=np.float64)
+    if array.ndim == 0:
+        return float(array)
+    if array.ndim != 1:
+        raise EnvError(f"an action bound must be a number or a flat list of numbers, got shape {array.shape}")
+    values = tuple(float(v) for v in array)
+    return values[0] if len(set(values)) == 1 else values  # the same box on every axis: a float
