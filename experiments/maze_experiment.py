@@ -45,7 +45,7 @@ import tyro
 from envs.maze import FourSolutionMaze
 from zospi_jax import Config
 from zospi_jax.brax_compat import install as install_brax_compat
-from zospi_jax.evaluation import maze_policy_grid
+from zospi_jax.evaluation import greedy_policy, greedy_value
 from zospi_jax.runner import versions
 from zospi_jax.training import make_train, make_trainer
 
@@ -58,7 +58,7 @@ LABELS = {"zospi": "ZOSPI", "zospi_ucb": "ZOSPI-UCB", "td3": "TD3", "ddpg": "DDP
 # these values that is 1000, so any eval_every that is a multiple of 1000 is hit exactly.
 PPO_SHAPE = dict(num_envs=20, unroll_length=10, batch_size=20, num_minibatches=5)
 PPO_STEPS_PER_UPDATE = PPO_SHAPE["unroll_length"] * PPO_SHAPE["batch_size"] * PPO_SHAPE["num_minibatches"]
-SMOKE = dict(maze_size=8, actor_hidden=(16,), critic_hidden=(16,), batch_size=32, n_local=4, n_global=4,
+SMOKE = dict(env_kwargs={"size": 8}, actor_hidden=(16,), critic_hidden=(16,), batch_size=32, n_local=4, n_global=4,
              updates_per_step=1, start_steps=400, eval_episodes=8, ensemble_size=3)
 
 
@@ -130,8 +130,7 @@ def project_config(args: Args, algo: str) -> Config:
 
 
 def make_maze(args: Args) -> FourSolutionMaze:
-    reference = Config(**maze_settings(args))
-    return FourSolutionMaze(size=reference.maze_size, step_penalty=reference.maze_step_penalty)
+    return FourSolutionMaze(**Config(**maze_settings(args)).env_settings)
 
 
 # --- scores shared by every method ---------------------------------------------------------------
@@ -178,7 +177,8 @@ def run_project_method(args: Args, algo: str, maze: FourSolutionMaze) -> dict[st
     states, metrics = jax.block_until_ready(train_all(keys, config.hyperparams()))
     wall = time.perf_counter() - start
     fractions = nearest_region_fractions(maze, trainer.nets.actor.apply, states.actor_params, args.grid)
-    positions, actions, values = maze_policy_grid(trainer, _seed0(states), args.grid)
+    positions, actions, values = maze.policy_grid(greedy_policy(trainer, _seed0(states)),
+                                                  greedy_value(trainer, _seed0(states)), args.grid)
     return dict(
         steps=np.asarray(metrics.env_steps[0]), returns=np.asarray(metrics.eval_return),
         fractions=fractions, wall_time=wall, positions=positions, actions=actions, values=values,
@@ -350,8 +350,8 @@ def _write_figures(out: Path, runs: dict[str, dict[str, Any]], maze: FourSolutio
     rows = -(-len(runs) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 4.2 * rows), squeeze=False)
     for ax, (method, run) in zip(axes.ravel(), runs.items()):
-        image = plotting.draw_maze_policy(
-            ax, run["positions"], run["actions"], run["values"], np.asarray(maze.regions), maze.size,
+        image = maze.draw_policy(
+            ax, run["positions"], run["actions"], run["values"],
             f"{LABELS[method]} (seed 0): nearest from {100 * run['fractions'][0]:.0f}%\ncolour: {run['value_label']}")
         fig.colorbar(image, ax=ax, fraction=0.046)
     for ax in axes.ravel()[len(runs):]:

@@ -27,7 +27,7 @@ from zospi_jax.training import make_trainer
 
 # 4 chunks of 160 steps; a periodic checkpoint after every chunk; buffer_size fixed so that
 # total_steps is safe to change on resume.
-TINY = dict(total_steps=640, eval_every=160, start_steps=160, eval_episodes=4, maze_size=8, batch_size=32,
+TINY = dict(total_steps=640, eval_every=160, start_steps=160, eval_episodes=4, env_kwargs={"size": 8}, batch_size=32,
             buffer_size=1280, n_local=4, n_global=4, actor_hidden=(16,), critic_hidden=(16,),
             updates_per_step=1, num_envs=4, checkpoint_every=160)
 

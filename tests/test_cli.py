@@ -7,7 +7,7 @@ import sys
 
 
 def test_cli_train_writes_the_run_folder(tmp_path):
-    args = ["train", "--total-steps", "800", "--eval-every", "400", "--start-steps", "400", "--maze-size", "8",
+    args = ["train", "--total-steps", "800", "--eval-every", "400", "--start-steps", "400", "--env-kwargs", "size=8",
             "--batch-size", "32", "--n-local", "4", "--n-global", "4", "--actor-hidden", "16",
             "--critic-hidden", "16", "--eval-episodes", "4", "--updates-per-step", "1", "--no-progress"]
     proc = subprocess.run([sys.executable, "-m", "zospi_jax.cli", *args], cwd=tmp_path, capture_output=True,
@@ -22,6 +22,7 @@ def test_cli_train_writes_the_run_folder(tmp_path):
     assert [int(float(r["env_steps"])) for r in rows] == [400, 800]
     saved = json.loads((run_dir / "config.json").read_text())
     assert saved["config"]["total_steps"] == 800 and saved["versions"]["jax"]
+    assert saved["config"]["env_kwargs"] == ["size=8"] and saved["env_class"] == "FourSolutionMaze"
     summary = json.loads((run_dir / "summary.json").read_text())
     assert 0.0 <= summary["nearest_region_fraction"] <= 1.0
     assert "final eval return" in proc.stdout

@@ -12,7 +12,6 @@ from zospi_jax import Config, ConfigError
 from zospi_jax.config import HyperParams
 
 BAD_CONFIGS = [
-    (dict(env="cartpole"), "env must be one of"),
     (dict(algo="sac"), "algo must be one of"),
     (dict(total_steps=0), "total_steps must be a positive"),
     (dict(num_envs=-1), "num_envs must be a positive"),
@@ -37,7 +36,9 @@ BAD_CONFIGS = [
     (dict(reset_redraw="nope"), "reset_redraw must be one of cond, blocked"),
     (dict(total_steps=1.5), "total_steps must be an integer"),
     (dict(seed="zero"), "seed must be an integer"),
-    (dict(maze_size=1), "maze_size must be >= 2"),
+    (dict(env_kwargs=("size",)), "env_kwargs entries must read key=value"),
+    (dict(env_kwargs=("size=2", "size=3")), "env_kwargs gives a key twice"),
+    (dict(env=""), "env must be a registered name"),
     (dict(expl_noise=-0.1), "expl_noise must be a finite number >= 0"),
     (dict(checkpoint_every=-1), "checkpoint_every must be >= 0"),
     (dict(keep_checkpoints=0), "keep_checkpoints must be a positive integer"),
@@ -97,6 +98,10 @@ CLI_BAD = [
     (["train", "--config-file", "bad.json"], "not valid YAML/JSON"),
     (["train", "--resume", "existing"], "is not a zospi run folder"),
     (["frobnicate"], "unknown command"),
+    (["train", "--env", "gymnax/Pendulum"], "did you mean gymnax/Pendulum-v1"),
+    (["train", "--env-kwargs", "sise=8"], "takes no setting 'sise'; env_kwargs allowed: size, step_penalty"),
+    (["train", "--env-kwargs", "size=1", "--run-dir", "new"], "maze size must be an integer >= 2"),
+    (["envs", "extra"], "takes no arguments"),
 ]
 
 

@@ -71,7 +71,7 @@ def test_td3_and_ddpg_learn_something_on_the_maze(algo):
     assert np.all(np.isfinite(result.metrics["critic_loss"]))
 
 
-SMALL = dict(total_steps=1200, eval_every=400, start_steps=400, eval_episodes=4, maze_size=8, batch_size=32,
+SMALL = dict(total_steps=1200, eval_every=400, start_steps=400, eval_episodes=4, env_kwargs={"size": 8}, batch_size=32,
              n_local=4, n_global=4, actor_hidden=(16,), critic_hidden=(16,), updates_per_step=1)
 
 

@@ -166,7 +166,7 @@ def test_a_run_stopped_between_chunks_resumes_exactly(tmp_path, monkeypatch, cap
     from zospi_jax import Config
 
     def tiny(task, algo, args):
-        return Config(env="four_solution_maze", algo=algo, maze_size=2, num_envs=3, total_steps=args.steps,
+        return Config(env="four_solution_maze", algo=algo, env_kwargs={"size": 2}, num_envs=3, total_steps=args.steps,
                       eval_every=args.eval_every, buffer_size=256, start_steps=6, batch_size=4, updates_per_step=1,
                       eval_episodes=1, actor_hidden=(8,), critic_hidden=(8,))
 

@@ -32,7 +32,7 @@ def test_observation_scaling_round_trips():
 
 
 def test_time_limit_is_truncation_not_termination():
-    info = make_env("four_solution_maze", maze_size=4)
+    info = make_env("four_solution_maze", env_kwargs={"size": 4})
     assert info.episode_length == 8
     state = info.env.reset(jax.random.PRNGKey(0))
     for t in range(8):

@@ -20,7 +20,7 @@ from zospi_jax.population import (
 from zospi_jax.training import make_train
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = dict(total_steps=1200, eval_every=400, start_steps=400, eval_episodes=4, maze_size=8, batch_size=32,
+SMALL = dict(total_steps=1200, eval_every=400, start_steps=400, eval_episodes=4, env_kwargs={"size": 8}, batch_size=32,
              n_local=4, n_global=4, actor_hidden=(16,), critic_hidden=(16,), updates_per_step=1)
 
 
@@ -128,10 +128,10 @@ def test_sweep_file_errors_name_the_problem(tmp_path):
     from zospi_jax.sweep import load_sweep
 
     bad = tmp_path / "bad.yaml"
-    bad.write_text("base: {maze_size: 8}\ngrid: {local_std: 0.3}\n")
+    bad.write_text("base: {env_kwargs: {size: 8}}\ngrid: {local_std: 0.3}\n")
     with pytest.raises(ConfigError, match="grid must map field names to non-empty lists"):
         load_sweep(bad)
-    bad.write_text("base: {maze_size: 8}\nvariants: [{label: a, nonsense: 1}]\n")
+    bad.write_text("base: {env_kwargs: {size: 8}}\nvariants: [{label: a, nonsense: 1}]\n")
     with pytest.raises(ConfigError, match="nonsense"):
         load_sweep(bad)
     bad.write_text("bases: {}\n")

@@ -17,7 +17,7 @@ from zospi_jax.sweep import load_sweep, run_sweep
 ROOT = Path(__file__).resolve().parents[1]
 TINY = """
 name: tiny
-base: {total_steps: 800, eval_every: 400, start_steps: 400, eval_episodes: 4, maze_size: 8, batch_size: 32,
+base: {total_steps: 800, eval_every: 400, start_steps: 400, eval_episodes: 4, env_kwargs: {size: 8}, batch_size: 32,
        n_global: 4, actor_hidden: [16], critic_hidden: [16], updates_per_step: 1}
 seeds: [0, 1]
 grid: {local_std: [0.2]}
@@ -111,7 +111,7 @@ def test_two_processes_share_a_sweep_through_jax_distributed(sweep_file, full_ru
 
 def test_a_sweep_that_cannot_fit_is_refused_before_anything_compiles(tmp_path, monkeypatch):
     path = tmp_path / "huge.yaml"
-    path.write_text("base: {maze_size: 8, batch_size: 32, buffer_size: 500000000}\nseeds: 64\n")
+    path.write_text("base: {env_kwargs: {size: 8}, batch_size: 32, buffer_size: 500000000}\nseeds: 64\n")
     monkeypatch.setattr(population, "train_group", lambda *a, **k: pytest.fail("nothing may train"))
     with pytest.raises(population.PopulationMemoryError, match=r"64 member\(s\).*GiB.*max_population"):
         run_sweep(path, tmp_path / "out", progress=False)
@@ -120,7 +120,7 @@ def test_a_sweep_that_cannot_fit_is_refused_before_anything_compiles(tmp_path, m
 
 def test_sweep_random_draws_and_labels(tmp_path):
     path = tmp_path / "r.yaml"
-    path.write_text("base: {maze_size: 8}\nseeds: 2\nrandom:\n  n: 3\n  seed: 1\n  fields:\n"
+    path.write_text("base: {env_kwargs: {size: 8}}\nseeds: 2\nrandom:\n  n: 3\n  seed: 1\n  fields:\n"
                     "    actor_lr: {low: 1.0e-4, high: 1.0e-2, log: true}\n    n_local: {choices: [4, 8]}\n")
     sweep = load_sweep(path)
     assert len(sweep.members) == 6 and sweep.swept_fields == ["actor_lr", "n_local"]

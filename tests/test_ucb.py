@@ -196,7 +196,7 @@ def test_ucb_fields_static_and_traced():
     assert not algorithm_spec(config.replace(algo="zospi")).bootstrap_masks
 
 
-SMALL = dict(total_steps=1200, eval_every=400, start_steps=400, eval_episodes=4, maze_size=8, batch_size=32,
+SMALL = dict(total_steps=1200, eval_every=400, start_steps=400, eval_episodes=4, env_kwargs={"size": 8}, batch_size=32,
              n_local=4, n_global=4, actor_hidden=(16,), critic_hidden=(16,), updates_per_step=1, ensemble_size=3)
 
 
@@ -216,7 +216,7 @@ def test_ucb_chunk_traces_once_and_stores_a_mask_per_transition(chunk_traced_onc
 
 @pytest.mark.slow
 def test_zospi_ucb_learns_the_maze(optimised):
-    settings = dict(algo="zospi_ucb", maze_size=16, total_steps=8000, eval_every=2000, start_steps=2000,
+    settings = dict(algo="zospi_ucb", env_kwargs={"size": 16}, total_steps=8000, eval_every=2000, start_steps=2000,
                     eval_episodes=32, batch_size=64, n_local=16, n_global=16, actor_hidden=(32, 32),
                     critic_hidden=(32, 32))
     # Two seeds in one vmapped call: a single seed's final return moves by tens with any change of

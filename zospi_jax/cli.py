@@ -4,6 +4,8 @@
     zospi train --algo td3 --total-steps 100000  # any Config field as a flag
     zospi train --config-file my.yaml --seed 3   # a YAML/JSON file, flags override it
     zospi train --resume runs/RUN --total-steps 96000   # continue a stopped or finished run
+    zospi train --env gymnax/Pendulum-v1 --env-kwargs max_torque=1.5   # any registered env
+    zospi envs                                   # every registered env with its sizes
 
 Bad input (an unknown flag or key, a wrong type, an out-of-range value, a missing or
 malformed file, an existing run folder, a checkpoint that cannot be resumed) prints one
@@ -24,6 +26,7 @@ USAGE = """usage: zospi COMMAND [options]
 commands:
   train    train one agent (zospi train --help for every option)
   sweep    train the populations of a sweep file (zospi sweep --help)
+  envs     list every registered env: observation/action sizes, time limit, source
 """
 
 RUN_OPTIONS = """run options (besides the config fields below):
@@ -55,7 +58,7 @@ def _new_run_dir(root: Path, env: str, algo: str) -> Path:
 def _train(argv: list[str]) -> int:
     import tyro
 
-    from zospi_jax.config import Config, ConfigError
+    from zospi_jax.config import Config, ConfigError, check_env
 
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--config-file")
@@ -79,12 +82,14 @@ def _train(argv: list[str]) -> int:
             base = Config.from_file(opts.config_file) if opts.config_file else Config()
         config = tyro.cli(Config, args=rest, default=base, prog="zospi train",
                           description=f"Train one agent.\n\n{RUN_OPTIONS}")
+        check_env(config)
     except (ConfigError, CheckpointError) as err:
         return _error(str(err))
     if opts.resume:
         run_dir = Path(opts.resume)
     else:
-        run_dir = Path(opts.run_dir) if opts.run_dir else _new_run_dir(Path(opts.runs_root), config.env, config.algo)
+        run_dir = Path(opts.run_dir) if opts.run_dir else _new_run_dir(Path(opts.runs_root), config.env.replace("/", "-"),
+                                                                       config.algo)
         if run_dir.exists() and not opts.overwrite:
             return _error(f"run folder {str(run_dir)!r} already exists; choose another --run-dir, "
                           "or pass --resume or --overwrite")
@@ -102,19 +107,43 @@ def _train(argv: list[str]) -> int:
     try:
         result = train(config, run_dir=None if opts.resume else run_dir, progress=not opts.no_progress,
                        resume_from=run_dir if opts.resume else None)
-    except CheckpointError as err:
+    except (CheckpointError, ConfigError) as err:  # ConfigError: the env refused its settings
         return _error(str(err))
     except NonFiniteError as err:
         print(f"zospi: error: {err}", file=sys.stderr)
         return 1
     s = result.summary
     line = f"final eval return {s['final_eval_return']:.1f} after {s['env_steps']} steps in {s['wall_time_s']:.0f} s"
-    if "optimal_return" in s:
-        line += (f" (optimal {s['optimal_return']:.1f}; greedy rollout reaches the nearest region"
-                 f" from {100 * s['nearest_region_fraction']:.0f}% of starts)")
+    notes = [f"optimal {s['optimal_return']:.1f}"] if "optimal_return" in s else []
+    notes += [s["score_text"]] if "score_text" in s else []
+    if notes:
+        line += f" ({'; '.join(notes)})"
     print(line)
     print(f"run folder: {run_dir}")
     return 0
+
+
+def _envs(argv: list[str]) -> int:
+    """Prints one row per registered env; sizes come from a traced reset (nothing compiles)."""
+    if argv:
+        if argv[0] in ("-h", "--help"):
+            print("usage: zospi envs\n\nLists every registered env (envs.register_env adds your own).")
+            return 0
+        return _error(f"zospi envs takes no arguments, got {' '.join(argv)}")
+    from envs import describe, env_names
+
+    rows = [describe(name) for name in env_names()]
+    width = max(len(r["name"]) for r in rows)
+    print(f"{'name':<{width}}  {'obs':>4}  {'act':>3}  {'limit':>5}  {'action box':<22}  source")
+    for r in rows:
+        box = f"[{_bound_text(r['action_low'])}, {_bound_text(r['action_high'])}]"
+        print(f"{r['name']:<{width}}  {r['observation_size']:>4}  {r['action_size']:>3}  {r['episode_length']:>5}  "
+              f"{box:<22}  {r['source']}")
+    return 0
+
+
+def _bound_text(bound) -> str:
+    return f"{bound:g}" if isinstance(bound, float) else "(" + ", ".join(f"{b:g}" for b in bound) + ")"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -125,11 +154,13 @@ def main(argv: list[str] | None = None) -> int:
     command, rest = argv[0], argv[1:]
     if command == "train":
         return _train(rest)
+    if command == "envs":
+        return _envs(rest)
     if command == "sweep":
         from zospi_jax.sweep import main as sweep_main
 
         return sweep_main(rest)
-    return _error(f"unknown command {command!r}; commands: train, sweep")
+    return _error(f"unknown command {command!r}; commands: train, sweep, envs")
 
 
 if __name__ == "__main__":

@@ -15,20 +15,16 @@ from zospi_jax.evaluation import greedy_policy, greedy_value
 
 
 def summary(trainer, state) -> dict[str, Any]:
-    """``optimal_return`` and the env's own policy scores, where the env offers them."""
+    """``optimal_return``, and the env's own policy scores with ``score_text``, its phrase for
+    them, where the env offers them."""
     raw = trainer.env_info.raw
     out: dict[str, Any] = {}
     if isinstance(raw, KnownOptimum):
         out["optimal_return"] = float(raw.optimal_return())
     if isinstance(raw, PolicyScores):
-        out.update({k: float(v) for k, v in raw.policy_scores(greedy_policy(trainer, state)).items()})
+        scores = {k: float(v) for k, v in raw.policy_scores(greedy_policy(trainer, state)).items()}
+        out.update(scores, score_text=raw.describe_scores(scores))
     return out
-
-
-def describe(trainer, summary: dict[str, Any]) -> str:
-    """The env's phrase for its scores in ``summary`` ("" when it offers none)."""
-    raw = trainer.env_info.raw
-    return raw.describe_scores(summary) if isinstance(raw, PolicyScores) else ""
 
 
 def write_figures(run_dir: Path, trainer, state, title: str) -> list[Path]:

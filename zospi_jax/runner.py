@@ -206,7 +206,7 @@ def _write_outputs(run_dir, trainer, state, metrics, summary, config) -> None:
     title = f"{config.algo} on {config.env} (seed {config.seed})"
     plotting.plot_learning_curve(metrics, run_dir / "learning_curve.png", title=title,
                                  optimal_return=summary.get("optimal_return"))
-    scores = diagnostics.describe(trainer, summary)
-    diagnostics.write_figures(run_dir, trainer, state, f"{config.algo}, seed {config.seed}" + (f": {scores}" if scores else ""))
+    diagnostics.write_figures(run_dir, trainer, state, f"{config.algo}, seed {config.seed}"
+                              + (f": {summary['score_text']}" if "score_text" in summary else ""))
     save_params(run_dir / "params", state)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))

@@ -3,7 +3,7 @@
 A sweep file names a base config, the settings to vary and the seeds::
 
     name: lr_sweep                # default: the file's stem
-    base: {maze_size: 8}          # Config fields; or base_file: a YAML/JSON config (relative to this file)
+    base: {env_kwargs: {size: 8}} # Config fields; or base_file: a YAML/JSON config (relative to this file)
     seeds: 3                      # an int n (seeds 0..n-1) or a list of seeds
     grid:                         # cross product of lists
       local_std: [0.1, 0.3]

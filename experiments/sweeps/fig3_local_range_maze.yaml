@@ -8,7 +8,7 @@
 name: fig3_local_range_maze
 base:
   env: four_solution_maze
-  maze_size: 16
+  env_kwargs: {size: 16}
   total_steps: 12000
   eval_every: 2000
   start_steps: 2000

@@ -1,0 +1,177 @@
+"""Bring your own env: env objects in the Python API, the registry, env settings, per-dimension
+action boxes, and diagnostics that come from the env."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from brax.envs.base import Env, State
+
+import envs
+from envs import EnvError, env_names, make_env, register_env, wrap_env
+from zospi_jax import Config, ConfigError, train
+from zospi_jax.config import check_env
+from zospi_jax.training import make_trainer
+
+LOW, HIGH = (-2.0, 0.0), (2.0, 1.0)
+BEST = np.array([1.5, 0.8])
+
+
+class BoxTarget(Env):
+    """Never registered. One step from obs [1]: reward -(a0 - 1.5)^2 - 4 (a1 - 0.8)^2, then the env
+    ends the episode itself (done, no truncation). Actions live in [-2, 2] x [0, 1]; the optimal
+    return is 0, at a = (1.5, 0.8), and a uniform action's expected return is about -4.3."""
+
+    action_low, action_high, episode_length = LOW, HIGH, 5
+
+    def reset(self, rng):
+        zero = jnp.zeros((), jnp.float32)
+        return State(pipeline_state=None, obs=jnp.ones((1,), jnp.float32), reward=zero, done=zero, metrics={},
+                     info={})
+
+    def step(self, state, action):
+        reward = -(action[0] - BEST[0]) ** 2 - 4.0 * (action[1] - BEST[1]) ** 2
+        return state.replace(reward=reward.astype(jnp.float32), done=jnp.ones((), jnp.float32))
+
+    def optimal_return(self) -> float:
+        return 0.0
+
+    @property
+    def observation_size(self):
+        return 1
+
+    @property
+    def action_size(self):
+        return 2
+
+    @property
+    def backend(self):
+        return "jax"
+
+
+TINY = dict(env="box_target", total_steps=1600, eval_every=800, start_steps=400, num_envs=8, eval_episodes=4,
+            batch_size=64, updates_per_step=2, actor_hidden=(16,), critic_hidden=(32, 32), n_local=8, n_global=16)
+
+
+def _replay_actions(config, env, steps):
+    trainer, hp = make_trainer(config, env=env), config.hyperparams()
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0), hp)
+    state, _ = jax.jit(lambda s: trainer.iterate(s, hp, steps))(state)
+    exp = jax.device_get(state.replay.experience)
+    return exp.action[0, : steps * config.num_envs], exp.terminated[0, : steps * config.num_envs]
+
+
+def test_an_unregistered_env_object_trains_to_its_optimum_in_its_own_box(tmp_path):
+    config = Config(**TINY)
+    result = train(config, env=BoxTarget(), run_dir=tmp_path / "run", progress=False)
+    assert result.summary["env_class"] == "BoxTarget" and result.summary["optimal_return"] == 0.0
+    assert result.summary["final_eval_return"] > -0.1  # uniform actions: about -4.3
+    action = np.asarray(make_trainer(config, env=BoxTarget()).policy(result.state.actor_params,
+                                                                      result.state.obs_stats, jnp.ones(1)))
+    np.testing.assert_allclose(action, BEST, atol=0.3)
+    import json
+
+    saved = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert saved["config"]["env"] == "box_target" and saved["env_class"] == "BoxTarget"
+
+
+def test_env_object_that_ends_its_episodes_stores_termination_and_its_actions_stay_in_the_box():
+    # 20 iterations of uniform actions (start_steps), then 20 of the actor plus noise of 5 half-ranges.
+    config = Config(**{**TINY, "algo": "td3", "start_steps": 160, "expl_noise": 5.0})
+    actions, terminated = _replay_actions(config, BoxTarget(), 40)
+    assert np.all(terminated == 1.0)  # done from the env itself is termination, not truncation
+    assert np.all(actions >= np.array(LOW)) and np.all(actions <= np.array(HIGH))
+    uniform, noisy = actions[:160], actions[160:]
+    assert uniform[:, 0].min() < -1.8 and uniform[:, 0].max() > 1.8 and uniform[:, 1].max() > 0.9
+    assert np.mean(np.isclose(uniform, np.array(LOW)) | np.isclose(uniform, np.array(HIGH))) < 0.01
+    for d in range(2):  # the noise is scaled per axis, then clipped: it pins most actions to the ends
+        assert np.mean(np.isclose(noisy[:, d], LOW[d]) | np.isclose(noisy[:, d], HIGH[d])) > 0.8, d
+
+
+def test_actor_outputs_span_the_box_on_each_axis():
+    from zospi_jax.networks import Actor
+
+    actor = Actor((8,), 2, LOW, HIGH)
+    params = actor.init(jax.random.PRNGKey(0), jnp.ones(3))
+    obs = 100.0 * jax.random.normal(jax.random.PRNGKey(1), (512, 3))  # saturates the tanh
+    out = np.asarray(actor.apply(params, obs))
+    for d in range(2):
+        assert out[:, d].min() == pytest.approx(LOW[d], abs=1e-3) and out[:, d].max() == pytest.approx(HIGH[d], abs=1e-3)
+
+
+def test_sampler_and_target_actions_stay_in_a_per_dimension_box():
+    from zospi_jax.bootstrap import uniform_target_actions
+    from zospi_jax.sampling import sample_candidates
+
+    low, high = jnp.asarray(LOW), jnp.asarray(HIGH)
+    cand = np.asarray(sample_candidates(jax.random.PRNGKey(0), jnp.array([1.9, 0.95]), n_local=500, n_global=500,
+                                        local_std=0.3, local_dist="gaussian", action_low=low, action_high=high))
+    assert np.all(cand >= np.array(LOW)) and np.all(cand <= np.array(HIGH))
+    local, global_ = cand[1:501], cand[501:]
+    # local std is 0.3 of each axis' half-range: 0.6 on the first axis, 0.15 on the second
+    assert np.std(local[local[:, 0] < 2.0, 0] - 1.9) > 2 * np.std(local[local[:, 1] < 1.0, 1] - 0.95)
+    assert global_[:, 0].min() < -1.9 and global_[:, 1].max() > 0.95 and global_[:, 1].min() < 0.05
+    target = np.asarray(uniform_target_actions(jax.random.PRNGKey(1), 2, 4, 100, 2, low, high))
+    assert np.all(target >= np.array(LOW)) and np.all(target <= np.array(HIGH)) and target[..., 0].min() < -1.5
+
+
+def test_registered_factory_with_settings_and_unknown_names_or_settings_refused():
+    register_env("box_target_test", lambda scale=1.0: BoxTarget(), episode_length=7, action_low=LOW,
+                 action_high=HIGH, overwrite=True)
+    assert "box_target_test" in env_names()
+    info = make_env("box_target_test", env_kwargs={"scale": 2.0})
+    assert (info.episode_length, info.action_low, info.action_high) == (7, LOW, HIGH)
+    check_env(Config(env="box_target_test", env_kwargs={"scale": 3}))
+    with pytest.raises(ConfigError, match="takes no setting 'size'; env_kwargs allowed: scale"):
+        check_env(Config(env="box_target_test", env_kwargs={"size": 3}))
+    with pytest.raises(ConfigError, match="unknown env 'box_targt_test'; did you mean box_target_test"):
+        check_env(Config(env="box_targt_test"))
+    with pytest.raises(EnvError, match="already registered"):
+        register_env("box_target_test", BoxTarget, episode_length=3)
+    with pytest.raises(EnvError, match="has 3 entries; the env has 2 actions"):
+        wrap_env(BoxTarget(), action_low=(-1.0, -2.0, -1.0), action_high=1.0)
+    with pytest.raises(EnvError, match="must be a brax.envs.base.Env"):
+        wrap_env(object())
+
+
+def test_env_kwargs_are_canonical_hashable_and_round_trip_through_json_and_tyro():
+    import tyro
+
+    from zospi_jax.population import group_members
+
+    a = Config(env_kwargs={"step_penalty": 0.5, "size": 16})
+    b = Config(env_kwargs=("size=16", "step_penalty=0.5"))
+    assert a == b and a.env_kwargs == ("size=16", "step_penalty=0.5") and hash(a.env_kwargs) == hash(b.env_kwargs)
+    assert a.env_settings == {"size": 16, "step_penalty": 0.5}
+    assert Config.from_dict(a.to_dict()) == a and Config.from_dict({"env_kwargs": {"size": 16, "step_penalty": 0.5}}) == a
+    assert tyro.cli(Config, args=["--env-kwargs", "size=16", "step_penalty=0.5"]) == a
+    assert group_members([a, b, Config(env_kwargs={"size": 8})]) == [[0, 1], [2]]
+    assert make_trainer(Config(env_kwargs={"size": 8})).env_info.episode_length == 16  # the maze's 2N
+    assert Config(env_kwargs={"flag": True, "name": "x"}).env_settings == {"flag": True, "name": "x"}
+
+
+def test_maze_diagnostics_come_from_the_env_and_a_plain_env_offers_none():
+    from envs.protocols import KnownOptimum, PolicyFigure, PolicyScores
+    from zospi_jax import diagnostics
+
+    maze = make_env(envs.MAZE, env_kwargs={"size": 4}).raw
+    assert isinstance(maze, KnownOptimum) and isinstance(maze, PolicyScores) and isinstance(maze, PolicyFigure)
+    for name in envs.PROBE_ENVS:
+        raw = make_env(name).raw
+        assert not isinstance(raw, (KnownOptimum, PolicyScores, PolicyFigure)), name
+    trainer = make_trainer(Config(**{**TINY, "total_steps": 800}), env=BoxTarget())
+    state = trainer.init(jax.random.PRNGKey(0), trainer.config.hyperparams())
+    assert diagnostics.summary(trainer, state) == {"optimal_return": 0.0}
+
+
+@pytest.mark.slow
+def test_zospi_envs_lists_every_registered_env(capsys):
+    from zospi_jax.cli import main
+
+    assert main(["envs"]) == 0
+    out = capsys.readouterr().out
+    rows = {line.split()[0]: line.split() for line in out.splitlines()[1:]}
+    assert set(env_names()) <= set(rows)
+    assert rows["gymnax/Pendulum-v1"][1:4] == ["3", "1", "200"] and rows["gymnax/Pendulum-v1"][-1] == "gymnax"
+    assert rows["hopper"][1:4] == ["11", "3", "1000"] and rows["hopper"][-1] == "brax"
+    assert rows[envs.MAZE][1:4] == ["2", "2", "64"] and rows[envs.MAZE][-1] == "zospi_jax"
