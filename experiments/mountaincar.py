@@ -1,0 +1,142 @@
+"""MountainCarContinuous-v0 (gymnax): does ZOSPI's global sampling or ZOSPI-UCB's optimism get
+out of the exploration trap that TD3 falls into?
+
+The car must swing back and forth to reach the flag (+100); every step costs 0.1 a^2, so a
+policy that never finds the flag learns to stand still (return about 0). Each algorithm trains
+its seeds as one vmapped population (``zospi_jax.population.train_population``); every
+evaluation is the mean greedy return of ``eval_episodes`` episodes.
+
+    python experiments/mountaincar.py --out docs/data/mountaincar            # 4 seeds x 3 algorithms
+    python experiments/mountaincar.py --out /tmp/mc --seeds 2 --total-steps 2000 --eval-every 1000   # smoke
+
+Writes into ``--out``: ``returns.csv`` (algo, seed, env_steps, eval_return, train_return),
+``final.csv`` (one row per algo and seed: final and best greedy return, whether any greedy
+evaluation or training episode reached the flag), ``table.md`` (mean +- std over seeds and a
+95% bootstrap interval of the mean over seeds) and ``provenance.json`` (command,
+date, commit, library versions, device).
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime
+import json
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import tyro
+
+from zospi_jax import Config
+from zospi_jax.population import member_metrics, train_population
+from zospi_jax.runner import versions
+
+ENV = "gymnax/MountainCarContinuous-v0"
+ALGOS = ("zospi", "zospi_ucb", "td3")
+REACHED = 50.0
+"""A return above this reached the flag (+100 less the action costs); standing still scores about 0."""
+
+
+@dataclass(frozen=True)
+class Args:
+    """The MountainCar experiment's settings."""
+
+    out: Path = Path("docs/data/mountaincar")
+    """Results folder (created)."""
+    algos: tuple[str, ...] = ALGOS
+    """Algorithms to train, each as one population of --seeds seeds."""
+    seeds: int = 4
+    """Seeds per algorithm (0 .. seeds - 1)."""
+    total_steps: int = 30_000
+    """Environment interactions per seed (about 30 episodes of 999 steps)."""
+    eval_every: int = 5_000
+    """Interactions between greedy evaluations."""
+
+
+def config(args: Args, algo: str) -> Config:
+    """The shared settings: small networks (a CPU budget), 4 envs, one update per interaction."""
+    return Config(env=ENV, algo=algo, total_steps=args.total_steps, eval_every=args.eval_every, num_envs=4,
+                  start_steps=min(5_000, args.total_steps // 2), eval_episodes=8, batch_size=128,
+                  updates_per_step=4, actor_hidden=(64, 64), critic_hidden=(64, 64))
+
+
+def interval(scores: np.ndarray, reps: int = 10_000, seed: int = 0) -> tuple[float, float]:
+    """95% percentile-bootstrap interval of the mean over seeds (one task, so stratified is plain).
+
+    Written out rather than taken from rliable, whose import fails in this environment
+    (its ``arch`` dependency does not load with the installed pandas).
+    """
+    rng = np.random.default_rng(seed)
+    means = scores[rng.integers(0, len(scores), size=(reps, len(scores)))].mean(axis=1)
+    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
+
+
+def main(args: Args) -> list[dict]:
+    """Trains every algorithm's population and writes the files listed in the module docstring."""
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows, finals = [], []
+    for algo in args.algos:
+        base = config(args, algo)
+        start = time.perf_counter()
+        metrics = member_metrics(train_population(base, seeds=range(args.seeds)))
+        wall = time.perf_counter() - start
+        for seed in range(args.seeds):
+            m = metrics[seed]
+            for step, ev, tr in zip(m["env_steps"], m["eval_return"], m["train_return"]):
+                rows.append(dict(algo=algo, seed=seed, env_steps=int(step), eval_return=float(ev),
+                                 train_return=float(tr)))
+            finals.append(dict(algo=algo, seed=seed, final_return=float(m["eval_return"][-1]),
+                               best_return=float(np.max(m["eval_return"])),
+                               greedy_reached=bool(np.max(m["eval_return"]) > REACHED),
+                               training_reached=bool(np.nanmax(m["train_return"]) > REACHED) if np.any(
+                                   np.isfinite(m["train_return"])) else False,
+                               wall_time_s=wall))
+        print(algo, [round(f["final_return"], 1) for f in finals if f["algo"] == algo], f"{wall:.0f} s", flush=True)
+        # Rewritten after every algorithm, so that a stopped run keeps the ones it finished.
+        done = args.algos[: args.algos.index(algo) + 1]
+        _write_csv(args.out / "returns.csv", rows)
+        _write_csv(args.out / "final.csv", finals)
+        (args.out / "table.md").write_text(table(finals, done))
+        (args.out / "provenance.json").write_text(json.dumps(provenance(args), indent=2))
+    return finals
+
+
+def table(finals: list[dict], algos: tuple[str, ...]) -> str:
+    lines = ["| algorithm | final greedy return per seed | mean +- std | 95% interval of the mean | seeds reaching the flag (greedy / in training) |",
+             "| --- | --- | --- | --- | --- |"]
+    for algo in algos:
+        fs = [f for f in finals if f["algo"] == algo]
+        scores = np.array([f["final_return"] for f in fs])
+        lo, hi = interval(scores)
+        lines.append(f"| {algo} | {', '.join(f'{s:.1f}' for s in scores)} | {scores.mean():.1f} +- {scores.std():.1f} | "
+                     f"[{lo:.1f}, {hi:.1f}] | {sum(f['greedy_reached'] for f in fs)}/{len(fs)} / "
+                     f"{sum(f['training_reached'] for f in fs)}/{len(fs)} |")
+    return "\n".join(lines) + "\n"
+
+
+def provenance(args: Args) -> dict:
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        commit = "unknown"
+    from importlib import metadata
+
+    return {"command": " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]), "date": datetime.datetime.now(
+        datetime.timezone.utc).isoformat(timespec="seconds"), "commit": commit,
+        "versions": {**versions(), "gymnax": metadata.version("gymnax")},
+        "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+        "config": {a: config(args, a).to_dict() for a in args.algos}}
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    with path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+if __name__ == "__main__":
+    main(tyro.cli(Args))

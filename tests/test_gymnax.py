@@ -1,0 +1,78 @@
+"""gymnax tasks by name: the adapter keeps gymnax's dynamics, params and key, and splits its
+``done`` into termination (the env's) and truncation (the time limit, via ``EpisodeWrapper``)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+gymnax = pytest.importorskip("gymnax")
+
+from envs import make_env  # noqa: E402
+from zospi_jax import Config, ConfigError  # noqa: E402
+from zospi_jax.training import make_trainer  # noqa: E402
+
+PENDULUM, CAR = "gymnax/Pendulum-v1", "gymnax/MountainCarContinuous-v0"
+
+
+def test_pendulum_steps_as_gymnax_does_and_its_time_limit_is_truncation():
+    info = make_env(PENDULUM)
+    assert (info.episode_length, info.action_low, info.action_high, info.observation_size) == (200, -2.0, 2.0, 3)
+    env, params = gymnax.make("Pendulum-v1")
+    key = jax.random.PRNGKey(3)
+    state = info.env.reset(key)
+    obs, inner = env.reset_env(jax.random.split(key)[0], params)
+    np.testing.assert_allclose(state.obs, obs, rtol=1e-6)
+    actions = jnp.linspace(-2.0, 2.0, 200)[:, None]
+
+    def ours(s, a):
+        s = info.env.step(s, a)
+        return s, (s.obs, s.reward, s.done, s.info["truncation"], s.info["key"])
+
+    def theirs(g, a):
+        o, g, r, _, _ = env.step_env(jax.random.PRNGKey(0), g, a, params)
+        return g, (o, r)
+
+    _, (o1, r1, done, trunc, keys) = jax.jit(lambda s: jax.lax.scan(ours, s, actions))(state)
+    _, (o2, r2) = jax.jit(lambda g: jax.lax.scan(theirs, g, actions))(inner)
+    np.testing.assert_allclose(o1, o2, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(r1, r2, rtol=1e-5, atol=1e-5)
+    assert np.all(done[:-1] == 0) and done[-1] == 1  # the only end is the time limit ...
+    assert np.all(trunc[:-1] == 0) and trunc[-1] == 1  # ... and it is marked as truncation
+    assert len({tuple(k) for k in np.asarray(keys)}) == 200  # gymnax's key moves on every step
+
+
+def test_mountain_car_goal_is_termination_not_truncation():
+    info = make_env(CAR)
+    assert (info.episode_length, info.action_low, info.action_high) == (999, -1.0, 1.0)
+    state = info.env.reset(jax.random.PRNGKey(0))
+    near_goal = state.pipeline_state.replace(position=jnp.asarray(0.449), velocity=jnp.asarray(0.05))
+    after = jax.jit(info.env.step)(state.replace(pipeline_state=near_goal), jnp.ones(1))
+    assert float(after.done) == 1.0 and float(after.info["truncation"]) == 0.0
+    assert float(after.reward) == pytest.approx(100.0 - 0.1, abs=1e-4)
+    far = jax.jit(info.env.step)(state, jnp.ones(1))
+    assert float(far.done) == 0.0
+
+
+def test_gymnax_params_are_env_kwargs_and_bad_ones_are_refused():
+    trainer = make_trainer(Config(env=PENDULUM, env_kwargs={"max_torque": 1.0, "max_steps_in_episode": 50}))
+    assert (trainer.env_info.action_low, trainer.env_info.action_high, trainer.env_info.episode_length) == (-1.0, 1.0, 50)
+    assert trainer.env_info.raw.params.max_torque == 1.0
+    with pytest.raises(ConfigError, match="gymnax Pendulum-v1 has no parameter torque"):
+        make_trainer(Config(env=PENDULUM, env_kwargs={"torque": 1.0}))
+
+
+# Settings checked over 4 seeds (one vmapped population each, README of docs/results): every seed's
+# final greedy return is >= -250 at 20k steps for both algorithms; the test runs one seed.
+PENDULUM_RUN = dict(env=PENDULUM, total_steps=20_000, num_envs=4, eval_every=10_000, start_steps=1000,
+                    eval_episodes=16, batch_size=128, updates_per_step=4, actor_hidden=(64, 64),
+                    critic_hidden=(64, 64))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["td3", "zospi"])
+def test_pendulum_is_solved_within_20k_steps(algo):
+    from zospi_jax import train
+
+    result = train(Config(algo=algo, **PENDULUM_RUN), progress=False)
+    assert result.summary["final_eval_return"] >= -250.0  # random actions: about -1200
