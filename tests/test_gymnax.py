@@ -64,7 +64,7 @@ def test_gymnax_params_are_env_kwargs_and_bad_ones_are_refused():
 
 # Settings checked over 4 seeds (one vmapped population each, README of docs/results): every seed's
 # final greedy return is >= -250 at 20k steps for both algorithms; the test runs one seed.
-PENDULUM_RUN = dict(env=PENDULUM, total_steps=20_000, num_envs=4, eval_every=10_000, start_steps=1000,
+PENDULUM_RUN = dict(env=PENDULUM, total_steps=20_000, num_envs=4, eval_every=2000, start_steps=1000,
                     eval_episodes=16, batch_size=128, updates_per_step=4, actor_hidden=(64, 64),
                     critic_hidden=(64, 64))
 

@@ -1,7 +1,7 @@
 """zospi-jax: Zeroth-Order Supervised Policy Improvement in JAX.
 
     from zospi_jax import Config, train
-    result = train(Config(env="four_solution_maze", algo="zospi", total_steps=48_000))
+    result = train(Config(algo="zospi", total_steps=48_000))   # the default env; `zospi envs` lists all
 """
 
 from zospi_jax.config import Config, ConfigError, HyperParams

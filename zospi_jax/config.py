@@ -435,7 +435,8 @@ def resolve_env(config: Config, env: Any = None) -> EnvInfo:
     ``config.env`` built with its settings, checked first. Raises ``ConfigError``."""
     if isinstance(env, EnvInfo):
         return env
-    check_env(config) if env is None else None
+    if env is None:
+        check_env(config)
     try:
         if env is not None:
             return wrap_env(env, episode_length=config.episode_length)
