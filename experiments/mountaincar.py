@@ -50,8 +50,8 @@ class Args:
     """Algorithms to train, each as one population of --seeds seeds."""
     seeds: int = 4
     """Seeds per algorithm (0 .. seeds - 1)."""
-    total_steps: int = 30_000
-    """Environment interactions per seed (about 30 episodes of 999 steps)."""
+    total_steps: int = 20_000
+    """Environment interactions per seed (about 20 episodes of 999 steps, 5 in each of 4 envs)."""
     eval_every: int = 5_000
     """Interactions between greedy evaluations."""
 
