@@ -51,7 +51,7 @@ from typing import Any
 
 import numpy as np
 
-from zospi_jax.config import Config, ConfigError
+from zospi_jax.config import Config, ConfigError, check_env
 
 SWEEP_KEYS = ("name", "base", "base_file", "seeds", "grid", "random", "variants", "max_population")
 MEMBER_FIELDS = ("env_steps", "eval_return", "eval_return_std", "train_return", "critic_loss", "actor_loss", "q_mean")
@@ -176,6 +176,8 @@ def load_sweep(path: str | Path) -> Sweep:
             for seed in seeds:
                 config = Config.from_dict({**base.to_dict(), **changes, "seed": seed})
                 members.append(Member(f"s{setting:03d}-seed{seed}", label or "base", seed, changes, config))
+    for config in {(m.config.env, m.config.env_kwargs): m.config for m in members}.values():
+        check_env(config)  # an unregistered env or a setting it does not take, before any training
     labels = [m.label for m in members]
     if len(set(labels)) * len(seeds) != len(labels):
         raise _err("two settings have the same label; give the variants distinct labels")
