@@ -137,16 +137,16 @@ def test_sweep_file_errors_name_the_problem(tmp_path):
     bad.write_text("bases: {}\n")
     with pytest.raises(ConfigError, match="unknown key.*bases"):
         load_sweep(bad)
+    proc = subprocess.run([sys.executable, "-m", "zospi_jax.cli", "sweep", str(bad)], capture_output=True,
+                          text=True, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines()[-1].startswith("zospi: error: sweep file: unknown key")
     bad.write_text("base: {env: gymnax/Pendulum}\n")
     with pytest.raises(ConfigError, match="did you mean gymnax/Pendulum-v1"):
         load_sweep(bad)
     bad.write_text("base: {env_kwargs: {size: 8}}\ngrid: {env_kwargs: [{size: 8}, {sise: 4}]}\n")
     with pytest.raises(ConfigError, match="takes no setting 'sise'"):
         load_sweep(bad)
-    proc = subprocess.run([sys.executable, "-m", "zospi_jax.cli", "sweep", str(bad)], capture_output=True,
-                          text=True, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120)
-    assert proc.returncode == 2
-    assert proc.stderr.strip().splitlines()[-1].startswith("zospi: error: sweep file: unknown key")
 
 
 def test_fig3_sweep_files_group_into_one_call_per_static_setting():
