@@ -6,7 +6,7 @@ policy that never finds the flag learns to stand still (return about 0). Each al
 its seeds as one vmapped population (``zospi_jax.population.train_population``); every
 evaluation is the mean greedy return of ``eval_episodes`` episodes.
 
-    python experiments/mountaincar.py --out docs/data/mountaincar            # 4 seeds x 3 algorithms
+    python experiments/mountaincar.py --out docs/data/mountaincar            # 3 seeds x 3 algorithms
     python experiments/mountaincar.py --out /tmp/mc --seeds 2 --total-steps 2000 --eval-every 1000   # smoke
 
 Writes into ``--out``: ``returns.csv`` (algo, seed, env_steps, eval_return, train_return),
@@ -48,7 +48,7 @@ class Args:
     """Results folder (created)."""
     algos: tuple[str, ...] = ALGOS
     """Algorithms to train, each as one population of --seeds seeds."""
-    seeds: int = 4
+    seeds: int = 3
     """Seeds per algorithm (0 .. seeds - 1)."""
     total_steps: int = 20_000
     """Environment interactions per seed (about 20 episodes of 999 steps, 5 in each of 4 envs)."""
@@ -57,10 +57,11 @@ class Args:
 
 
 def config(args: Args, algo: str) -> Config:
-    """The shared settings: small networks (a CPU budget), 4 envs, one update per interaction."""
+    """The shared settings, sized for a small CPU: 4 envs, one update per two interactions, small
+    networks, 25 local and 25 global candidates (the action is one-dimensional)."""
     return Config(env=ENV, algo=algo, total_steps=args.total_steps, eval_every=args.eval_every, num_envs=4,
-                  start_steps=min(5_000, args.total_steps // 2), eval_episodes=8, batch_size=128,
-                  updates_per_step=4, actor_hidden=(64, 64), critic_hidden=(64, 64))
+                  start_steps=min(5_000, args.total_steps // 2), eval_episodes=8, batch_size=64,
+                  updates_per_step=2, actor_hidden=(32, 32), critic_hidden=(32, 32), n_local=25, n_global=25)
 
 
 def interval(scores: np.ndarray, reps: int = 10_000, seed: int = 0) -> tuple[float, float]:
