@@ -175,3 +175,13 @@ def test_zospi_envs_lists_every_registered_env(capsys):
     assert rows["gymnax/Pendulum-v1"][1:4] == ["3", "1", "200"] and rows["gymnax/Pendulum-v1"][-1] == "gymnax"
     assert rows["hopper"][1:4] == ["11", "3", "1000"] and rows["hopper"][-1] == "brax"
     assert rows[envs.MAZE][1:4] == ["2", "2", "64"] and rows[envs.MAZE][-1] == "zospi_jax"
+
+
+def test_a_population_trains_on_an_env_object():
+    from zospi_jax.population import member_metrics, train_population
+
+    config = Config(**{**TINY, "algo": "td3", "total_steps": 160, "eval_every": 80, "start_steps": 80,
+                       "updates_per_step": 1, "batch_size": 16})
+    metrics = member_metrics(train_population(config, seeds=[0, 1], env=BoxTarget()))
+    assert sorted(metrics) == [0, 1] and all(m["env_steps"].tolist() == [80, 160] for m in metrics.values())
+    assert all(np.all(m["eval_return"] <= 0.0) for m in metrics.values())  # the optimum is 0
