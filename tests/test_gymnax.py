@@ -62,8 +62,9 @@ def test_gymnax_params_are_env_kwargs_and_bad_ones_are_refused():
         make_trainer(Config(env=PENDULUM, env_kwargs={"torque": 1.0}))
 
 
-# Settings checked over 4 seeds (one vmapped population each, README of docs/results): every seed's
-# final greedy return is >= -250 at 20k steps for both algorithms; the test runs one seed.
+# Checked over seeds 0-3 (one vmapped population per algorithm; docs/environments.md has the table):
+# every seed's final greedy return is -198 or better at 20k steps for both algorithms, against about
+# -1200 for random actions. The test trains seed 0 (td3: -138, zospi: -141 in that population).
 PENDULUM_RUN = dict(env=PENDULUM, total_steps=20_000, num_envs=4, eval_every=2000, start_steps=1000,
                     eval_episodes=16, batch_size=128, updates_per_step=4, actor_hidden=(64, 64),
                     critic_hidden=(64, 64))
