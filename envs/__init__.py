@@ -31,7 +31,8 @@ BRAX_BACKENDS = ("mjx", "generalized", "positional", "spring")
 BRAX_EPISODE_LENGTH = 1000
 
 __all__ = [
-    "BRAX_BACKENDS", "BRAX_ENVS", "DEFAULT_ENV", "DEFAULT_EPISODE_LENGTH", "EnvError", "EnvInfo", "EnvSpec", "MAZE", "PROBE_ENVS",
+    "BRAX_BACKENDS", "BRAX_ENVS", "DEFAULT_ENV", "DEFAULT_EPISODE_LENGTH", "EnvError", "EnvInfo", "EnvSpec", "MAZE",
+    "PROBE_ENVS",
     "check_env_kwargs", "describe", "env_names", "get_spec", "make_env", "register_env", "wrap_env",
 ]
 

@@ -175,7 +175,8 @@ class FourSolutionMaze(Env):
         return {"nearest_region_fraction": self.nearest_region_fraction(policy)}
 
     def describe_scores(self, scores: dict[str, float]) -> str:
-        return f"greedy rollout reaches the nearest region from {100 * scores['nearest_region_fraction']:.0f}% of starts"
+        fraction = scores["nearest_region_fraction"]
+        return f"greedy rollout reaches the nearest region from {100 * fraction:.0f}% of starts"
 
     def policy_grid(self, policy: Callable[[jax.Array], jax.Array], value: Callable[[jax.Array, jax.Array], jax.Array],
                     points_per_side: int = 16) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

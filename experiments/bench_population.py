@@ -64,8 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     settings = {**BENCH, "total_steps": args.total_steps}
     if args.small:
-        settings.update(eval_every=400, start_steps=400, eval_episodes=4, env_kwargs={"size": 8}, batch_size=32, n_local=4,
-                        n_global=4, actor_hidden=(16,), critic_hidden=(16,), updates_per_step=1)
+        settings.update(eval_every=400, start_steps=400, eval_episodes=4, env_kwargs={"size": 8}, batch_size=32,
+                        n_local=4, n_global=4, actor_hidden=(16,), critic_hidden=(16,), updates_per_step=1)
     config = Config(**settings)
     rows = bench(config, args.sizes)
     device = jax.devices()[0]

@@ -106,13 +106,15 @@ def main(args: Args) -> list[dict]:
 
 
 def table(finals: list[dict], algos: tuple[str, ...]) -> str:
-    lines = ["| algorithm | final greedy return per seed | mean +- std | 95% interval of the mean | seeds reaching the flag (greedy / in training) |",
+    lines = ["| algorithm | final greedy return per seed | mean +- std | 95% interval of the mean "
+             "| seeds reaching the flag (greedy / in training) |",
              "| --- | --- | --- | --- | --- |"]
     for algo in algos:
         fs = [f for f in finals if f["algo"] == algo]
         scores = np.array([f["final_return"] for f in fs])
         lo, hi = interval(scores)
-        lines.append(f"| {algo} | {', '.join(f'{s:.1f}' for s in scores)} | {scores.mean():.1f} +- {scores.std():.1f} | "
+        lines.append(f"| {algo} | {', '.join(f'{s:.1f}' for s in scores)} | "
+                     f"{scores.mean():.1f} +- {scores.std():.1f} | "
                      f"[{lo:.1f}, {hi:.1f}] | {sum(f['greedy_reached'] for f in fs)}/{len(fs)} / "
                      f"{sum(f['training_reached'] for f in fs)}/{len(fs)} |")
     return "\n".join(lines) + "\n"

@@ -56,7 +56,8 @@ def test_mountain_car_goal_is_termination_not_truncation():
 
 def test_gymnax_params_are_env_kwargs_and_bad_ones_are_refused():
     trainer = make_trainer(Config(env=PENDULUM, env_kwargs={"max_torque": 1.0, "max_steps_in_episode": 50}))
-    assert (trainer.env_info.action_low, trainer.env_info.action_high, trainer.env_info.episode_length) == (-1.0, 1.0, 50)
+    info = trainer.env_info
+    assert (info.action_low, info.action_high, info.episode_length) == (-1.0, 1.0, 50)
     assert trainer.env_info.raw.params.max_torque == 1.0
     with pytest.raises(ConfigError, match="gymnax Pendulum-v1 has no parameter torque"):
         make_trainer(Config(env=PENDULUM, env_kwargs={"torque": 1.0}))

@@ -96,7 +96,8 @@ def test_actor_outputs_span_the_box_on_each_axis():
     obs = 100.0 * jax.random.normal(jax.random.PRNGKey(1), (512, 3))  # saturates the tanh
     out = np.asarray(actor.apply(params, obs))
     for d in range(2):
-        assert out[:, d].min() == pytest.approx(LOW[d], abs=1e-3) and out[:, d].max() == pytest.approx(HIGH[d], abs=1e-3)
+        assert out[:, d].min() == pytest.approx(LOW[d], abs=1e-3)
+        assert out[:, d].max() == pytest.approx(HIGH[d], abs=1e-3)
 
 
 def test_sampler_and_target_actions_stay_in_a_per_dimension_box():
@@ -143,7 +144,8 @@ def test_env_kwargs_are_canonical_hashable_and_round_trip_through_json_and_tyro(
     b = Config(env_kwargs=("size=16", "step_penalty=0.5"))
     assert a == b and a.env_kwargs == ("size=16", "step_penalty=0.5") and hash(a.env_kwargs) == hash(b.env_kwargs)
     assert a.env_settings == {"size": 16, "step_penalty": 0.5}
-    assert Config.from_dict(a.to_dict()) == a and Config.from_dict({"env_kwargs": {"size": 16, "step_penalty": 0.5}}) == a
+    assert Config.from_dict(a.to_dict()) == a
+    assert Config.from_dict({"env_kwargs": {"size": 16, "step_penalty": 0.5}}) == a
     assert tyro.cli(Config, args=["--env-kwargs", "size=16", "step_penalty=0.5"]) == a
     assert group_members([a, b, Config(env_kwargs={"size": 8})]) == [[0, 1], [2]]
     assert make_trainer(Config(env_kwargs={"size": 8})).env_info.episode_length == 16  # the maze's 2N

@@ -88,8 +88,8 @@ def _train(argv: list[str]) -> int:
     if opts.resume:
         run_dir = Path(opts.resume)
     else:
-        run_dir = Path(opts.run_dir) if opts.run_dir else _new_run_dir(Path(opts.runs_root), config.env.replace("/", "-"),
-                                                                       config.algo)
+        label = config.env.replace("/", "-")  # gymnax/Pendulum-v1 -> one folder, not two
+        run_dir = Path(opts.run_dir) if opts.run_dir else _new_run_dir(Path(opts.runs_root), label, config.algo)
         if run_dir.exists() and not opts.overwrite:
             return _error(f"run folder {str(run_dir)!r} already exists; choose another --run-dir, "
                           "or pass --resume or --overwrite")
