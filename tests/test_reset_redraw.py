@@ -12,8 +12,8 @@ from zospi_jax.training import make_train, make_trainer, trainer_population_axes
 # Maze episodes of 4 steps (finished envs take pool states at iterations 3 and 7), learning from
 # the third iteration on (env_steps > start_steps), a redraw every 4 iterations.
 TINY = dict(env_kwargs={"size": 2}, num_envs=3, eval_every=24, total_steps=240, buffer_size=256, start_steps=6,
-            batch_size=4, updates_per_step=1, eval_episodes=1, actor_hidden=(8,), critic_hidden=(8,), n_local=1, n_global=1,
-            reset_refresh=4)
+            batch_size=4, updates_per_step=1, eval_episodes=1, actor_hidden=(8,), critic_hidden=(8,), n_local=1,
+            n_global=1, reset_refresh=4)
 
 
 def _trainers(**changes):
