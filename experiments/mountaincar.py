@@ -10,10 +10,10 @@ evaluation is the mean greedy return of ``eval_episodes`` episodes.
     python experiments/mountaincar.py --out /tmp/mc --seeds 2 --total-steps 2000 --eval-every 1000   # smoke
 
 Writes into ``--out``: ``returns.csv`` (algo, seed, env_steps, eval_return, train_return),
-``final.csv`` (one row per algo and seed: final and best greedy return, whether any greedy
-evaluation or training episode reached the flag), ``table.md`` (mean +- std over seeds and a
-95% bootstrap interval of the mean over seeds) and ``provenance.json`` (command,
-date, commit, library versions, device).
+``final.csv`` (one row per algo and seed: final and best greedy return, whether a greedy
+evaluation reached the flag, the best mean training return of a chunk), ``table.md`` (mean +- std
+over seeds and a 95% bootstrap interval of the mean) and ``provenance.json`` (command, date,
+commit, library versions, device). ``--report-only`` rebuilds the table from ``returns.csv``.
 """
 
 from __future__ import annotations
@@ -54,6 +54,8 @@ class Args:
     """Environment interactions per seed (about 20 episodes of 999 steps, 5 in each of 4 envs)."""
     eval_every: int = 5_000
     """Interactions between greedy evaluations."""
+    report_only: bool = False
+    """Rebuild table.md from --out's returns.csv without training."""
 
 
 def config(args: Args, algo: str) -> Config:
@@ -78,6 +80,8 @@ def interval(scores: np.ndarray, reps: int = 10_000, seed: int = 0) -> tuple[flo
 def main(args: Args) -> list[dict]:
     """Trains every algorithm's population and writes the files listed in the module docstring."""
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.report_only:
+        return report(args)
     rows, finals = [], []
     for algo in args.algos:
         base = config(args, algo)
@@ -92,9 +96,7 @@ def main(args: Args) -> list[dict]:
             finals.append(dict(algo=algo, seed=seed, final_return=float(m["eval_return"][-1]),
                                best_return=float(np.max(m["eval_return"])),
                                greedy_reached=bool(np.max(m["eval_return"]) > REACHED),
-                               training_reached=bool(np.nanmax(m["train_return"]) > REACHED) if np.any(
-                                   np.isfinite(m["train_return"])) else False,
-                               wall_time_s=wall))
+                               best_train_return=float(np.nanmax(m["train_return"])), wall_time_s=wall))
         print(algo, [round(f["final_return"], 1) for f in finals if f["algo"] == algo], f"{wall:.0f} s", flush=True)
         # Rewritten after every algorithm, so that a stopped run keeps the ones it finished.
         done = args.algos[: args.algos.index(algo) + 1]
@@ -105,18 +107,39 @@ def main(args: Args) -> list[dict]:
     return finals
 
 
+def report(args: Args) -> list[dict]:
+    """final.csv and table.md again from returns.csv (the per-evaluation rows)."""
+    with (args.out / "returns.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    walls = {r["algo"]: r["wall_time_s"] for r in csv.DictReader((args.out / "final.csv").open())}
+    finals = []
+    algos = tuple(dict.fromkeys(r["algo"] for r in rows))
+    for algo in algos:
+        for seed in sorted({int(r["seed"]) for r in rows if r["algo"] == algo}):
+            mine = [r for r in rows if r["algo"] == algo and int(r["seed"]) == seed]
+            evals = np.array([float(r["eval_return"]) for r in mine])
+            finals.append(dict(algo=algo, seed=seed, final_return=float(evals[-1]), best_return=float(evals.max()),
+                               greedy_reached=bool(evals.max() > REACHED),
+                               best_train_return=float(np.nanmax([float(r["train_return"]) for r in mine])),
+                               wall_time_s=float(walls[algo])))
+    _write_csv(args.out / "final.csv", finals)
+    (args.out / "table.md").write_text(table(finals, algos))
+    return finals
+
+
 def table(finals: list[dict], algos: tuple[str, ...]) -> str:
     lines = ["| algorithm | final greedy return per seed | mean +- std | 95% interval of the mean "
-             "| seeds reaching the flag (greedy / in training) |",
-             "| --- | --- | --- | --- | --- |"]
+             "| seeds whose greedy policy ever reached the flag | best mean training return of a chunk, per seed |",
+             "| --- | --- | --- | --- | --- | --- |"]
     for algo in algos:
         fs = [f for f in finals if f["algo"] == algo]
         scores = np.array([f["final_return"] for f in fs])
         lo, hi = interval(scores)
+        best = ", ".join(f"{f['best_train_return']:.1f}" for f in fs)
         lines.append(f"| {algo} | {', '.join(f'{s:.1f}' for s in scores)} | "
                      f"{scores.mean():.1f} +- {scores.std():.1f} | "
-                     f"[{lo:.1f}, {hi:.1f}] | {sum(f['greedy_reached'] for f in fs)}/{len(fs)} / "
-                     f"{sum(f['training_reached'] for f in fs)}/{len(fs)} |")
+                     f"[{lo:.1f}, {hi:.1f}] | {sum(f['greedy_reached'] for f in fs)}/{len(fs)} | "
+                     f"{best} |")
     return "\n".join(lines) + "\n"
 
 
