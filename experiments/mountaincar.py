@@ -82,6 +82,7 @@ def main(args: Args) -> list[dict]:
     args.out.mkdir(parents=True, exist_ok=True)
     if args.report_only:
         return report(args)
+    record = provenance(args)  # before training: the commit and date the run started from
     rows, finals = [], []
     for algo in args.algos:
         base = config(args, algo)
@@ -103,7 +104,7 @@ def main(args: Args) -> list[dict]:
         _write_csv(args.out / "returns.csv", rows)
         _write_csv(args.out / "final.csv", finals)
         (args.out / "table.md").write_text(table(finals, done))
-        (args.out / "provenance.json").write_text(json.dumps(provenance(args), indent=2))
+        (args.out / "provenance.json").write_text(json.dumps(record, indent=2))
     return finals
 
 

@@ -78,3 +78,24 @@ def test_pendulum_is_solved_within_20k_steps(algo):
 
     result = train(Config(algo=algo, **PENDULUM_RUN), progress=False)
     assert result.summary["final_eval_return"] >= -250.0  # random actions: about -1200
+
+
+@pytest.mark.slow
+def test_mountaincar_script_in_its_smallest_setting(tmp_path):
+    import csv
+    import json
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+    import mountaincar
+
+    args = mountaincar.Args(out=tmp_path, algos=("td3",), seeds=2, total_steps=1000, eval_every=500)
+    finals = mountaincar.main(args)
+    assert [(f["algo"], f["seed"]) for f in finals] == [("td3", 0), ("td3", 1)]
+    rows = list(csv.DictReader((tmp_path / "returns.csv").open()))
+    assert [int(r["env_steps"]) for r in rows] == [500, 1000, 500, 1000]
+    provenance = json.loads((tmp_path / "provenance.json").read_text())
+    assert provenance["versions"]["gymnax"] == "0.0.9" and provenance["config"]["td3"]["env"] == mountaincar.ENV
+    table = (tmp_path / "table.md").read_text()
+    assert mountaincar.report(args) == finals and (tmp_path / "table.md").read_text() == table
