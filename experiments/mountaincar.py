@@ -97,7 +97,7 @@ def main(args: Args) -> list[dict]:
             finals.append(dict(algo=algo, seed=seed, final_return=float(m["eval_return"][-1]),
                                best_return=float(np.max(m["eval_return"])),
                                greedy_reached=bool(np.max(m["eval_return"]) > REACHED),
-                               best_train_return=float(np.nanmax(m["train_return"])), wall_time_s=wall))
+                               best_train_return=_best(m["train_return"]), wall_time_s=wall))
         print(algo, [round(f["final_return"], 1) for f in finals if f["algo"] == algo], f"{wall:.0f} s", flush=True)
         # Rewritten after every algorithm, so that a stopped run keeps the ones it finished.
         done = args.algos[: args.algos.index(algo) + 1]
@@ -121,7 +121,7 @@ def report(args: Args) -> list[dict]:
             evals = np.array([float(r["eval_return"]) for r in mine])
             finals.append(dict(algo=algo, seed=seed, final_return=float(evals[-1]), best_return=float(evals.max()),
                                greedy_reached=bool(evals.max() > REACHED),
-                               best_train_return=float(np.nanmax([float(r["train_return"]) for r in mine])),
+                               best_train_return=_best([float(r["train_return"]) for r in mine]),
                                wall_time_s=float(walls[algo])))
     _write_csv(args.out / "final.csv", finals)
     (args.out / "table.md").write_text(table(finals, algos))
@@ -156,6 +156,12 @@ def provenance(args: Args) -> dict:
         "versions": {**versions(), "gymnax": metadata.version("gymnax")},
         "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
         "config": {a: config(args, a).to_dict() for a in args.algos}}
+
+
+def _best(values) -> float:
+    """The largest finite value (nan when no training episode ended in any chunk)."""
+    finite = [float(v) for v in values if np.isfinite(v)]
+    return max(finite, default=float("nan"))
 
 
 def _write_csv(path: Path, rows: list[dict]) -> None:

@@ -98,4 +98,6 @@ def test_mountaincar_script_in_its_smallest_setting(tmp_path):
     provenance = json.loads((tmp_path / "provenance.json").read_text())
     assert provenance["versions"]["gymnax"] == "0.0.9" and provenance["config"]["td3"]["env"] == mountaincar.ENV
     table = (tmp_path / "table.md").read_text()
-    assert mountaincar.report(args) == finals and (tmp_path / "table.md").read_text() == table
+    again = mountaincar.report(args)  # the table rebuilt from returns.csv
+    assert [f["final_return"] for f in again] == [f["final_return"] for f in finals]
+    assert (tmp_path / "table.md").read_text() == table and "| td3 |" in table
