@@ -41,7 +41,7 @@ class TrainResult:
     metrics: dict[str, np.ndarray]
     """One array per ``ChunkMetrics`` field, one entry per evaluation, plus ``wall_time``."""
     summary: dict[str, Any]
-    """Final figures: last evaluation return, wall time, maze optimum and nearest-region score."""
+    """Final figures: last evaluation return, wall time, and what the env reports (``diagnostics``)."""
     config: Config
     run_dir: Path | None
 
@@ -91,7 +91,7 @@ def train(config: Config, *, run_dir: str | Path | None = None, progress: bool =
         config: the run's settings (validated when it was built).
         run_dir: if given, a new or empty folder (created if missing) that receives
             ``config.json``, ``metrics.csv``, full-state checkpoints under ``checkpoints/``,
-            ``learning_curve.png``, on the maze ``policy.png``, the final parameters under
+            ``learning_curve.png``, ``policy.png`` where the env draws one, the final parameters under
             ``params/`` (orbax) and ``summary.json``.
         progress: show a progress bar (steps, return, steps/s, time left) on stderr.
         resume_from: a run folder to continue from its newest complete checkpoint (from the
