@@ -64,19 +64,22 @@ def test_gymnax_params_are_env_kwargs_and_bad_ones_are_refused():
 
 
 # Checked over seeds 0-3 (one vmapped population per algorithm; docs/environments.md has the table):
-# every seed's final greedy return is -198 or better at 20k steps for both algorithms, against about
+# every seed's final greedy return is -193 or better at 20k steps for both algorithms, against about
 # -1200 for random actions. The test trains seed 0 (td3: -138, zospi: -141 in that population).
 PENDULUM_RUN = dict(env=PENDULUM, total_steps=20_000, num_envs=4, eval_every=2000, start_steps=1000,
                     eval_episodes=16, batch_size=128, updates_per_step=4, actor_hidden=(64, 64),
                     critic_hidden=(64, 64))
 
 
+PENDULUM_ALGOS = {"td3": {}, "zospi": dict(n_local=10, n_global=10)}  # 21 candidates: a 1-D action
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("algo", ["td3", "zospi"])
+@pytest.mark.parametrize("algo", sorted(PENDULUM_ALGOS))
 def test_pendulum_is_solved_within_20k_steps(algo):
     from zospi_jax import train
 
-    result = train(Config(algo=algo, **PENDULUM_RUN), progress=False)
+    result = train(Config(algo=algo, **PENDULUM_RUN, **PENDULUM_ALGOS[algo]), progress=False)
     assert result.summary["final_eval_return"] >= -250.0  # random actions: about -1200
 
 
