@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import tyro
 
-from envs import BRAX_BACKENDS, ENV_NAMES, make_env
+from envs import BRAX_BACKENDS, env_names, make_env
 from experiments.common import (ScriptError, best_time, exit_on_script_error, report_head, require_positive, timed,
                                 write_json)
 from zospi_jax import Config
@@ -336,7 +336,7 @@ PARTS = ("overhead", "compile", "e2e", "profile")
 class Args:
     """The training-step benchmarks' settings (every field a flag: --envs, --num-envs, --skip ...)."""
 
-    envs: tuple[Literal[ENV_NAMES], ...] = ("hopper",)
+    envs: tuple[Literal[tuple(env_names())], ...] = ("hopper",)
     """Tasks of the overhead, compile and profile parts (brax tasks; four_solution_maze in tests)."""
     backend: Literal[BRAX_BACKENDS] = "mjx"
     """Physics backend of the brax tasks."""

@@ -32,7 +32,7 @@ PROG = "experiments.bench_population"
 BENCH = dict(total_steps=4000, eval_every=2000, start_steps=1000, eval_episodes=16)
 """The maze defaults (N=32, 8 envs, batch 128, 101 candidates, 64-64 networks), shortened so that
 population 64 runs in minutes on a CPU; a quarter of the steps is warm-up."""
-SMALL = dict(eval_every=400, start_steps=400, eval_episodes=4, maze_size=8, batch_size=32, n_local=4, n_global=4,
+SMALL = dict(eval_every=400, start_steps=400, eval_episodes=4, env_kwargs={"size": 8}, batch_size=32, n_local=4, n_global=4,
              actor_hidden=(16,), critic_hidden=(16,), updates_per_step=1)
 """--small: an 8x8 maze and tiny networks (tests)."""
 

@@ -15,7 +15,7 @@ from zospi_jax.training import make_trainer
 TINY = dict(total_steps=16, eval_every=8, num_envs=2, batch_size=4, buffer_size=64, start_steps=4, eval_episodes=1,
             actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=2, ensemble_size=2, updates_per_step=1)
 CASES = {
-    "maze-zospi_ucb": dict(env="four_solution_maze", algo="zospi_ucb", maze_size=4),
+    "maze-zospi_ucb": dict(env="four_solution_maze", algo="zospi_ucb", env_kwargs={"size": 4}),
     "hopper-zospi-cg-sparse": dict(env="hopper", algo="zospi", backend="mjx", episode_length=4, mjx_solver="cg",
                                    mjx_jacobian="sparse", mjx_iterations=4, mjx_ls_iterations=4),
 }

@@ -18,6 +18,6 @@ def test_maze_ucb_sweeps_load(name, steps, seeds):
     assert settings == {(p, k, q) for p in (0.5, 1.0, 2.0, 4.0) for k in (5, 10) for q in (0.5, 0.8)}
     for m in sweep.members:
         c = m.config
-        assert (c.algo, c.env, c.maze_size, c.total_steps) == ("zospi_ucb", "four_solution_maze", 32, steps)
+        assert (c.algo, c.env, c.env_settings.get("size", 32), c.total_steps) == ("zospi_ucb", "four_solution_maze", 32, steps)
     assert sorted({m.seed for m in sweep.members}) == list(range(seeds))
     assert len(group_members([m.config for m in sweep.members])) == 2  # one compiled group per K

@@ -20,7 +20,7 @@ from experiments import locomotion, peers
 @pytest.fixture
 def maze_for_hopper(monkeypatch):
     monkeypatch.setattr(peers, "make_env", lambda task, backend, episode_length: envs.make_env(
-        "four_solution_maze", maze_size=2, episode_length=episode_length))
+        "four_solution_maze", env_kwargs={"size": 2}, episode_length=episode_length))
 
 
 def _main(out, algo, *extra):

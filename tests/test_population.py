@@ -20,7 +20,7 @@ from zospi_jax.population import (
 from zospi_jax.training import make_train, make_trainer
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = dict(total_steps=1200, eval_every=400, start_steps=400, eval_episodes=4, maze_size=8, batch_size=32,
+SMALL = dict(total_steps=1200, eval_every=400, start_steps=400, eval_episodes=4, env_kwargs={"size": 8}, batch_size=32,
              n_local=4, n_global=4, actor_hidden=(16,), critic_hidden=(16,), updates_per_step=1)
 
 
@@ -130,10 +130,10 @@ def test_sweep_file_errors_name_the_problem(tmp_path):
     from zospi_jax.sweep import load_sweep
 
     bad = tmp_path / "bad.yaml"
-    bad.write_text("base: {maze_size: 8}\ngrid: {local_std: 0.3}\n")
+    bad.write_text("base: {env_kwargs: {size: 8}}\ngrid: {local_std: 0.3}\n")
     with pytest.raises(ConfigError, match="grid must map field names to non-empty lists"):
         load_sweep(bad)
-    bad.write_text("base: {maze_size: 8}\nvariants: [{label: a, nonsense: 1}]\n")
+    bad.write_text("base: {env_kwargs: {size: 8}}\nvariants: [{label: a, nonsense: 1}]\n")
     with pytest.raises(ConfigError, match="nonsense"):
         load_sweep(bad)
     bad.write_text("bases: {}\n")
@@ -143,6 +143,12 @@ def test_sweep_file_errors_name_the_problem(tmp_path):
                           text=True, env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=120)
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines()[-1].startswith("zospi: error: sweep file: unknown key")
+    bad.write_text("base: {env: gymnax/Pendulum}\n")
+    with pytest.raises(ConfigError, match="did you mean gymnax/Pendulum-v1"):
+        load_sweep(bad)
+    bad.write_text("base: {env_kwargs: {size: 8}}\ngrid: {env_kwargs: [{size: 8}, {sise: 4}]}\n")
+    with pytest.raises(ConfigError, match="takes no setting 'sise'"):
+        load_sweep(bad)
 
 
 def test_fig3_sweep_files_group_into_one_call_per_static_setting():

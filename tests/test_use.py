@@ -19,7 +19,7 @@ from zospi_jax.cli import main as cli
 from zospi_jax.policy import PolicyError, load_policy, read_policy, save_population_policies
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = dict(total_steps=1200, eval_every=400, checkpoint_every=400, start_steps=400, maze_size=8, batch_size=32,
+TINY = dict(total_steps=1200, eval_every=400, checkpoint_every=400, start_steps=400, env_kwargs={"size": 8}, batch_size=32,
             n_local=4, n_global=4, actor_hidden=(16,), critic_hidden=(16,), eval_episodes=32, updates_per_step=1,
             normalize_obs=True)
 

@@ -77,7 +77,7 @@ def test_a_sweep_without_matplotlib_still_writes_its_results(tmp_path, monkeypat
     from zospi_jax import sweep as sweeps
 
     path = tmp_path / "s.yaml"
-    path.write_text("base: {maze_size: 2}\nseeds: 1\nvariants:\n  - {label: zospi}\n  - {label: TD3, algo: td3}\n")
+    path.write_text("base: {env_kwargs: {size: 2}}\nseeds: 1\nvariants:\n  - {label: zospi}\n  - {label: TD3, algo: td3}\n")
     plan = sweeps.load_sweep(path)
     (tmp_path / "members").mkdir()
     for m in plan.members:

@@ -189,11 +189,13 @@ def claim_new_run_dir(run_dir: Path) -> None:
             "(resume_from / --resume), choose another folder, or pass --overwrite")
 
 
-def write_run_config(run_dir: Path, members: Config | list[Config], versions: dict, resumes: list) -> None:
-    """Writes ``config.json`` atomically: the config (a population's first member), every
-    member's config when there are several, the versions and the resume record."""
+def write_run_config(run_dir: Path, members: Config | list[Config], versions: dict, resumes: list,
+                     env_class: str | None = None) -> None:
+    """Writes ``config.json`` atomically: the config (a population's first member), the env's
+    class name, every member's config when there are several, the versions and the resume
+    record."""
     members = [members] if isinstance(members, Config) else list(members)
-    record = {"config": members[0].to_dict(), "versions": versions, "resumes": resumes}
+    record = {"config": members[0].to_dict(), "env_class": env_class, "versions": versions, "resumes": resumes}
     if len(members) > 1:
         record["members"] = [m.to_dict() for m in members]
     _atomic_write(run_dir / "config.json", json.dumps(record, indent=2))

@@ -101,13 +101,14 @@ class Program:
 
 
 def prepare(members: Sequence[Config], *, devices: Sequence[jax.Device] | None = None,
-            trainer: Trainer | None = None) -> Program:
+            trainer: Trainer | None = None, env: Any = None) -> Program:
     """Builds the members' program without compiling or running it.
 
     Args:
         members: configs that share every static field (seeds and traced fields may differ).
         devices: the devices to shard a population over (default: all local devices).
-        trainer: a trainer built for ``members[0]`` (default: ``make_trainer(members[0])``).
+        trainer: a trainer built for ``members[0]`` (default: ``make_trainer(members[0], env)``).
+        env: a brax ``Env`` object to train on instead of the registered ``config.env``.
 
     Raises:
         ConfigError: no member, or members differing in a static field.
@@ -117,7 +118,7 @@ def prepare(members: Sequence[Config], *, devices: Sequence[jax.Device] | None =
     members = list(members)
     check_static(members)
     devices = list(devices or jax.local_devices())
-    trainer = trainer or make_trainer(members[0])
+    trainer = trainer or make_trainer(members[0], env)
     keys, hp = stack_inputs(members)
     if len(members) == 1:
         keys, hp = jax.device_put((keys[0], jax.tree.map(lambda x: x[0], hp)), devices[0])
@@ -187,7 +188,7 @@ def run(members: Sequence[Config], *, run_dir: str | Path | None = None, resume:
         on_chunk: Callable[[ChunkReport], None] | None = None, max_chunks: int = 0,
         checkpoint: bool | None = None, checkpoint_every: int | None = None, keep_checkpoints: int | None = None,
         remove_checkpoints_when_done: bool = False, write_outputs: bool = True, tensorboard: bool = True,
-        devices: Sequence[jax.Device] | None = None, trainer: Trainer | None = None,
+        devices: Sequence[jax.Device] | None = None, trainer: Trainer | None = None, env: Any = None,
         desc: str | None = None) -> RunResult:
     """Trains ``members`` chunk by chunk (see the module docstring).
 
@@ -214,6 +215,8 @@ def run(members: Sequence[Config], *, run_dir: str | Path | None = None, resume:
             a population's rows are in ``metrics.csv``).
         devices: devices to shard a population over.
         trainer: a trainer for ``members[0]`` (default: built from it).
+        env: a brax ``Env`` object to train on (``config.env`` is then only a label, recorded
+            in ``config.json`` with the env's class name).
         desc: the progress bar's label.
 
     Raises:
@@ -232,7 +235,7 @@ def run(members: Sequence[Config], *, run_dir: str | Path | None = None, resume:
         raise checkpointing.CheckpointError("resume needs the run folder to continue")
     precision = members[0].matmul_precision
     with contextlib.nullcontext() if precision == "default" else jax.default_matmul_precision(precision):
-        program = prepare(members, devices=devices, trainer=trainer)
+        program = prepare(members, devices=devices, trainer=trainer, env=env)
         point, state = _start(program, run_dir, resume)
         return _loop(program, state, point, run_dir, progress=progress, log_fn=log_fn, on_chunk=on_chunk,
                      max_chunks=max_chunks, checkpoint=checkpoint, checkpoint_every=checkpoint_every,
@@ -277,7 +280,8 @@ def _loop(program: Program, state, point, run_dir: Path | None, *, progress, log
     log = store = board = None
     if run_dir is not None:
         run_dir.mkdir(parents=True, exist_ok=True)
-        checkpointing.write_run_config(run_dir, members, versions(), resumes)
+        checkpointing.write_run_config(run_dir, members, versions(), resumes,
+                                       env_class=type(program.trainer.env_info.raw).__name__)
         if point is not None:
             checkpointing.rewrite_metrics(run_dir / "metrics.csv", history)
         log = MetricsLog(run_dir / "metrics.csv", fields)

@@ -9,7 +9,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from envs import ENV_NAMES, EnvInfo, make_env
+from envs import EnvError, EnvInfo, make_env
 from zospi_jax.policy import PolicyError, SavedPolicy, read_policy
 
 
@@ -18,10 +18,11 @@ def env_for(saved: SavedPolicy, name: str | None = None) -> EnvInfo:
     refused unless its observation and action sizes are the policy's."""
     config = saved.config
     name = name or config.env
-    if name not in ENV_NAMES:
-        raise PolicyError(f"unknown env {name!r}; choose one of {', '.join(ENV_NAMES)}")
-    info = make_env(name, maze_size=config.maze_size, maze_step_penalty=config.maze_step_penalty,
-                    backend=config.backend, episode_length=config.episode_length)
+    try:
+        info = make_env(name, env_kwargs=config.env_settings if name == config.env else {}, backend=config.backend,
+                        episode_length=config.episode_length)
+    except EnvError as err:
+        raise PolicyError(str(err)) from None
     sizes = (info.observation_size, info.env.action_size)
     if sizes != (saved.observation_size, saved.action_size):
         raise PolicyError(

@@ -9,13 +9,13 @@ from typing import Any
 import jax
 import numpy as np
 
-from zospi_jax.evaluation import maze_nearest_region_fraction, maze_policy_grid
+from zospi_jax import diagnostics
 
 
 def summary(result) -> dict[str, Any]:
     """Final figures of a ``driver.RunResult``: last and best evaluation return, wall time, and
-    on the maze its optimal return and the nearest-region score (of member 0 for a population,
-    whose per-member finals are listed too)."""
+    what the env reports about the policy (``diagnostics``: an optimal return, the env's own
+    scores; of member 0 for a population, whose per-member finals are listed too)."""
     config = result.members[0]
     metrics = result.metrics
     out: dict[str, Any] = {
@@ -31,10 +31,8 @@ def summary(result) -> dict[str, Any]:
         out["members"] = [{"seed": m.seed, "final_eval_return": float(metrics["eval_return"][i, -1]),
                            "best_eval_return": float(np.max(metrics["eval_return"][i])),
                            "nonfinite": result.nonfinite[i]} for i, m in enumerate(result.members)]
-    if config.env == "four_solution_maze":
-        trainer = result.program.trainer
-        out["optimal_return"] = trainer.env_info.raw.optimal_return()
-        out["nearest_region_fraction"] = maze_nearest_region_fraction(trainer, first_member(result))
+    out["env_class"] = type(result.program.trainer.env_info.raw).__name__
+    out.update(diagnostics.summary(result.program.trainer, first_member(result)))
     return out
 
 
@@ -46,8 +44,8 @@ def first_member(result):
 
 
 def write_run_outputs(result) -> dict[str, Any]:
-    """Writes ``learning_curve.png``, on the maze ``policy.png``, and ``summary.json`` into
-    ``result.run_dir``; returns the summary."""
+    """Writes ``learning_curve.png``, the env's own figures (the maze: ``policy.png``) and
+    ``summary.json`` into ``result.run_dir``; returns the summary."""
     from zospi_jax import plotting
 
     config, run_dir = result.members[0], result.run_dir
@@ -61,13 +59,7 @@ def write_run_outputs(result) -> dict[str, Any]:
         plotting.plot_curves({config.algo: list(result.metrics["eval_return"])}, result.metrics["env_steps"][0],
                              run_dir / "learning_curve.png", optimal_return=info.get("optimal_return"),
                              title=f"{config.algo} on {config.env}, {len(result.members)} members")
-    if config.env == "four_solution_maze":
-        trainer = result.program.trainer
-        maze = trainer.env_info.raw
-        positions, actions, values = maze_policy_grid(trainer, first_member(result))
-        plotting.plot_maze_policy(
-            run_dir / "policy.png", positions, actions, values, np.asarray(maze.regions), maze.size,
-            f"{config.algo}, seed {config.seed}: nearest region from "
-            f"{100 * info['nearest_region_fraction']:.0f}% of starts")
+    diagnostics.write_figures(run_dir, result.program.trainer, first_member(result), f"{config.algo}, seed "
+                              f"{config.seed}" + (f": {info['score_text']}" if "score_text" in info else ""))
     (run_dir / "summary.json").write_text(json.dumps(info, indent=2))
     return info

@@ -155,7 +155,8 @@ def device_capacity(device: jax.Device) -> tuple[int, str, bool]:
     return int(ram), f"the host ({device.platform} devices share its RAM)", True
 
 
-def estimate_memory(config: Config, population: int, devices: Sequence[jax.Device] | None = None) -> MemoryEstimate:
+def estimate_memory(config: Config, population: int, devices: Sequence[jax.Device] | None = None,
+                    env: Any = None) -> MemoryEstimate:
     """Estimates the peak bytes of training ``population`` members of ``config`` at once.
 
     Shapes come from ``jax.eval_shape`` of the trainer's ``init``: nothing is compiled or
@@ -163,7 +164,7 @@ def estimate_memory(config: Config, population: int, devices: Sequence[jax.Devic
     (batch x candidates x widest layer, for every critic) dominates them.
     """
     devices = list(devices or jax.local_devices())
-    trainer = make_trainer(config)
+    trainer = make_trainer(config, env)
     hp = config.hyperparams()
     state = jax.eval_shape(trainer.init, jax.random.PRNGKey(0), hp)
     state_bytes = _tree_bytes(state)
@@ -208,7 +209,7 @@ def check_static(configs: Sequence[Config]) -> None:
 
 def train_group(configs: Sequence[Config], *, indices: Sequence[int] | None = None,
                 devices: Sequence[jax.Device] | None = None, check_memory: bool = True,
-                progress: bool = False) -> GroupResult:
+                progress: bool = False, env: Any = None) -> GroupResult:
     """Trains members that share every static field as one vmapped population (``driver.run``).
 
     Args:
@@ -217,6 +218,7 @@ def train_group(configs: Sequence[Config], *, indices: Sequence[int] | None = No
         devices: the devices to shard the population over (default: all local devices).
         check_memory: refuse before compiling when ``estimate_memory`` says it cannot fit.
         progress: a progress bar over the group's run.
+        env: a brax ``Env`` object to train on instead of the registered ``config.env``.
 
     Returns:
         A ``GroupResult``; member i equals ``runner.train(configs[i])`` up to float rounding.
@@ -232,12 +234,12 @@ def train_group(configs: Sequence[Config], *, indices: Sequence[int] | None = No
     indices = list(range(len(configs)) if indices is None else indices)
     population = len(configs)
     if check_memory:
-        estimate = estimate_memory(configs[0], population, devices)
+        estimate = estimate_memory(configs[0], population, devices, env)
         if not estimate.fits:
             raise PopulationMemoryError(
                 f"a population of {population} member(s) of this config does not fit: {estimate.describe()}. "
                 "Train fewer members per call, lower buffer_size, or use more devices.")
-    result = driver.run(configs, devices=devices, progress=progress)
+    result = driver.run(configs, devices=devices, progress=progress, env=env)
     state = result.state if population > 1 else jax.tree.map(lambda x: x[None], result.state)
     metrics = {k: v for k, v in result.metrics.items() if k != "wall_time"}
     return GroupResult(indices=indices, configs=configs, state=state, metrics=metrics)
@@ -245,7 +247,8 @@ def train_group(configs: Sequence[Config], *, indices: Sequence[int] | None = No
 
 def train_population(config: Config, seeds: Iterable[int] | None = None,
                      sweep: Mapping[str, Sequence[Any]] | None = None, *,
-                     devices: Sequence[jax.Device] | None = None, check_memory: bool = True) -> list[GroupResult]:
+                     devices: Sequence[jax.Device] | None = None, check_memory: bool = True,
+                     env: Any = None) -> list[GroupResult]:
     """Trains the cross product of ``sweep`` values and ``seeds``: one compiled call per group
     of members sharing their static fields.
 
@@ -257,6 +260,7 @@ def train_population(config: Config, seeds: Iterable[int] | None = None,
             static fields (``STATIC_FIELDS``) split the population into groups.
         devices: local devices to shard each group over (default: all).
         check_memory: refuse a group that ``estimate_memory`` says cannot fit.
+        env: a brax ``Env`` object every member trains on instead of the registered ``config.env``.
 
     Returns:
         One ``GroupResult`` per group, with the members this process owns (all of them on
@@ -268,7 +272,7 @@ def train_population(config: Config, seeds: Iterable[int] | None = None,
     for group in group_members([members[i] for i in owned]):
         idx = [owned[j] for j in group]
         results.append(train_group([members[i] for i in idx], indices=idx, devices=devices,
-                                   check_memory=check_memory))
+                                   check_memory=check_memory, env=env))
     return results
 
 

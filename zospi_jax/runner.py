@@ -32,14 +32,14 @@ class TrainResult:
     metrics: dict[str, np.ndarray]
     """One array per ``ChunkMetrics`` field, one entry per evaluation, plus ``wall_time``."""
     summary: dict[str, Any]
-    """Final figures: last evaluation return, wall time, maze optimum and nearest-region score."""
+    """Final figures: last evaluation return, wall time, and what the env reports (``diagnostics``)."""
     config: Config
     run_dir: Path | None
 
 
 def train(config: Config, *, run_dir: str | Path | None = None, progress: bool = True,
           resume_from: str | Path | None = None, tensorboard: bool = True,
-          log_fn: Callable[[dict], None] | None = None) -> TrainResult:
+          log_fn: Callable[[dict], None] | None = None, env: Any = None) -> TrainResult:
     """Trains ``config`` and returns the final state and the metrics history.
 
     Args:
@@ -56,6 +56,9 @@ def train(config: Config, *, run_dir: str | Path | None = None, progress: bool =
         tensorboard: with ``run_dir``, also write TensorBoard event files into it.
         log_fn: called with each evaluation's metrics row (a dict of floats), e.g. to send it
             to another logger.
+        env: a brax ``Env`` object to train on (observations a flat vector, actions in a box);
+            ``config.env`` is then only a label, recorded in ``config.json`` with the env's
+            class name. The trainer wraps it as its own envs (time limit as truncation).
 
     Returns:
         A ``TrainResult``.
@@ -71,7 +74,7 @@ def train(config: Config, *, run_dir: str | Path | None = None, progress: bool =
             raise checkpointing.CheckpointError("a resumed run continues in its own folder: pass run_dir=None")
         run_dir = resume_from
     result = driver.run([config], run_dir=run_dir, resume=resume_from is not None, progress=progress, log_fn=log_fn,
-                        tensorboard=tensorboard)
+                        tensorboard=tensorboard, env=env)
     metrics = {k: (v[0] if v.ndim == 2 else v) for k, v in result.metrics.items()}
     summary = result.summary if result.summary is not None else outputs.summary(result)
     return TrainResult(state=result.state, metrics=metrics, summary=summary, config=config, run_dir=result.run_dir)

@@ -29,15 +29,16 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 import optax
+from brax.envs.base import Env
 
-from envs import EnvInfo, make_env
+from envs import EnvInfo
 from envs.mjx_options import apply_mjx_options
 from zospi_jax import guards
 from zospi_jax.algorithms import AlgorithmSpec, Networks, Transition, algorithm_spec, make_critic_loss
 from zospi_jax.bootstrap import draw_masks
 from zospi_jax.normalization import RunningStats, init_stats, normalize, update_stats
-from zospi_jax.config import Config, HyperParams
-from zospi_jax.networks import Actor, Critic, Params, init_critics
+from zospi_jax.config import Config, HyperParams, resolve_env
+from zospi_jax.networks import Actor, Critic, Params, as_box, init_critics
 from zospi_jax.replay import make_replay
 
 
@@ -211,20 +212,27 @@ class Parts(NamedTuple):
         return self.nets.actor.apply(actor_params, self.norm(obs_stats, obs))
 
 
-def make_parts(config: Config, env_info: EnvInfo | None = None) -> Parts:
-    """Builds the env (``envs.make_env`` unless ``env_info`` is given), the networks, the
-    algorithm's losses, the optimiser and the replay buffer of ``config``."""
-    if env_info is None:
-        env_info = make_env(config.env, maze_size=config.maze_size, maze_step_penalty=config.maze_step_penalty,
-                            backend=config.backend, episode_length=config.episode_length)
+def make_parts(config: Config, env: Env | EnvInfo | None = None) -> Parts:
+    """Builds the env, the networks, the algorithm's losses, the optimiser and the replay
+    buffer of ``config``.
+
+    Args:
+        config: the run's settings.
+        env: a brax ``Env`` object to train on (then ``config.env`` is only a label; see
+            ``envs.wrap_env`` for its time limit and action box), or an ``EnvInfo``; None builds
+            the registered ``config.env`` with ``config.env_kwargs`` (and the MJX solver
+            settings of a brax task).
+    """
+    env_info = resolve_env(config, env)
+    if env is None:
         apply_mjx_options(env_info.raw, config.mjx_solver, config.mjx_iterations, config.mjx_ls_iterations,
                           config.mjx_jacobian)
     low, high = env_info.action_low, env_info.action_high
     nets = Networks(
         actor=Actor(config.actor_hidden, env_info.env.action_size, low, high),
         critic=Critic(config.critic_hidden),
-        action_low=low,
-        action_high=high,
+        action_low=as_box(low),
+        action_high=as_box(high),
     )
     spec = algorithm_spec(config)
     return Parts(
@@ -438,10 +446,10 @@ def make_evaluate(parts: Parts):
     return evaluate
 
 
-def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
+def make_trainer(config: Config, env: Env | EnvInfo | None = None) -> Trainer:
     """Builds the pure training functions for ``config`` (see the module docstring) from its
     stages: ``make_collect``, ``make_learn`` and ``make_evaluate``."""
-    parts = make_parts(config, env_info)
+    parts = make_parts(config, env)
     collecting, learning, evaluate = make_collect(parts), make_learn(parts), make_evaluate(parts)
 
     def iteration(state: TrainState, hp: HyperParams):
@@ -488,13 +496,14 @@ def make_trainer(config: Config, env_info: EnvInfo | None = None) -> Trainer:
                    learning.update, parts.policy, iterate, collecting.env_step, collecting.redraw_pool)
 
 
-def make_train(config: Config):
+def make_train(config: Config, env: Env | EnvInfo | None = None):
     """The whole run as one pure function ``train(key, hp) -> (TrainState, ChunkMetrics)``.
 
     Metrics leaves are stacked over chunks ([num_chunks]). Jit it, or vmap it over keys and
-    ``HyperParams`` leaves to train a population in one compiled call.
+    ``HyperParams`` leaves to train a population in one compiled call. ``env``: as in
+    ``make_trainer``.
     """
-    trainer = make_trainer(config)
+    trainer = make_trainer(config, env)
 
     def train(key: jax.Array, hp: HyperParams):
         state = trainer.init(key, hp)

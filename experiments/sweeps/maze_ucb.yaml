@@ -8,7 +8,7 @@ name: maze_ucb
 base:
   env: four_solution_maze
   algo: zospi_ucb
-  maze_size: 32
+  env_kwargs: {size: 32}
   total_steps: 300000
   eval_every: 10000
 seeds: 5

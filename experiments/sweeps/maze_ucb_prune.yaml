@@ -6,7 +6,7 @@ name: maze_ucb_prune
 base:
   env: four_solution_maze
   algo: zospi_ucb
-  maze_size: 32
+  env_kwargs: {size: 32}
   total_steps: 60000
   eval_every: 6000
 seeds: 2
