@@ -32,6 +32,9 @@ class FourSolutionMaze(Env):
         step_penalty: reward is ``-step_penalty`` on every step outside a region.
     """
 
+    render_fps = 8
+    """Frames per second of ``render_frames``' videos."""
+
     def __init__(self, size: int = 32, step_penalty: float = 0.1):
         if isinstance(size, bool) or not isinstance(size, int) or size < 2:
             raise ValueError(f"maze size must be an integer >= 2, got {size!r}")
@@ -224,3 +227,49 @@ class FourSolutionMaze(Env):
         fig.tight_layout()
         fig.savefig(path, dpi=120)
         plt.close(fig)
+
+    def render_frames(self, act, starts: int, steps: int, width: int, height: int) -> list[np.ndarray]:
+        """One frame per step: the greedy trajectories so far from ``starts`` starts on a grid over
+        the map (the first ``starts`` cells of the smallest square grid holding them), over the
+        four reward regions."""
+        import math
+
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        side = math.isqrt(starts - 1) + 1
+        positions0 = self.start_grid(side)[:starts]
+
+        @jax.jit
+        def rollout(positions):
+            def body(p, _):
+                p = jnp.clip(p + jnp.clip(act(self.obs_from_position(p)), -1.0, 1.0), 0.0, self.size)
+                return p, p
+
+            _, path = jax.lax.scan(body, positions, None, length=steps)
+            return jnp.concatenate([positions[None], path])
+
+        path = np.asarray(rollout(positions0))  # [steps + 1, starts, 2]
+        dpi = 100
+        fig, ax = plt.subplots(figsize=(width / dpi, height / dpi), dpi=dpi)
+        size = float(self.size)
+        for (x0, y0), (x1, y1) in np.asarray(self.regions):
+            ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, color="tab:red", alpha=0.5))
+        lines = [ax.plot([], [], lw=1, color="tab:blue", alpha=0.6)[0] for _ in range(starts)]
+        dots = ax.scatter(path[0, :, 0], path[0, :, 1], s=8, color="k", zorder=3)
+        ax.set(xlim=(0, size), ylim=(0, size), aspect="equal", xticks=[], yticks=[])
+        text = "greedy policy from {} starts: step {}/{}"
+        title = ax.set_title(text.format(starts, steps, steps), fontsize=9)  # the longest title, for the layout
+        fig.tight_layout()
+        frames = []
+        for t in range(steps + 1):
+            for i, line in enumerate(lines):
+                line.set_data(path[: t + 1, i, 0], path[: t + 1, i, 1])
+            dots.set_offsets(path[t])
+            title.set_text(text.format(starts, t, steps))
+            fig.canvas.draw()
+            frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
+        plt.close(fig)
+        return frames

@@ -46,3 +46,15 @@ class PolicyFigure(Protocol):
     def policy_figure(self, path: Path, policy: Policy, value: Value, title: str) -> None:
         """Writes the figure to ``path`` (a ``.png``)."""
         ...
+
+
+@runtime_checkable
+class RendersFrames(Protocol):
+    """An env without a MuJoCo model that draws a policy's episodes itself (``zospi render``;
+    the maze: trajectories from a grid of starts)."""
+
+    render_fps: float
+
+    def render_frames(self, act: Policy, episodes: int, steps: int, width: int, height: int) -> list:
+        """uint8 [height, width, 3] frames of ``episodes`` episodes of ``act``, ``steps`` steps each."""
+        ...

@@ -5,8 +5,9 @@ Brax/MJX tasks: the episodes run jitted and keep each step's joint positions and
 jit, MuJoCo's own ``mujoco.Renderer`` draws them on the env's ``MjModel`` through the
 model's tracking camera. Headless, MuJoCo needs an EGL context (``MUJOCO_GL=egl``, which
 ``zospi_jax`` sets when no display is present) and, on Debian/Ubuntu, Mesa's software
-renderer (``GL_PACKAGES``). The maze has no physics to draw: its frames are matplotlib plots of the
-trajectories from a grid of starts over the four reward regions, one frame per step.
+renderer (``GL_PACKAGES``). An env without physics may draw its own frames
+(``envs.protocols.RendersFrames``): the maze plots the trajectories from a grid of starts over
+its four reward regions, one frame per step.
 
 Videos are MP4 (H.264) where an ffmpeg binary is present (imageio-ffmpeg bundles one),
 otherwise GIF.
@@ -14,21 +15,19 @@ otherwise GIF.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs import MAZE
+from envs.protocols import RendersFrames
 from zospi_jax.evaluate_saved import env_for
 from zospi_jax.policy import PolicyError, read_policy
 
 GL_PACKAGES = "libegl1 libgl1-mesa-dri libegl-mesa0"
 VIDEO_FPS = 30
 """Brax tasks are drawn every k-th physics step so that the video plays near real time at about this rate."""
-MAZE_FPS = 8
 
 
 class RenderError(RuntimeError):
@@ -76,10 +75,11 @@ def render_frames(path: str | Path, *, episodes: int | None = None, steps: int |
     info = env_for(saved)
     act = saved.act_fn()
     steps = min(steps or info.episode_length, info.episode_length)
-    if saved.config.env == MAZE:
-        return maze_frames(info.raw, act, episodes or 64, steps, width, height), MAZE_FPS
+    if isinstance(info.raw, RendersFrames):  # an env that draws itself (the maze)
+        return info.raw.render_frames(act, episodes or 64, steps, width, height), info.raw.render_fps
     if not hasattr(info.raw, "sys"):
-        raise PolicyError(f"env {saved.config.env!r} has nothing to draw (neither a MuJoCo model nor the maze)")
+        raise PolicyError(f"env {saved.config.env!r} has nothing to draw (neither a MuJoCo model nor frames "
+                          "of its own, envs.protocols.RendersFrames)")
     return brax_frames(info, act, episodes or 1, steps, seed, width, height)
 
 
@@ -154,51 +154,6 @@ def open_renderer(model, width: int, height: int):
             f"MuJoCo cannot open an OpenGL context (MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r}: "
             f"{type(err).__name__}{': ' + text[0][:160] if text else ''}); headless rendering needs EGL with "
             f"Mesa's software renderer: apt-get install {GL_PACKAGES}") from None
-
-
-def maze_frames(maze, act, starts: int, steps: int, width: int, height: int) -> list[np.ndarray]:
-    """One frame per step: the greedy trajectories so far from ``starts`` starts on a grid over
-    the map (the first ``starts`` cells of the smallest square grid holding them), over the
-    four reward regions."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    side = math.isqrt(starts - 1) + 1
-    positions0 = maze.start_grid(side)[:starts]
-
-    @jax.jit
-    def rollout(positions):
-        def body(p, _):
-            p = jnp.clip(p + jnp.clip(act(maze.obs_from_position(p)), -1.0, 1.0), 0.0, maze.size)
-            return p, p
-
-        _, path = jax.lax.scan(body, positions, None, length=steps)
-        return jnp.concatenate([positions[None], path])
-
-    path = np.asarray(rollout(positions0))  # [steps + 1, starts, 2]
-    dpi = 100
-    fig, ax = plt.subplots(figsize=(width / dpi, height / dpi), dpi=dpi)
-    size = float(maze.size)
-    for (x0, y0), (x1, y1) in np.asarray(maze.regions):
-        ax.add_patch(plt.Rectangle((x0, y0), x1 - x0, y1 - y0, color="tab:red", alpha=0.5))
-    lines = [ax.plot([], [], lw=1, color="tab:blue", alpha=0.6)[0] for _ in range(starts)]
-    dots = ax.scatter(path[0, :, 0], path[0, :, 1], s=8, color="k", zorder=3)
-    ax.set(xlim=(0, size), ylim=(0, size), aspect="equal", xticks=[], yticks=[])
-    text = "greedy policy from {} starts: step {}/{}"
-    title = ax.set_title(text.format(starts, steps, steps), fontsize=9)  # the longest title, for the layout
-    fig.tight_layout()
-    frames = []
-    for t in range(steps + 1):
-        for i, line in enumerate(lines):
-            line.set_data(path[: t + 1, i, 0], path[: t + 1, i, 1])
-        dots.set_offsets(path[t])
-        title.set_text(text.format(starts, t, steps))
-        fig.canvas.draw()
-        frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
-    plt.close(fig)
-    return frames
 
 
 def ffmpeg_available() -> bool:
