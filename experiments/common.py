@@ -92,3 +92,12 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     lines = ["| " + " | ".join(map(str, header)) + " |", "| " + " | ".join("---" for _ in header) + " |"]
     lines += ["| " + " | ".join(map(str, row)) + " |" for row in rows]
     return "\n".join(lines) + "\n"
+
+
+def progress_bar(total: int, desc: str, enabled: bool = True):
+    """One progress bar over a whole script run (env steps of every run it trains), on stderr:
+    steps done, the last return, time left. Scripts advance it from the driver's ``on_chunk``."""
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, unit="step", unit_scale=True, desc=desc, disable=not enabled, dynamic_ncols=True,
+                file=sys.stderr, smoothing=0.3)

@@ -50,7 +50,7 @@ import numpy as np
 import tyro
 
 from experiments import peers
-from experiments.common import ScriptError, exit_on_script_error, write_versions
+from experiments.common import ScriptError, exit_on_script_error, progress_bar, write_versions
 from experiments.peers import PEERS
 from zospi_jax import Config, checkpointing, driver, policy, stats
 from zospi_jax.presets import load_preset
@@ -129,7 +129,7 @@ def config_for(task: str, algo: str, args) -> Config:
                   **settings)
 
 
-def run(task: str, algo: str, args: Args, run_file: Path | None = None) -> dict:
+def run(task: str, algo: str, args: Args, run_file: Path | None = None, bar=None) -> dict:
     """All seeds of one (task, algo) as one population through ``driver.run``; the run file
     (``run_file``) is rewritten after every chunk, so a call that stops keeps the curve so far,
     marked ``complete: false``. With ``args.checkpoint`` (or ``args.resume``) the driver keeps
@@ -137,7 +137,8 @@ def run(task: str, algo: str, args: Args, run_file: Path | None = None) -> dict:
     ``args.resume`` continues from it; the checkpoints are removed once the run is complete.
 
     ``result["run_s"]`` sums the time spent in finished training chunks over all calls:
-    compiles, restores, saves and a chunk cut off by a call's time limit are not in it."""
+    compiles, restores, saves and a chunk cut off by a call's time limit are not in it. ``bar``
+    (``common.progress_bar``) advances with every chunk."""
     config = config_for(task, algo, args)
     members = [config.replace(seed=s) for s in range(args.seeds)]
     run_dir = args.out / "runs" / f"{task}-{algo}"
@@ -153,6 +154,10 @@ def run(task: str, algo: str, args: Args, run_file: Path | None = None) -> dict:
         print(f"{task:>12} {algo:>6}: resumed at {at} steps", flush=True)
 
     def on_chunk(report: driver.ChunkReport) -> None:
+        if bar is not None:
+            bar.update(report.env_steps - (result["steps"][-1] if result["steps"] else 0))
+            bar.set_postfix(run=f"{task} {algo}", eval_return=f"{np.mean(report.metrics['eval_return']):.0f}",
+                            refresh=False)
         result["run_s"] = report.train_s
         result["steps"] = [int(s) for s in report.history["env_steps"][0]]
         result["returns"] = report.history["eval_return"].tolist()
@@ -378,22 +383,28 @@ def _main(args: Args) -> int:
     (args.out / "runs").mkdir(parents=True, exist_ok=True)
     if not args.report_only:  # a rebuilt report keeps the record of the machine that trained (each run file has its own)
         write_versions(args.out, args)
+        ours = [a for a in args.algos if a not in PEERS]
+        bar = progress_bar(len(args.tasks) * len(ours) * args.steps, "locomotion", enabled=bool(ours))
         for task in args.tasks:
             for algo in args.algos:
                 path = args.out / "runs" / f"{task}-{algo}.json"
                 if args.resume and path.is_file() and json.loads(path.read_text()).get("complete"):
                     print(f"{task:>12} {algo:>6}: finished before, skipped (--resume)", flush=True)
+                    bar.update(args.steps if algo not in PEERS else 0)
                     continue
                 try:
                     if algo in PEERS:
                         result = peers.run(task, algo, args, save=lambda r, path=path: path.write_text(json.dumps(r)),
                                            state_dir=args.out / "runs" / f"{task}-{algo}-state", run_file=path)
                         continue
-                    result = run(task, algo, args, path)
+                    result = run(task, algo, args, path, bar)
                 except checkpointing.CheckpointError as err:
                     raise ScriptError(f"{task}/{algo}: {err}") from None
+                finally:
+                    bar.refresh()
                 print(f"{task:>12} {algo:>6}: final {np.mean([c[-1] for c in result['returns']]):8.1f}  "
                       f"compile {result['compile_s']:.0f} s  run {result['run_s']:.0f} s", flush=True)
+        bar.close()
     print(report(args.out))
     return 0
 

@@ -46,7 +46,7 @@ import numpy as np
 import tyro
 
 from envs.maze import FourSolutionMaze
-from experiments.common import ScriptError
+from experiments.common import ScriptError, progress_bar
 from zospi_jax import Config, driver, outputs
 from zospi_jax.brax_compat import install as install_brax_compat
 from zospi_jax.evaluation import greedy_policy, greedy_value
@@ -166,16 +166,25 @@ def greedy_returns_on_grid(maze: FourSolutionMaze, policy: Callable, points_per_
 
 
 # --- this project's methods: all seeds in one vmapped call ------------------------------------------
-def run_project_method(args: Args, algo: str, maze: FourSolutionMaze) -> dict[str, Any]:
-    """Every seed of ``algo`` as one population through the run driver."""
+def run_project_method(args: Args, algo: str, maze: FourSolutionMaze, bar=None) -> dict[str, Any]:
+    """Every seed of ``algo`` as one population through the run driver; ``bar``
+    (``common.progress_bar``) advances with every chunk."""
     config = project_config(args, algo)
     members = [config.replace(seed=int(s)) for s in args.seed_ids]
     run_dir = args.out / "runs" / algo  # the driver's folder: config, metrics, the seeds' final policies
     if run_dir.exists():
         shutil.rmtree(run_dir)
     start = time.perf_counter()
-    out = driver.run(members, run_dir=run_dir, checkpoint=False, write_outputs=False, progress=True,
-                     desc=f"maze {algo}")
+    last = [0]
+
+    def on_chunk(report: driver.ChunkReport) -> None:
+        if bar is not None:
+            bar.update(report.env_steps - last[0])
+            bar.set_postfix(method=algo, eval_return=f"{np.mean(report.metrics['eval_return']):.0f}", refresh=False)
+        last[0] = report.env_steps
+
+    out = driver.run(members, run_dir=run_dir, checkpoint=False, write_outputs=False, progress=False,
+                     on_chunk=on_chunk)
     wall = time.perf_counter() - start
     states = out.state if len(members) > 1 else jax.tree.map(lambda x: x[None], out.state)
     trainer = out.program.trainer
@@ -380,12 +389,18 @@ def _train_and_report(args: Args) -> dict[str, dict[str, Any]]:
     maze = make_maze(args)
     args.out.mkdir(parents=True, exist_ok=True)
     if not args.report_only:
+        bar = progress_bar(len(args.methods) * args.total_steps, "maze")
         for method in args.methods:
             print(f"[maze] {method}: {args.seeds} seeds x {args.total_steps} steps", file=sys.stderr, flush=True)
-            run = (run_project_method if method in PROJECT_METHODS else run_brax_method)(args, method, maze)
+            if method in PROJECT_METHODS:
+                run = run_project_method(args, method, maze, bar)
+            else:
+                run = run_brax_method(args, method, maze)
+                bar.update(args.total_steps)
             save_run(args.out, method, run, args)
             print(f"[maze] {method}: final {run['returns'][:, -1].mean():.1f}, nearest-region "
                   f"{run['fractions'].mean():.2f}, {run['wall_time']:.0f} s", file=sys.stderr, flush=True)
+        bar.close()
     runs = load_runs(args.out, args)
     if not runs:
         raise ArgsError(f"no runs in {args.out / 'runs'}: train some methods first")
