@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from brax.envs.base import Env, State
 
 
@@ -44,14 +45,16 @@ def narrow_far_reward(action: jax.Array) -> jax.Array:
     return 0.5 * jnp.exp(-(((a + 0.5) / 0.5) ** 2)) + jnp.exp(-(((a - 0.9) / 0.05) ** 2))
 
 
-MULTI_PEAK_CENTRES = jnp.array([
+# numpy, not jax, arrays: a module-level jax array would start JAX's backend at import, before
+# a multi-host run can call jax.distributed.initialize.
+MULTI_PEAK_CENTRES = np.array([
     [-0.3] * 6,                              # wide and low (0.5): its basin holds a=0
     [0.5, 0.5, 0.5, -0.5, -0.5, -0.5],       # narrow, middle height (0.7)
     [-0.6, 0.6, -0.6, 0.6, -0.6, 0.6],       # narrow, middle height (0.7)
     [0.7, -0.7, 0.7, -0.7, 0.7, -0.7],       # the global peak (1.0)
-])
-MULTI_PEAK_HEIGHTS = jnp.array([0.5, 0.7, 0.7, 1.0])
-MULTI_PEAK_WIDTHS = jnp.array([1.0, 0.3, 0.3, 0.5])
+], np.float32)
+MULTI_PEAK_HEIGHTS = np.array([0.5, 0.7, 0.7, 1.0], np.float32)
+MULTI_PEAK_WIDTHS = np.array([1.0, 0.3, 0.3, 0.5], np.float32)
 
 
 def multi_peak_6d_reward(action: jax.Array) -> jax.Array:

@@ -36,7 +36,10 @@ def _flags(**values) -> list[str]:
     out = []
     for name, value in values.items():
         out.append("--" + name.replace("_", "-"))
-        out.extend(str(v) for v in value) if isinstance(value, tuple) else out.append(str(value))
+        if isinstance(value, dict):  # env_kwargs: key=value words
+            out.extend(f"{k}={v}" for k, v in value.items())
+        else:
+            out.extend(str(v) for v in value) if isinstance(value, tuple) else out.append(str(value))
     return out
 
 
@@ -198,7 +201,8 @@ def test_nan_reward_stops_the_run_naming_it_and_keeps_the_last_good_checkpoint(t
     run_dir.mkdir()
     (run_dir / "config.json").write_text("{}")
     (run_dir / "stale.txt").write_text("from an earlier run")  # --overwrite deletes a run folder
-    code = cli.main(["train", *_flags(**{**TINY, "env": "probe_nan"}), "--run-dir", str(run_dir), "--no-progress",
+    nan = {k: v for k, v in TINY.items() if k != "env_kwargs"}  # the maze's settings are not the probe's
+    code = cli.main(["train", *_flags(**{**nan, "env": "probe_nan"}), "--run-dir", str(run_dir), "--no-progress",
                      "--overwrite"])
     err = capsys.readouterr().err
     assert code == 1
@@ -286,7 +290,7 @@ RESUME_BAD = [
     (["--resume", "run", "--total-steps", "320"], _no_change, "total_steps (320) is below the checkpoint's 640"),
     (["--resume", "run", "--checkpoint-every", "-5"], _no_change, "checkpoint_every must be >= 0"),
     (["--resume", "run", "--run-dir", "other"], _no_change, "--resume continues RUN_DIR with its saved config"),
-    (["--resume", "run", "--overwrite"], _no_change, "it takes no --run-dir, --config-file or --overwrite"),
+    (["--resume", "run", "--overwrite"], _no_change, "it takes no --run-dir, --preset, --config-file or --overwrite"),
     (["--resume", "run", "--config-file", "c.yaml"], _no_change, "it takes no --run-dir"),
     (["--run-dir", "run"], _no_change, "'run' already exists; choose another --run-dir, or pass --resume or"),
     (["--run-dir", "notes", "--overwrite"], _no_change, "--overwrite refuses to delete 'notes'"),

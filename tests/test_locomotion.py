@@ -152,10 +152,15 @@ def test_report_builds_the_table_and_the_tidy_csv_from_run_files(tmp_path):
     table = locomotion.report(tmp_path)
     h_zospi, h_td3 = locomotion.PAPER["hopper"]
     w_zospi, w_td3 = locomotion.PAPER["walker2d"]
-    assert table.splitlines()[2:] == [
-        f"| hopper | 20 | 2 | not run | -2 +- 1 | {h_zospi} | {h_td3} |",
-        f"| walker2d | 20 | 3 | 200 +- 82 | 1005 +- 5 (partial: 10 steps) | {w_zospi} | {w_td3} |",
-    ]
+    lines = table.splitlines()
+    # Last-3 means per seed: walker2d ZOSPI (5+100)/2, (6+200)/2, (7+300)/2 = 52.5, 103, 153.5:
+    # mean 103, std 41. The IQM of three finals is the middle one.
+    assert lines[2:4] == [f"| hopper | ZOSPI (ours) | | | not run | | | {h_zospi} |",
+                          f"| hopper | TD3 (ours) | 20 | 2 | -2 +- 1 | -1 +- 0 | -2 [-3, -1] | {h_td3} |"]
+    assert lines[6:8] == [f"| walker2d | ZOSPI (ours) | 20 | 3 | 200 +- 82 | 103 +- 41 | 200 [100, 300] | {w_zospi} |",
+                          f"| walker2d | TD3 (ours) | 10 | 2 | 1005 +- 5 (partial: 10 steps) | 1005 +- 5 | (partial) "
+                          f"| {w_td3} |"]
+    assert "| walker2d | not run | not run |" in lines  # no task has both methods finished
     assert (tmp_path / "table.md").read_text() == table
     rows = (tmp_path / "returns.csv").read_text().splitlines()
     assert rows[0] == "task,algo,seed,env_steps,eval_return"
