@@ -24,7 +24,7 @@ import tyro
 from experiments.common import ScriptError, exit_on_script_error
 from zospi_jax import stats
 
-# ../shared/REFERENCE.md: Figure 3, Walker2d at 100k interactions (gym MuJoCo -v2).
+# The paper's Figure 3: Walker2d at 100k interactions (gym MuJoCo -v2).
 PAPER = {"N(0.1)": 533, "N(0.3)": 554, "N(0.5)": 606, "U(0.5)": 570, "ZOSPI local+global": 681, "TD3": 342}
 
 
