@@ -228,15 +228,15 @@ def test_guard_names_each_non_finite_quantity_and_keeps_the_first():
     assert guards.names(mask) == ["q_mean"] and int(step) == 8
 
 
-def test_safe_and_refused_config_changes():
+def test_safe_and_rejected_config_changes():
     saved = Config(**TINY)
     assert checkpointing.config_changes(saved, saved.replace(total_steps=960, keep_checkpoints=3)) == (
         [], {"total_steps": [640, 960], "keep_checkpoints": [2, 3]})
-    refused, _ = checkpointing.config_changes(saved, saved.replace(eval_every=320, actor_lr=3e-4))
-    assert refused == ["actor_lr", "eval_every"]
+    rejected, _ = checkpointing.config_changes(saved, saved.replace(eval_every=320, actor_lr=3e-4))
+    assert rejected == ["actor_lr", "eval_every"]
     unsized = Config(**{**TINY, "buffer_size": 0})
-    refused, _ = checkpointing.config_changes(unsized, unsized.replace(total_steps=1280))
-    assert refused == ["total_steps (it sets the replay capacity while buffer_size is 0)"]
+    rejected, _ = checkpointing.config_changes(unsized, unsized.replace(total_steps=1280))
+    assert rejected == ["total_steps (it sets the replay capacity while buffer_size is 0)"]
     assert checkpointing.due(0, 160, 160) and not checkpointing.due(160, 320, 400)
     assert checkpointing.due(320, 480, 400) and not checkpointing.due(0, 640, 0)
 
@@ -299,7 +299,7 @@ RESUME_BAD = [
 
 
 @pytest.mark.parametrize("args,damage,message", RESUME_BAD)
-def test_bad_resume_input_is_refused_cleanly_and_changes_nothing(reference, tmp_path, monkeypatch, capsys,
+def test_bad_resume_input_stops_cleanly_and_changes_nothing(reference, tmp_path, monkeypatch, capsys,
                                                                  args, damage, message):
     shutil.copytree(reference[0], tmp_path / "run")
     damage(tmp_path / "run")
@@ -322,7 +322,7 @@ def test_bad_resume_input_is_refused_cleanly_and_changes_nothing(reference, tmp_
     assert _tree_hash(tmp_path) == before
 
 
-def test_python_api_refuses_a_used_run_folder_and_a_second_folder_for_a_resume(reference, tmp_path):
+def test_python_api_rejects_a_used_run_folder_and_a_second_folder_for_a_resume(reference, tmp_path):
     used = tmp_path / "used"
     used.mkdir()
     (used / "metrics.csv").write_text("keep me")

@@ -1,4 +1,4 @@
-"""Bad input is refused with a clear message before anything compiles; the CLI exits 2."""
+"""Bad input stops with a clear message before anything compiles; the CLI exits 2."""
 
 import hashlib
 import json

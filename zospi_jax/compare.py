@@ -144,6 +144,8 @@ def plot(settings: list[Setting], path: Path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from zospi_jax import plotting
+
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     for s in settings:
         length = min(len(r.returns) for r in s.runs)
@@ -152,13 +154,7 @@ def plot(settings: list[Setting], path: Path, title: str) -> None:
         line, = ax.plot(steps, curves.mean(axis=0), label=f"{s.label} ({len(s.runs)} seed{'s' * (len(s.runs) > 1)})")
         if len(s.runs) > 1:
             ax.fill_between(steps, curves.min(axis=0), curves.max(axis=0), color=line.get_color(), alpha=0.2)
-    ax.set_xlabel("environment steps")
-    ax.set_ylabel("evaluation return")
-    ax.set_title(title)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    plotting.finish_curves(fig, ax, path, title)
 
 
 def compare(paths: list[str | Path], out: str | Path = "compare.png") -> tuple[Path, Path, str]:

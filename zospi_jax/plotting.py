@@ -45,6 +45,11 @@ def plot_curves(curves: Mapping[str, Sequence[np.ndarray]], steps: np.ndarray | 
         ax.fill_between(x, mean - 0.5 * std, mean + 0.5 * std, alpha=0.2)
     if optimal_return is not None:
         ax.axhline(optimal_return, color="k", ls="--", lw=1, label="optimal")
+    finish_curves(fig, ax, path, title)
+
+
+def finish_curves(fig, ax, path: str | Path, title: str) -> None:
+    """Labels a figure of evaluation return against env steps, saves it to ``path`` and closes it."""
     ax.set_xlabel("environment steps")
     ax.set_ylabel("evaluation return")
     ax.set_title(title)
