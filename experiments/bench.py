@@ -41,7 +41,7 @@ from envs import BRAX_BACKENDS, env_names, make_env
 from experiments.common import (ScriptError, best_time, exit_on_script_error, report_head, require_positive, timed,
                                 write_json)
 from zospi_jax import Config
-from zospi_jax.config import ALGOS
+from zospi_jax.algos import algorithm_names
 from zospi_jax.replay import make_replay
 from zospi_jax.training import make_train, make_trainer, trainer_population_axes
 
@@ -357,7 +357,7 @@ class Args:
     """Which side(s) of the end-to-end comparison to run."""
     e2e_time_evaluation: bool = False
     """Also time this project's final evaluation on its own (eval_s; rejax's is not separable)."""
-    profile_algos: tuple[Literal[ALGOS], ...] = ("zospi", "td3")
+    profile_algos: tuple[Literal[algorithm_names()], ...] = ("zospi", "td3")
     """Algorithms profiled."""
     profile_envs: int = 8
     """Envs per agent in the profile (8, the 8-env locomotion table's width;

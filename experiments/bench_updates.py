@@ -29,7 +29,7 @@ import tyro
 
 from experiments.common import ScriptError, exit_on_script_error, report_head, require_positive, write_json
 from zospi_jax import Config
-from zospi_jax.algorithms import Transition
+from zospi_jax.algos import Transition
 from zospi_jax.replay import make_replay
 from zospi_jax.training import make_trainer, trainer_population_axes
 
@@ -69,13 +69,14 @@ def time_scoring(batch: int, candidates: int, updates: int, repeats: int, hidden
     trainer = make_trainer(config)
     hp = config.hyperparams()
     state = trainer.init(jax.random.PRNGKey(0), hp)
-    actor_loss = trainer.spec.make_actor_loss(trainer.nets, config)
+    actor_loss = trainer.algorithm.make_actor_loss(trainer.nets, config)
     obs_size = trainer.env_info.observation_size
 
     def many(key):
         def body(carry, k):
             obs = jax.random.uniform(k, (batch, obs_size), minval=-1, maxval=1)
-            loss, best_q = actor_loss(state.actor_params, state.critic_params, obs, k, hp)
+            loss, aux = actor_loss(state.actor_params, state.view(), obs, k, hp)
+            best_q = aux["q"]
             return carry + loss + best_q, None
 
         return jax.lax.scan(body, 0.0, jax.random.split(key, updates))[0]

@@ -109,9 +109,10 @@ def test_bfloat16_scoring_keeps_float32_output_layer_and_picks_near_best():
     losses = {}
     for dtype in ("float32", "bfloat16"):
         cfg = Config(**{**config.to_dict(), "score_dtype": dtype})
-        actor_loss = trainer.spec.make_actor_loss(trainer.nets, cfg)
-        (loss, best_q), grads = jax.value_and_grad(actor_loss, has_aux=True)(
-            state.actor_params, state.critic_params, obs, key, hp)
+        actor_loss = trainer.algorithm.make_actor_loss(trainer.nets, cfg)
+        (loss, aux), grads = jax.value_and_grad(actor_loss, has_aux=True)(
+            state.actor_params, state.view(), obs, key, hp)
+        best_q = aux["q"]
         assert loss.dtype == jnp.float32 and best_q.dtype == jnp.float32
         assert all(g.dtype == jnp.float32 for g in jax.tree.leaves(grads))
         losses[dtype] = (float(loss), float(best_q))

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from zospi_jax import Config
-from zospi_jax.algorithms import Networks, make_zospi_actor_loss
+from zospi_jax.algos import LearnerView, Networks
+from zospi_jax.algos.zospi import make_actor_loss as make_zospi_actor_loss
 from zospi_jax.config import ConfigError
 from zospi_jax.networks import Actor, Critic, init_critics
 from zospi_jax.sampling import refine_points, sample_candidates, zeroth_order_search
@@ -31,7 +32,8 @@ def _params(nets, seed):
 def _loss(config, nets, actor, critic, actor_target, critic_target, key=0):
     obs = jax.random.normal(jax.random.PRNGKey(100), (BATCH, OBS))
     fn = make_zospi_actor_loss(nets, config)
-    return fn(actor, critic, obs, jax.random.PRNGKey(key), config.hyperparams(), actor_target, critic_target)
+    return fn(actor, LearnerView(actor, actor_target, critic, critic_target, None), obs, jax.random.PRNGKey(key),
+              config.hyperparams())
 
 
 def test_defaults_are_todays_zeroth_order_step():
@@ -67,7 +69,7 @@ def test_zo_critic_target_scores_with_the_target_critic_only():
         base = _loss(config, nets, actor, critic, actor, critic)
         moved = _loss(config, nets, actor, other_critic, actor, critic)  # only the online critic changes
         assert (not np.allclose(base[0], moved[0])) == changes, switch
-        assert (not np.allclose(base[1], moved[1])) == changes, switch
+        assert (not np.allclose(base[1]["q"], moved[1]["q"])) == changes, switch
     # And the target critic is the one used: changing it changes a+.
     config = Config(zo_critic="target", n_local=8, n_global=8)
     assert not np.allclose(_loss(config, nets, actor, critic, actor, critic)[0],
@@ -121,12 +123,13 @@ def test_zo_mask_with_no_improving_state_gives_zero_loss_and_gradient():
     target_actor, _ = _params(nets, 1)  # centre != pi(s): unmasked, the loss would be > 0
     obs = jax.random.normal(jax.random.PRNGKey(100), (BATCH, OBS))
     fn = make_zospi_actor_loss(nets, config)
-    (loss, _), grads = jax.value_and_grad(fn, has_aux=True)(actor, critic, obs, jax.random.PRNGKey(0),
-                                                            config.hyperparams(), target_actor, critic)
+    view = LearnerView(actor, target_actor, critic, critic, None)
+    (loss, _), grads = jax.value_and_grad(fn, has_aux=True)(actor, view, obs, jax.random.PRNGKey(0),
+                                                            config.hyperparams())
     assert float(loss) == 0.0
     assert all(bool(jnp.all(g == 0.0)) for g in jax.tree.leaves(grads))
     loss_off, _ = make_zospi_actor_loss(nets, config.replace(zo_mask=False))(
-        actor, critic, obs, jax.random.PRNGKey(0), config.hyperparams(), target_actor, critic)
+        actor, view, obs, jax.random.PRNGKey(0), config.hyperparams())
     assert float(loss_off) > 1e-3
 
 
@@ -158,7 +161,8 @@ def test_global_range_reaches_the_actor_loss():
 
     def loss(**switches):
         config = Config(n_local=0, n_global=200, **switches)
-        return float(make_zospi_actor_loss(nets, config)(actor, critic, obs, jax.random.PRNGKey(0),
+        view = LearnerView(actor, actor, critic, critic, None)
+        return float(make_zospi_actor_loss(nets, config)(actor, view, obs, jax.random.PRNGKey(0),
                                                          config.hyperparams())[0])
 
     corner = lambda c: np.mean(np.sum((current - c) ** 2, -1))

@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 from zospi_jax import Config, ConfigError
-from zospi_jax.algorithms import (Networks, Transition, algorithm_spec, make_critic_loss, make_ucb_actor_loss,
-                                  make_zospi_actor_loss)
+from zospi_jax.algos import LearnerView, Networks, Transition, get_algorithm, make_critic_loss
+from zospi_jax.algos.zospi import make_actor_loss as make_zospi_actor_loss
+from zospi_jax.algos.zospi_ucb import make_ucb_actor_loss
 from zospi_jax.bootstrap import (draw_masks, masked_ensemble_loss, sampled_max_next_value, uniform_target_actions,
                                  upper_confidence_bound)
 from zospi_jax.networks import Actor, Critic, apply_critics, init_critics
@@ -79,9 +80,10 @@ def test_masks_drop_exactly_the_masked_transitions_from_each_critics_loss():
                        reward=jax.random.normal(keys[3], (B,)), next_obs=jnp.zeros((B, OBS)),
                        terminated=jnp.zeros(B), mask=mask)
     config = Config(algo="zospi_ucb", ensemble_size=K, n_global=N_SAMPLES)
-    loss_fn = make_critic_loss(nets, algorithm_spec(config).make_next_value(nets, config, algorithm_spec(config)))
+    loss_fn = make_critic_loss(nets, get_algorithm(config.algo).make_next_value(nets, config))
     hp, key = config.hyperparams(), jax.random.PRNGKey(6)
-    grad = jax.jit(jax.grad(lambda p, b: loss_fn(p, params, actor_params, b, key, hp)[0]))
+    view = LearnerView(actor_params, actor_params, params, params, None)
+    grad = jax.jit(jax.grad(lambda p, b: loss_fn(p, view, b, key, hp)[0]))
 
     # Transition 0 is masked out of every critic: changing its reward changes no gradient.
     moved = batch.replace(reward=batch.reward.at[0].add(100.0))
@@ -95,7 +97,7 @@ def test_masks_drop_exactly_the_masked_transitions_from_each_critics_loss():
     np.testing.assert_array_equal(changed, np.asarray(mask[1]) > 0)
 
     # Each critic's loss is the plain mean squared error over the transitions it keeps.
-    loss = jax.jit(loss_fn)(params, params, actor_params, batch, key, hp)[0]
+    loss = jax.jit(loss_fn)(params, view, batch, key, hp)[0]
     q = apply_critics(nets.critic, params, batch.obs, batch.action)
     actions = uniform_target_actions(key, K, B, config.target_samples, ACT, -1.0, 1.0)
     target = batch.reward + hp.gamma * sampled_max_next_value(params, batch.next_obs, actions)
@@ -131,11 +133,12 @@ def test_policy_target_rows_keep_the_unmasked_min_target_loss():
                        terminated=jnp.zeros(B).at[0].set(1.0))
     for algo, smoothing in [("td3", True), ("ddpg", False)]:
         config = Config(algo=algo)
-        spec = algorithm_spec(config)
+        algorithm = get_algorithm(algo)
         hp = config.hyperparams()
-        members = jax.tree.map(lambda p: p[:spec.num_critics], critic_params)
-        loss = jax.jit(make_critic_loss(nets, spec.make_next_value(nets, config, spec)))(
-            members, members, actor_params, batch, keys[4], hp)[0]
+        members = jax.tree.map(lambda p: p[:algorithm.schedule(config).num_critics], critic_params)
+        view = LearnerView(actor_params, actor_params, members, members, None)
+        loss = jax.jit(make_critic_loss(nets, algorithm.make_next_value(nets, config)))(members, view, batch, keys[4],
+                                                                                        hp)[0]
         next_action = nets.actor.apply(actor_params, batch.next_obs)
         if smoothing:
             noise = jnp.clip(0.2 * jax.random.normal(keys[4], next_action.shape), -0.5, 0.5)
@@ -162,10 +165,11 @@ def test_actor_step_ranks_candidates_by_the_upper_bound():
     hp = config.hyperparams()
     params = _ensemble(13)
     # phi = 0: Q+ is the ensemble mean, so the same candidates win as with zo_score=mean.
-    zero = ucb(actor_params, params, obs, key, hp.replace(phi=jnp.float32(0.0)))
-    np.testing.assert_allclose(zero, mean(actor_params, params, obs, key, hp), rtol=1e-6)
+    view = LearnerView(actor_params, actor_params, params, params, None)
+    zero = ucb(actor_params, view, obs, key, hp.replace(phi=jnp.float32(0.0)))
+    chex.assert_trees_all_close(zero, mean(actor_params, view, obs, key, hp), rtol=1e-6)
     # phi > 0: the best score is the max over candidates of mean + phi * std >= the best mean.
-    assert float(ucb(actor_params, params, obs, key, hp.replace(phi=jnp.float32(3.0)))[1]) > float(zero[1])
+    assert float(ucb(actor_params, view, obs, key, hp.replace(phi=jnp.float32(3.0)))[1]["q"]) > float(zero[1]["q"])
 
 
 BAD_UCB = [
@@ -193,8 +197,9 @@ def test_ucb_fields_static_and_traced():
     assert config.target_samples == 7 and config.replace(n_target_samples=11).target_samples == 11
     hp = config.hyperparams()
     assert hp.phi.dtype == jnp.float32 and hp.mask_prob.dtype == jnp.float32
-    assert algorithm_spec(config).num_critics == 3 and algorithm_spec(config).bootstrap_masks
-    assert not algorithm_spec(config.replace(algo="zospi")).bootstrap_masks
+    schedule = get_algorithm("zospi_ucb").schedule(config)
+    assert schedule.num_critics == 3 and schedule.bootstrap_masks
+    assert not get_algorithm("zospi").schedule(config.replace(algo="zospi")).bootstrap_masks
 
 
 SMALL = dict(total_steps=1200, eval_every=400, start_steps=400, eval_episodes=4, env_kwargs={"size": 8}, batch_size=32,

@@ -30,6 +30,7 @@ USAGE = """usage: zospi COMMAND [options]
 commands:
   train    train one agent (zospi train --help for every option)
   presets  list the named presets (zospi train --preset NAME)
+  algos    list the registered algorithms and their own settings (--algo-kwargs)
   sweep    train the populations of a sweep file (zospi sweep --help)
   eval     evaluate a run's saved greedy policy (zospi eval --help)
   render   a video of a run's saved greedy policy (zospi render --help)
@@ -223,6 +224,23 @@ def _presets(argv: list[str]) -> int:
     return 0
 
 
+def _algos(argv: list[str]) -> int:
+    if argv:
+        return _error(f"zospi algos takes no arguments, got {' '.join(argv)}")
+    import dataclasses
+
+    from zospi_jax.algos import algorithm_names, get_algorithm
+
+    names = algorithm_names()
+    width = max(map(len, names))
+    for name in names:
+        algorithm = get_algorithm(name)
+        print(f"{name:<{width}}  {algorithm.summary}")
+        for f in dataclasses.fields(algorithm.settings) if algorithm.settings else ():
+            print(f"{'':<{width}}    --algo-kwargs {f.name}={f.default}")
+    return 0
+
+
 def _envs(argv: list[str]) -> int:
     """Prints one row per registered env; sizes come from a traced reset (nothing compiles)."""
     if argv:
@@ -258,6 +276,8 @@ def main(argv: list[str] | None = None) -> int:
         return _presets(rest)
     if command == "envs":
         return _envs(rest)
+    if command == "algos":
+        return _algos(rest)
     if command == "sweep":
         from zospi_jax.sweep import main as sweep_main
 
@@ -265,7 +285,7 @@ def main(argv: list[str] | None = None) -> int:
     commands = {"eval": _eval, "render": _render, "compare": _compare}
     if command in commands:
         return commands[command](rest)
-    return _error(f"unknown command {command!r}; commands: train, presets, sweep, envs, eval, render, compare")
+    return _error(f"unknown command {command!r}; commands: train, presets, algos, sweep, envs, eval, render, compare")
 
 
 if __name__ == "__main__":

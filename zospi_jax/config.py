@@ -31,8 +31,7 @@ import flax.struct
 import jax.numpy as jnp
 
 from envs import BRAX_BACKENDS, DEFAULT_ENV, EnvError, EnvInfo, check_env_kwargs, get_spec, make_env, wrap_env
-
-ALGOS = ("zospi", "td3", "ddpg", "zospi_ucb")  # Config.algo's choices (its Literal)
+from zospi_jax.algos import AlgorithmError, get_algorithm
 
 
 RETIRED_FIELDS = ("reset_redraw",)
@@ -73,10 +72,14 @@ class Config:
     for the maze; a value reads as an integer, a number, true/false or else text. Python and
     YAML may give a mapping instead (``env_kwargs={"size": 16}``); it is stored as sorted
     key=value text, so that the field is hashable and round-trips through JSON."""
-    algo: Literal[ALGOS] = "zospi"
-    """Policy-improvement rule: zospi (zeroth-order regression onto the best sampled action),
-    td3 (deterministic policy gradient, twin critics, delayed updates), ddpg, or zospi_ucb
-    (zospi over the upper bound of a bootstrapped critic ensemble, Algorithm 4)."""
+    algo: str = "zospi"
+    """Algorithm: a registered name (``zospi algos`` lists them: zospi, zeroth-order regression
+    onto the best sampled action; zospi_ucb, zospi over the upper bound of a bootstrapped critic
+    ensemble; td3; ddpg; sac; add your own with ``zospi_jax.algos.register_algorithm``)."""
+    algo_kwargs: tuple[str, ...] = ()
+    """The algorithm's own settings as key=value pairs, for algorithms that declare them (``zospi
+    algos`` lists them), e.g. ``--algo sac --algo-kwargs autotune=false alpha=0.1``; read like
+    env_kwargs (a mapping in Python and YAML; stored as sorted key=value text). Static."""
     seed: int = 0
     """Random seed; the same seed gives the same run."""
 
@@ -233,6 +236,7 @@ class Config:
 
     def __post_init__(self):
         object.__setattr__(self, "env_kwargs", canonical_env_kwargs(self.env_kwargs))
+        object.__setattr__(self, "algo_kwargs", canonical_env_kwargs(self.algo_kwargs))
         validate(self)
 
     # --- derived ---------------------------------------------------------------------------
@@ -240,6 +244,12 @@ class Config:
     def env_settings(self) -> dict[str, Any]:
         """``env_kwargs`` as the keyword arguments of the env's factory."""
         return dict(_parse_setting(item) for item in self.env_kwargs)
+
+    @property
+    def algo_settings(self) -> Any:
+        """``algo_kwargs`` as the algorithm's settings object (its module's dataclass with its
+        defaults filled in), or None for an algorithm that declares none."""
+        return get_algorithm(self.algo).read_settings(dict(_parse_setting(item) for item in self.algo_kwargs))
 
     @property
     def replay_capacity(self) -> int:
@@ -414,8 +424,11 @@ def validate(config: Config) -> None:
     c = config
     if not c.env:
         raise ConfigError("env must be a registered name (`zospi envs`) or a label, got ''")
-    if c.algo not in ALGOS:
-        raise ConfigError(f"algo must be one of {', '.join(ALGOS)}; got {c.algo!r}")
+    try:
+        algorithm = get_algorithm(c.algo)
+        c.algo_settings  # noqa: B018  (checks algo_kwargs against the algorithm's settings)
+    except AlgorithmError as err:
+        raise ConfigError(str(err)) from None
     if c.backend not in BRAX_BACKENDS:
         raise ConfigError(f"backend must be one of {', '.join(BRAX_BACKENDS)}; got {c.backend!r}")
     positive = ("total_steps", "num_envs", "eval_every", "eval_episodes", "batch_size",
@@ -428,12 +441,6 @@ def validate(config: Config) -> None:
                  "checkpoint_every", "n_target_samples", "mjx_iterations", "mjx_ls_iterations"):
         if getattr(c, name) < 0:
             raise ConfigError(f"{name} must be >= 0, got {getattr(c, name)}")
-    if c.algo in ("zospi", "zospi_ucb") and c.n_local + c.n_global == 0:
-        raise ConfigError(f"n_local + n_global must be >= 1 for algo={c.algo} (zero candidates to search)")
-    if c.algo == "zospi_ucb" and c.ensemble_size < 2:
-        raise ConfigError(f"ensemble_size must be >= 2 for algo=zospi_ucb (std over one critic is 0), got {c.ensemble_size}")
-    if c.algo == "zospi_ucb" and c.target_samples == 0:
-        raise ConfigError("n_target_samples must be >= 1 for algo=zospi_ucb when n_global is 0 (empty max in the target)")
     if not c.actor_hidden or not c.critic_hidden or min(c.actor_hidden + c.critic_hidden) <= 0:
         raise ConfigError("actor_hidden and critic_hidden must be non-empty lists of positive widths")
     mjx = ("mjx_solver", "mjx_iterations", "mjx_ls_iterations", "mjx_jacobian")
@@ -470,11 +477,14 @@ def validate(config: Config) -> None:
     for name in ("refine_steps", "n_refine"):
         if getattr(c, name) <= 0:
             raise ConfigError(f"{name} must be a positive integer, got {getattr(c, name)}")
-    if c.zo_search == "refine" and c.n_global == 0:
-        raise ConfigError("n_global must be >= 1 for zo_search=refine (no global samples to refine)")
     for name in ("expl_noise", "target_noise", "target_noise_clip", "phi"):
         if not (math.isfinite(getattr(c, name)) and getattr(c, name) >= 0.0):
             raise ConfigError(f"{name} must be a finite number >= 0, got {getattr(c, name)}")
+    if algorithm.validate is not None:
+        try:
+            algorithm.validate(c)
+        except ValueError as err:
+            raise ConfigError(str(err)) from None
 
 
 # --- env settings ------------------------------------------------------------------------------

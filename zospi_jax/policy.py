@@ -36,7 +36,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from zospi_jax.config import Config, ConfigError
-from zospi_jax.networks import Actor, Params
+from zospi_jax.algos import get_algorithm
+from zospi_jax.networks import Params
 from zospi_jax.normalization import RunningStats, normalize
 
 FORMAT = "zospi-policy"
@@ -73,7 +74,8 @@ class SavedPolicy:
         if self.members is not None:
             raise PolicyError(f"{str(self.path)!r} holds a population of {self.members} members: "
                               f"pick one with member=0..{self.members - 1} (--member)")
-        actor = Actor(tuple(self.config.actor_hidden), self.action_size, self.action_low, self.action_high)
+        actor = get_algorithm(self.config.algo).make_actor(self.config, self.action_size, self.action_low,
+                                                           self.action_high)
         params = jax.tree.map(jnp.asarray, self.actor_params)
         stats = jax.tree.map(jnp.asarray, self.obs_stats) if self.config.normalize_obs else None
 
@@ -351,7 +353,7 @@ def _checked(actor, stats, config: Config, path: Path, layout: str, env_steps, m
         raise PolicyError(f"{str(path)!r} holds no actor parameters of a zospi actor")
     lead = () if members is None else (int(members),)
     observation_size, action_size = int(kernels[0].shape[-2]), int(kernels[-1].shape[-1])
-    model = Actor(tuple(config.actor_hidden), action_size, low, high)
+    model = get_algorithm(config.algo).make_actor(config, action_size, low, high)
     expected = jax.eval_shape(model.init, jax.random.PRNGKey(0), jnp.zeros((observation_size,)))
     expected_shapes = jax.tree.map(lambda x: lead + tuple(x.shape), expected)
     got_shapes = jax.tree.map(lambda x: tuple(np.shape(x)), actor)

@@ -172,10 +172,10 @@ def estimate_memory(config: Config, population: int, devices: Sequence[jax.Devic
     # Candidate scoring is forward-only (its targets are stop-gradient): about two layers of
     # batch x candidates rows live at once; the critic's backward pass keeps every layer of
     # one batch, three buffers each.
-    rows = config.batch_size * (config.num_candidates if config.algo == "zospi" else 1)
+    rows = config.batch_size * trainer.algorithm.scored_actions(config)
     width = max(config.critic_hidden + config.actor_hidden)
     backward = 3 * config.batch_size * (len(config.critic_hidden) + 1)
-    activations = 4 * width * trainer.spec.num_critics * (2 * rows + backward)
+    activations = 4 * width * trainer.schedule.num_critics * (2 * rows + backward)
     member_bytes = 2 * state_bytes + activations
     used = min(population, len(devices))
     per_device = math.ceil(population / used)

@@ -34,11 +34,11 @@ from brax.envs.base import Env
 from envs import EnvInfo
 from envs.mjx_options import apply_mjx_options
 from zospi_jax import guards
-from zospi_jax.algorithms import AlgorithmSpec, Networks, Transition, algorithm_spec, make_critic_loss
+from zospi_jax.algos import Algorithm, LearnerView, Networks, Schedule, Transition, get_algorithm, make_critic_loss
 from zospi_jax.bootstrap import draw_masks
 from zospi_jax.normalization import RunningStats, init_stats, normalize, update_stats
 from zospi_jax.config import Config, HyperParams, resolve_env
-from zospi_jax.networks import Actor, Critic, Params, as_box, init_critics
+from zospi_jax.networks import Critic, Params, as_box, init_critics
 from zospi_jax.replay import make_replay
 
 
@@ -70,6 +70,16 @@ class TrainState:
     """Bitmask of ``guards.QUANTITIES`` that went non-finite first; 0 while all are finite."""
     nonfinite_step: jax.Array
     """Env step at which ``nonfinite`` was first set; -1 while all are finite."""
+    extra: Any = None
+    """The algorithm's own state (``Algorithm.make_extra``: SAC's temperature, ...); None when
+    it keeps none."""
+
+    def view(self, critic_params: Params | None = None) -> LearnerView:
+        """What the losses read (``algos.LearnerView``), with ``critic_params`` as the online
+        critics when given."""
+        return LearnerView(actor=self.actor_params, actor_target=self.actor_target,
+                           critic=self.critic_params if critic_params is None else critic_params,
+                           critic_target=self.critic_target, extra=self.extra)
 
 
 @flax.struct.dataclass
@@ -90,7 +100,8 @@ class Trainer(NamedTuple):
     config: Config
     env_info: EnvInfo
     nets: Networks
-    spec: AlgorithmSpec
+    algorithm: Algorithm
+    schedule: Schedule
     init: Any
     train_chunk: Any
     evaluate: Any
@@ -195,13 +206,16 @@ class Parts(NamedTuple):
     config: Config
     env_info: EnvInfo
     nets: Networks
-    spec: AlgorithmSpec
+    algorithm: Algorithm
+    schedule: Schedule
     replay: Any
     """flashbax buffer (``init / add / sample``) of ``Transition``s."""
     optimizer: optax.GradientTransformation
     """Adam's moment estimates; the learning rate (traced) is applied after it."""
     critic_loss: Any
     actor_loss: Any
+    extra: Any
+    """The algorithm's ``ExtraState`` (init and update of its own state), or None."""
 
     def norm(self, stats: RunningStats, obs: jax.Array) -> jax.Array:
         """``obs`` normalised by ``stats`` when ``config.normalize_obs``, else as it is."""
@@ -228,30 +242,34 @@ def make_parts(config: Config, env: Env | EnvInfo | None = None) -> Parts:
         apply_mjx_options(env_info.raw, config.mjx_solver, config.mjx_iterations, config.mjx_ls_iterations,
                           config.mjx_jacobian)
     low, high = env_info.action_low, env_info.action_high
+    algorithm = get_algorithm(config.algo)
     nets = Networks(
-        actor=Actor(config.actor_hidden, env_info.env.action_size, low, high),
+        actor=algorithm.make_actor(config, env_info.env.action_size, low, high),
         critic=Critic(config.critic_hidden),
         action_low=as_box(low),
         action_high=as_box(high),
     )
-    spec = algorithm_spec(config)
     return Parts(
-        config=config, env_info=env_info, nets=nets, spec=spec, replay=make_replay(config),
-        optimizer=optax.scale_by_adam(),
-        critic_loss=make_critic_loss(nets, spec.make_next_value(nets, config, spec)),
-        actor_loss=spec.make_actor_loss(nets, config),
+        config=config, env_info=env_info, nets=nets, algorithm=algorithm, schedule=algorithm.schedule(config),
+        replay=make_replay(config), optimizer=optax.scale_by_adam(),
+        critic_loss=make_critic_loss(nets, algorithm.make_next_value(nets, config)),
+        actor_loss=algorithm.make_actor_loss(nets, config),
+        extra=algorithm.make_extra(nets, config) if algorithm.make_extra is not None else None,
     )
 
 
 def make_init(parts: Parts):
     """``init(key, hp) -> TrainState``: fresh networks (targets equal to them), optimiser
     states, an empty replay buffer, the training envs' first states and the reset pool."""
-    config, nets, spec, env = parts.config, parts.nets, parts.spec, parts.env_info.env
+    config, nets, spec, env = parts.config, parts.nets, parts.schedule, parts.env_info.env
     obs_size, action_size = parts.env_info.observation_size, env.action_size
 
     def init(key: jax.Array, hp: HyperParams) -> TrainState:
         del hp
         k_actor, k_critic, k_env, key = jax.random.split(key, 4)
+        # The algorithm's own state draws from a key of its own, so that adding one leaves the
+        # other draws (and so the runs of the algorithms that keep none) as they were.
+        extra = parts.extra.init(jax.random.fold_in(k_actor, 1)) if parts.extra is not None else None
         dummy_obs = jnp.zeros((obs_size,))
         dummy_action = jnp.zeros((action_size,))
         actor_params = nets.actor.init(k_actor, dummy_obs)
@@ -282,6 +300,7 @@ def make_init(parts: Parts):
             obs_stats=init_stats(obs_size),
             nonfinite=jnp.zeros((), jnp.int32),
             nonfinite_step=jnp.full((), -1, jnp.int32),
+            extra=extra,
         )
 
     return init
@@ -312,16 +331,9 @@ class Collect(NamedTuple):
 
 def make_collect(parts: Parts) -> Collect:
     """The collection stage: behaviour action, batched env step, auto-reset, replay insert."""
-    config, nets, spec, env = parts.config, parts.nets, parts.spec, parts.env_info.env
-    low, high, num_envs = nets.action_low, nets.action_high, config.num_envs
-
-    def behaviour_action(key, actor_params, obs, hp, random_phase):
-        k_noise, k_uniform, k_choice = jax.random.split(key, 3)
-        greedy = nets.actor.apply(actor_params, obs)
-        noisy = greedy + hp.expl_noise * nets.half_range * jax.random.normal(k_noise, greedy.shape)
-        uniform = jax.random.uniform(k_uniform, greedy.shape, minval=low, maxval=high)
-        use_uniform = random_phase | jax.random.bernoulli(k_choice, hp.eps_uniform, (obs.shape[0], 1))
-        return jnp.where(use_uniform, uniform, jnp.clip(noisy, low, high))
+    config, nets, spec, env = parts.config, parts.nets, parts.schedule, parts.env_info.env
+    num_envs = config.num_envs
+    behaviour_action = parts.algorithm.make_behaviour(nets, config)
 
     def redraw_pool(key, reset_pool):
         return jax.tree.map(lambda f, p: f.astype(p.dtype), draw_reset_pool(env, key, num_envs), reset_pool)
@@ -382,7 +394,7 @@ class Learn(NamedTuple):
 def make_learn(parts: Parts) -> Learn:
     """The learning stage: critic update, the algorithm's actor step on its schedule, and the
     Polyak-averaged targets (``optax.incremental_update``)."""
-    config, spec, optimizer = parts.config, parts.spec, parts.optimizer
+    config, spec, optimizer = parts.config, parts.schedule, parts.optimizer
 
     def update(state, key, hp):
         k_sample, k_critic, k_actor = jax.random.split(key, 3)
@@ -390,20 +402,21 @@ def make_learn(parts: Parts) -> Learn:
         batch = batch.replace(obs=parts.norm(state.obs_stats, batch.obs),
                               next_obs=parts.norm(state.obs_stats, batch.next_obs))
         (critic_loss, q_mean), critic_grads = jax.value_and_grad(parts.critic_loss, has_aux=True)(
-            state.critic_params, state.critic_target, state.actor_target, batch, k_critic, hp)
+            state.critic_params, state.view(), batch, k_critic, hp)
         critic_params, critic_opt = _adam_step(optimizer, state.critic_params, state.critic_opt, critic_grads,
                                                hp.critic_lr)
 
         def actor_step(_):
-            (loss, _), grads = jax.value_and_grad(parts.actor_loss, has_aux=True)(
-                state.actor_params, critic_params, batch.obs, k_actor, hp, state.actor_target, state.critic_target)
+            (loss, aux), grads = jax.value_and_grad(parts.actor_loss, has_aux=True)(
+                state.actor_params, state.view(critic_params), batch.obs, k_actor, hp)
             params, opt = _adam_step(optimizer, state.actor_params, state.actor_opt, grads, hp.actor_lr)
-            return params, opt, loss
+            extra = parts.extra.update(state.extra, aux, hp) if parts.extra is not None else state.extra
+            return params, opt, loss, extra
 
         def no_actor_step(_):
-            return state.actor_params, state.actor_opt, jnp.zeros(())
+            return state.actor_params, state.actor_opt, jnp.zeros(()), state.extra
 
-        actor_params, actor_opt, actor_loss = jax.lax.cond(
+        actor_params, actor_opt, actor_loss, extra = jax.lax.cond(
             state.update_steps % spec.actor_every == 0, actor_step, no_actor_step, None)
         actor_target, critic_target = jax.lax.cond(
             state.update_steps % spec.target_every == 0,
@@ -414,7 +427,7 @@ def make_learn(parts: Parts) -> Learn:
         state = state.replace(
             actor_params=actor_params, actor_target=actor_target,
             critic_params=critic_params, critic_target=critic_target,
-            actor_opt=actor_opt, critic_opt=critic_opt, update_steps=state.update_steps + 1,
+            actor_opt=actor_opt, critic_opt=critic_opt, update_steps=state.update_steps + 1, extra=extra,
         )
         return state, jnp.stack([critic_loss, actor_loss, q_mean])
 
@@ -456,7 +469,7 @@ def make_trainer(config: Config, env: Env | EnvInfo | None = None) -> Trainer:
         """Collect one vectorised step, then learn; returns the iteration's outputs."""
         key, k_act, k_reset, k_learn = jax.random.split(state.key, 4)
         k_mask = None
-        if parts.spec.bootstrap_masks:
+        if parts.schedule.bootstrap_masks:
             key, k_mask = jax.random.split(key)
         state, transition, done = collecting.collect(state, hp, k_act, k_reset, k_mask)
         state = state.replace(key=key)
@@ -492,7 +505,8 @@ def make_trainer(config: Config, env: Env | EnvInfo | None = None) -> Trainer:
         )
         return state, metrics
 
-    return Trainer(config, parts.env_info, parts.nets, parts.spec, make_init(parts), train_chunk, evaluate,
+    return Trainer(config, parts.env_info, parts.nets, parts.algorithm, parts.schedule, make_init(parts), train_chunk,
+                   evaluate,
                    learning.update, parts.policy, iterate, collecting.env_step, collecting.redraw_pool)
 
 

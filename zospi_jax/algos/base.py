@@ -1,0 +1,148 @@
+"""What every algorithm is built from: the stored transition, the networks, the view of the
+learner's state that losses read, the shared critic loss and the deterministic-policy pieces.
+
+An algorithm (``zospi_jax.algos.registry.Algorithm``) supplies closures over ``Networks`` and the
+run's config; the trainer (``zospi_jax.training``) calls them inside one jitted update:
+
+* ``next_value(view, next_obs, key, hp) -> [B] or [K, B]``: what the critic target bootstraps
+  from (one value shared by all critics, or one per critic);
+* ``actor_loss(actor_params, view, obs, key, hp) -> (loss, aux)``: the policy-improvement
+  step, differentiated in ``actor_params``; ``aux`` is a dict of scalars or arrays the
+  algorithm's own state update may read.
+
+Nothing here imports the run's config: algorithms read its fields, so the config can find them
+through the registry without an import cycle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable, NamedTuple
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+
+from zospi_jax.bootstrap import masked_ensemble_loss
+from zospi_jax.networks import Actor, Critic, Params, apply_critics
+
+RunConfig = Any
+"""A ``zospi_jax.config.Config`` (algorithms only read its fields)."""
+Traced = Any
+"""A ``zospi_jax.config.HyperParams``: the traced floats (learning rates, noise scales, ...)."""
+
+
+@flax.struct.dataclass
+class Transition:
+    """One environment step as stored in the replay buffer."""
+
+    obs: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    next_obs: jax.Array
+    """The TRUE next observation (before any auto-reset)."""
+    terminated: jax.Array
+    """1.0 when the episode ended by termination; 0.0 when it went on or was truncated."""
+    mask: jax.Array | None = None
+    """[K] bootstrap mask drawn at insertion (algorithms whose schedule asks for masks)."""
+
+
+@dataclass(frozen=True)
+class Networks:
+    actor: Any
+    """A flax module whose ``apply(params, obs)`` is the greedy action in the box."""
+    critic: Critic
+    action_low: float | jax.Array
+    """The box's lower end: a float, or [A] per dimension (``networks.as_box``)."""
+    action_high: float | jax.Array
+
+    @property
+    def half_range(self) -> float | jax.Array:
+        return (self.action_high - self.action_low) / 2.0
+
+
+class LearnerView(NamedTuple):
+    """What the losses may read besides the parameters they differentiate."""
+
+    actor: Params
+    """The online actor (before this update's actor step)."""
+    actor_target: Params
+    critic: Params
+    """The online critics: before this update's critic step in ``next_value``, after it in
+    ``actor_loss``."""
+    critic_target: Params
+    extra: Any
+    """The algorithm's own state (``Algorithm.extra``), or None."""
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """How often each part of an update runs, and what the critic ensemble is."""
+
+    num_critics: int
+    actor_every: int = 1
+    """The actor steps on every ``actor_every``-th update."""
+    target_every: int = 1
+    """The target networks are Polyak-averaged on every ``target_every``-th update."""
+    bootstrap_masks: bool = False
+    """Draw a [num_critics] Bernoulli(mask_prob) mask per transition at insertion."""
+
+
+ActorLoss = Callable[[Params, LearnerView, jax.Array, jax.Array, Traced], tuple[jax.Array, dict]]
+NextValue = Callable[[LearnerView, jax.Array, jax.Array, Traced], jax.Array]
+
+
+def make_critic_loss(nets: Networks, next_value: NextValue):
+    """The shared critic loss: y = r + gamma * (1 - terminated) * next value; each critic's
+    squared error summed over critics (averaged over the transitions its bootstrap mask keeps
+    when the batch has masks). ``terminated`` excludes time-limit truncation, so the target
+    bootstraps through a time limit from the true final observation."""
+
+    def critic_loss(critic_params: Params, view: LearnerView, batch: Transition, key: jax.Array, hp: Traced):
+        next_q = next_value(view, batch.next_obs, key, hp)
+        target = batch.reward + hp.gamma * (1.0 - batch.terminated) * next_q
+        q = apply_critics(nets.critic, critic_params, batch.obs, batch.action)  # [K, B]
+        if batch.mask is None:
+            loss = jnp.sum(jnp.mean((q - jax.lax.stop_gradient(target)) ** 2, axis=1))
+        else:
+            loss = masked_ensemble_loss(q, target, batch.mask.T)
+        return loss, jnp.mean(q)
+
+    return critic_loss
+
+
+def make_policy_next_value(nets: Networks, smoothing: bool) -> NextValue:
+    """min_k Q'_k(s', pi'(s')), with TD3's clipped smoothing noise when ``smoothing``."""
+
+    def policy_next_value(view: LearnerView, next_obs, key, hp):
+        next_action = nets.actor.apply(view.actor_target, next_obs)
+        if smoothing:
+            clip = hp.target_noise_clip * nets.half_range
+            noise = hp.target_noise * nets.half_range * jax.random.normal(key, next_action.shape)
+            next_action = jnp.clip(next_action + jnp.clip(noise, -clip, clip), nets.action_low, nets.action_high)
+        return jnp.min(apply_critics(nets.critic, view.critic_target, next_obs, next_action), axis=0)
+
+    return policy_next_value
+
+
+def deterministic_actor(config: RunConfig, action_size: int, action_low, action_high) -> Actor:
+    """The deterministic tanh-squashed MLP actor (``networks.Actor``) of ``config.actor_hidden``."""
+    return Actor(tuple(config.actor_hidden), action_size, action_low, action_high)
+
+
+def make_noisy_behaviour(nets: Networks, config: RunConfig):
+    """``(key, actor_params, obs, hp, random_phase) -> actions``: uniform during warm-up and with
+    probability ``eps_uniform``, else the actor's action plus Gaussian noise of std
+    ``expl_noise`` x the half-range, clipped to the box."""
+    del config
+    low, high = nets.action_low, nets.action_high
+
+    def behaviour_action(key, actor_params, obs, hp, random_phase):
+        k_noise, k_uniform, k_choice = jax.random.split(key, 3)
+        greedy = nets.actor.apply(actor_params, obs)
+        noisy = greedy + hp.expl_noise * nets.half_range * jax.random.normal(k_noise, greedy.shape)
+        uniform = jax.random.uniform(k_uniform, greedy.shape, minval=low, maxval=high)
+        use_uniform = random_phase | jax.random.bernoulli(k_choice, hp.eps_uniform, (obs.shape[0], 1))
+        return jnp.where(use_uniform, uniform, jnp.clip(noisy, low, high))
+
+    return behaviour_action
