@@ -52,7 +52,7 @@ import tyro
 from experiments import peers
 from experiments.common import ScriptError, exit_on_script_error, progress_bar, write_versions
 from experiments.peers import PEERS
-from zospi_jax import Config, checkpointing, driver, policy, stats
+from zospi_jax import Config, ConfigError, checkpointing, driver, policy, stats
 from zospi_jax.presets import load_preset
 from zospi_jax.provenance import versions
 from zospi_jax.training import greedy_episode_terms, make_trainer
@@ -98,6 +98,13 @@ class Args:
     """Envs per agent, with as many updates per vectorised step (0: SETTINGS' 40). MJX physics is
     latency-bound on a GPU, so wider runs take fewer sequential steps; it must divide the
     evaluation interval (e.g. 8, 40, 48 at 300k steps)."""
+    updates_per_step: int = 0
+    """Gradient updates per vectorised step (0: as many as --num-envs, one update per interaction);
+    e.g. --num-envs 8 --updates-per-step 80 makes 10 updates per interaction. zospi and td3 only."""
+    preset: str | None = None
+    """A named preset (zospi presets) over SETTINGS, before --smoke, --num-envs and
+    --updates-per-step: ZOSPI takes all its values, TD3 the ones SETTINGS gives TD3 (e.g.
+    --preset authors: batch 25, 10 updates per interaction, 25k random steps). zospi and td3 only."""
     smoke: bool = False
     """Tiny networks and 8-step episodes (tests)."""
     reward_terms: bool = False
@@ -121,10 +128,16 @@ class Args:
 
 def config_for(task: str, algo: str, args) -> Config:
     settings = {**SETTINGS, **ALGO_SETTINGS[algo]}
+    preset = getattr(args, "preset", None)
+    if preset:  # ZOSPI takes every value of the preset, TD3 the ones it shares with SETTINGS
+        values = {k: v for k, v in load_preset(preset).values.items() if k not in ("env", "algo", "total_steps", "eval_every")}
+        settings.update(values if algo == "zospi" else {k: v for k, v in values.items() if k in SETTINGS})
     if args.smoke:
         settings.update(SMOKE)
     if args.num_envs:  # one update per interaction at any width: num_envs updates per vectorised step
         settings.update(num_envs=args.num_envs, updates_per_step=args.num_envs)
+    if getattr(args, "updates_per_step", 0):
+        settings.update(updates_per_step=args.updates_per_step)
     return Config(env=task, algo=algo, total_steps=args.steps, eval_every=args.eval_every or args.steps // 10 or 1,
                   **settings)
 
@@ -371,12 +384,17 @@ def _main(args: Args) -> int:
     if not args.report_only:  # the curve's x-axis is the chunk grid: it must land exactly on --steps
         for task, algo in ((t, a) for t in args.tasks for a in args.algos):
             if algo in PEERS:
+                if args.preset or args.updates_per_step:
+                    raise ScriptError(f"{task}/{algo}: --preset and --updates-per-step apply to zospi and td3 only")
                 try:
                     peers.check(peers.settings_for(task, algo, args), algo)
                 except peers.PeerError as err:
                     raise ScriptError(f"{task}/{err}") from None
                 continue
-            c = config_for(task, algo, args)
+            try:
+                c = config_for(task, algo, args)
+            except ConfigError as err:
+                raise ScriptError(f"{task}/{algo}: {err}") from None
             if c.eval_every % c.num_envs or c.total_steps % c.eval_every:
                 raise ScriptError(f"{task}/{algo}: the evaluation interval ({c.eval_every} steps) must be a multiple "
                                   f"of num_envs ({c.num_envs}) and divide --steps ({c.total_steps})")
