@@ -44,10 +44,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import tyro
+import yaml
 
 from envs.maze import FourSolutionMaze
 from experiments.common import ScriptError, progress_bar
 from zospi_jax import Config, driver, outputs
+from zospi_jax.config import ConfigError, coerce_values
 from zospi_jax.brax_compat import install as install_brax_compat
 from zospi_jax.evaluation import greedy_policy, greedy_value
 from zospi_jax.provenance import versions
@@ -93,6 +95,9 @@ class Args:
     figures: bool = True
     """Draw the two figures (needs matplotlib); --no-figures writes the CSV and the table only,
     and a later --report-only run where matplotlib is installed draws them from runs/."""
+    ucb_settings: tuple[str, ...] = ()
+    """Config fields for zospi_ucb as FIELD=VALUE (e.g. phi=2.0 ensemble_size=10 mask_prob=0.5,
+    the best setting of experiments/sweeps/maze_ucb.yaml); the other methods keep the defaults."""
     matmul_precision: str = "highest"
     """jax_default_matmul_precision for every method (float32 matmuls, no TF32 on GPUs)."""
     compilation_cache: Path | None = None
@@ -117,6 +122,7 @@ def check_args(args: Args) -> None:
     for name in ("total_steps", "seeds", "eval_every", "grid"):
         if getattr(args, name) <= 0:
             raise ArgsError(f"--{name.replace('_', '-')} must be positive, got {getattr(args, name)}")
+    ucb_settings(args)
     if args.total_steps % args.eval_every or args.eval_every % PPO_STEPS_PER_UPDATE:
         raise ArgsError(f"--eval-every ({args.eval_every}) must divide --total-steps ({args.total_steps}) "
                         f"and be a multiple of {PPO_STEPS_PER_UPDATE} (brax PPO's interactions per update)")
@@ -126,9 +132,26 @@ def maze_settings(args: Args) -> dict[str, Any]:
     return dict(SMOKE) if args.smoke else {}
 
 
+def ucb_settings(args: Args) -> dict[str, Any]:
+    """``--ucb-settings`` as checked and coerced Config values."""
+    values = {}
+    for item in args.ucb_settings:
+        field, sep, value = item.partition("=")
+        if not sep or not field:
+            raise ArgsError(f"--ucb-settings: {item!r} is not FIELD=VALUE")
+        values[field] = yaml.safe_load(value)
+    try:
+        return coerce_values(values)
+    except ConfigError as err:
+        raise ArgsError(f"--ucb-settings: {err}") from None
+
+
 def project_config(args: Args, algo: str) -> Config:
-    """This project's config for ``algo``: the Config defaults (or SMOKE) at the given step count."""
-    return Config(algo=algo, total_steps=args.total_steps, eval_every=args.eval_every, **maze_settings(args))
+    """This project's config for ``algo``: the Config defaults (or SMOKE) at the given step count,
+    with ``--ucb-settings`` for zospi_ucb."""
+    extra = ucb_settings(args) if algo == "zospi_ucb" else {}
+    return Config(algo=algo, total_steps=args.total_steps, eval_every=args.eval_every,
+                  **{**maze_settings(args), **extra})
 
 
 def make_maze(args: Args) -> FourSolutionMaze:
