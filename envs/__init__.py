@@ -15,9 +15,13 @@ from __future__ import annotations
 
 import importlib.util
 
-from envs.maze import FourSolutionMaze
-from envs.probes import ConstantReward, NanReward, OneStepBandit
-from envs.registry import (
+from envs import quiet
+
+quiet.install()  # before brax and MuJoCo are first imported: their known import and deprecation messages
+
+from envs.maze import FourSolutionMaze  # noqa: E402
+from envs.probes import ConstantReward, NanReward, OneStepBandit  # noqa: E402
+from envs.registry import (  # noqa: E402
     DEFAULT_EPISODE_LENGTH, EnvError, EnvInfo, EnvSpec, check_env_kwargs, describe, env_names, get_spec, make_env,
     register_env, wrap_env,
 )

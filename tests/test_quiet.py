@@ -1,0 +1,38 @@
+"""The ``zospi`` commands print their own output only: none of the messages brax and MuJoCo print
+when imported or when they load a model (``envs/quiet.py``)."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).parent.parent
+KNOWN_NOISE = ("Failed to import warp", "Failed to import mujoco_warp", "not actively being maintained",
+               "settotalmass")
+
+
+def zospi(args, cwd):
+    """Runs ``zospi ARGS`` in a fresh process in ``cwd``, importing this checkout."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
+    return subprocess.run([sys.executable, "-m", "zospi_jax.cli", *args], cwd=cwd, env=env, capture_output=True,
+                          text=True, timeout=300)
+
+
+def assert_quiet(proc):
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    for stream, text in (("stdout", proc.stdout), ("stderr", proc.stderr)):
+        noisy = [line for line in text.splitlines() if any(n in line for n in KNOWN_NOISE)]
+        assert not noisy, f"{stream}: {noisy}"
+
+
+def test_zospi_envs_and_train_help_print_no_third_party_messages(tmp_path):
+    import envs
+
+    proc = zospi(["envs"], tmp_path)
+    assert_quiet(proc)
+    lines = proc.stdout.splitlines()
+    assert lines[0].split()[:2] == ["name", "obs"] and [line.split()[0] for line in lines[1:]] == list(envs.env_names())
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()  # MuJoCo's log of its settotalmass warning
+    proc = zospi(["train", "--help"], tmp_path)
+    assert_quiet(proc)
+    assert proc.stdout.startswith("usage: zospi train")
