@@ -22,8 +22,8 @@ quiet.install()  # before brax and MuJoCo are first imported: their known import
 from envs.maze import FourSolutionMaze  # noqa: E402
 from envs.probes import ConstantReward, NanReward, OneStepBandit  # noqa: E402
 from envs.registry import (  # noqa: E402
-    DEFAULT_EPISODE_LENGTH, EnvError, EnvInfo, EnvSpec, check_env_kwargs, describe, env_names, get_spec, make_env,
-    register_env, wrap_env,
+    DEFAULT_EPISODE_LENGTH, EnvError, EnvFacts, EnvInfo, EnvSpec, check_env_kwargs, describe, env_names, get_spec,
+    make_env, register_env, wrap_env,
 )
 
 MAZE = "four_solution_maze"
@@ -34,10 +34,13 @@ PROBE_ENVS = ("probe_two_peak", "probe_quadratic", "probe_narrow_far", "probe_mu
 BRAX_ENVS = ("hopper", "walker2d", "halfcheetah", "ant", "humanoid")
 BRAX_BACKENDS = ("mjx", "generalized", "positional", "spring")
 BRAX_EPISODE_LENGTH = 1000
+BRAX_SIZES = {"hopper": (11, 3), "walker2d": (17, 6), "halfcheetah": (17, 6), "ant": (27, 8), "humanoid": (244, 17)}
+"""(observation size, action size) of the brax tasks with their default settings, for ``zospi envs``
+(``EnvFacts``; tests/test_registry.py checks them against a traced reset)."""
 
 __all__ = [
-    "BRAX_BACKENDS", "BRAX_ENVS", "DEFAULT_ENV", "DEFAULT_EPISODE_LENGTH", "EnvError", "EnvInfo", "EnvSpec", "MAZE",
-    "PROBE_ENVS",
+    "BRAX_BACKENDS", "BRAX_ENVS", "DEFAULT_ENV", "DEFAULT_EPISODE_LENGTH", "EnvError", "EnvFacts", "EnvInfo", "EnvSpec",
+    "MAZE", "PROBE_ENVS",
     "check_env_kwargs", "describe", "env_names", "get_spec", "make_env", "register_env", "wrap_env",
 ]
 
@@ -52,19 +55,23 @@ def _brax_factory(name: str):
     return factory
 
 
-register_env(MAZE, FourSolutionMaze, episode_length=None, source="zospi_jax")
+register_env(MAZE, FourSolutionMaze, episode_length=None, source="zospi_jax",
+             facts=EnvFacts(2, 2, episode_length=2 * 32))  # 2N steps at the default size N = 32
 register_env("probe_two_peak", lambda: OneStepBandit("two_peak"), episode_length=OneStepBandit.episode_length,
-             source="zospi_jax")
+             source="zospi_jax", facts=EnvFacts(1, 1))
 register_env("probe_quadratic", lambda: OneStepBandit("quadratic"), episode_length=OneStepBandit.episode_length,
-             source="zospi_jax")
+             source="zospi_jax", facts=EnvFacts(1, 1))
 register_env("probe_narrow_far", lambda: OneStepBandit("narrow_far"), episode_length=OneStepBandit.episode_length,
-             source="zospi_jax")
+             source="zospi_jax", facts=EnvFacts(1, 1))
 register_env("probe_multi_peak_6d", lambda: OneStepBandit("multi_peak_6d"),
-             episode_length=OneStepBandit.episode_length, source="zospi_jax")
-register_env("probe_constant", ConstantReward, episode_length=ConstantReward.episode_length, source="zospi_jax")
-register_env("probe_nan", NanReward, episode_length=NanReward.episode_length, source="zospi_jax")
+             episode_length=OneStepBandit.episode_length, source="zospi_jax", facts=EnvFacts(1, 6))
+register_env("probe_constant", ConstantReward, episode_length=ConstantReward.episode_length, source="zospi_jax",
+             facts=EnvFacts(1, 1))
+register_env("probe_nan", NanReward, episode_length=NanReward.episode_length, source="zospi_jax",
+             facts=EnvFacts(1, 1))
 for _name in BRAX_ENVS:
-    register_env(_name, _brax_factory(_name), episode_length=BRAX_EPISODE_LENGTH, source="brax")
+    register_env(_name, _brax_factory(_name), episode_length=BRAX_EPISODE_LENGTH, source="brax",
+                 facts=EnvFacts(*BRAX_SIZES[_name]))
 if importlib.util.find_spec("gymnax") is not None:
     from envs.gymnax_adapter import GYMNAX_ENVS, register_gymnax
 

@@ -24,6 +24,12 @@ from brax.envs.base import Env, State
 NO_TIME_LIMIT = 2**30
 GYMNAX_ENVS = ("Pendulum-v1", "MountainCarContinuous-v0")
 """The gymnax tasks registered by default: the continuous-action classic-control suite."""
+GYMNAX_FACTS = {"Pendulum-v1": dict(observation_size=3, action_size=1, episode_length=200, action_low=-2.0,
+                                    action_high=2.0),
+                "MountainCarContinuous-v0": dict(observation_size=2, action_size=1, episode_length=999,
+                                                 action_low=-1.0, action_high=1.0)}
+"""``zospi envs``' facts of the default tasks with gymnax's default params (``envs.EnvFacts``;
+tests/test_registry.py checks them against the built env), so that listing imports no gymnax."""
 
 
 class GymnaxEnv(Env):
@@ -95,10 +101,12 @@ def register_gymnax(name: str, **register_kwargs) -> None:
     The time limit and action box are read from the built env (its params), so a setting such
     as ``max_steps_in_episode`` or ``max_torque`` changes them too.
     """
-    from envs.registry import register_env
+    from envs.registry import EnvFacts, register_env
 
     def factory(**params):
         return GymnaxEnv(name, **params)
 
+    if name in GYMNAX_FACTS:
+        register_kwargs.setdefault("facts", EnvFacts(**GYMNAX_FACTS[name]))
     register_env(f"gymnax/{name}", factory, episode_length=None, action_low=None, action_high=None,
                  source="gymnax", **register_kwargs)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import difflib
 import functools
 import inspect
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Mapping, Sequence, Union
 
 import jax
@@ -63,6 +63,30 @@ class EnvInfo:
 
 
 @dataclass(frozen=True)
+class EnvFacts:
+    """Sizes (and where the spec leaves them to the built env, time limit and action box) of a
+    registered env with its default settings, declared at registration so that ``zospi envs``
+    lists the env without building it.
+
+    Declared rather than traced and cached: building every built-in env to trace its reset
+    takes about 12 s on 2 otherwise idle CPU cores, more under load (the brax tasks load and
+    convert their MuJoCo models, gymnax is imported), while the built-in envs' sizes are fixed
+    by their code and by the versions pyproject.toml pins. A cache of traced sizes would still
+    pay that on first use, needs a writable folder and a key that knows every version involved.
+    Declared facts cost nothing, and tests/test_registry.py compares them with a traced reset of
+    every built-in env, so a version that changes a size fails there instead of being listed.
+    """
+
+    observation_size: int
+    action_size: int
+    episode_length: int | None = None
+    """None: the spec's (which must then give one)."""
+    action_low: Bound | None = None
+    """None: the spec's (which must then give one); so for ``action_high``."""
+    action_high: Bound | None = None
+
+
+@dataclass(frozen=True)
 class EnvSpec:
     """A registered env: how to build it and the facts ``wrap_env`` needs about it."""
 
@@ -76,6 +100,8 @@ class EnvSpec:
     source: str
     """Where the env comes from: zospi_jax, brax, gymnax, or whatever the registering code says."""
     meta: Mapping[str, Any] = field(default_factory=dict)
+    facts: EnvFacts | None = None
+    """What ``zospi envs`` lists, declared at registration; None: found by building the env."""
 
 
 _REGISTRY: dict[str, EnvSpec] = {}
@@ -84,7 +110,7 @@ _REGISTRY: dict[str, EnvSpec] = {}
 def register_env(name: str, factory: Callable[..., Env], *, episode_length: int | None,
                  action_low: Bound | Sequence[float] | None = -1.0,
                  action_high: Bound | Sequence[float] | None = 1.0, source: str = "user",
-                 overwrite: bool = False, **meta) -> EnvSpec:
+                 facts: EnvFacts | None = None, overwrite: bool = False, **meta) -> EnvSpec:
     """Registers ``factory`` under ``name`` for ``Config(env=name)``.
 
     Args:
@@ -97,6 +123,9 @@ def register_env(name: str, factory: Callable[..., Env], *, episode_length: int 
         action_low, action_high: the action box, a float or one float per action dimension;
             None reads the built env's ``action_low`` / ``action_high`` attributes.
         source: shown by ``zospi envs``.
+        facts: the observation and action sizes (and the time limit and action box where the
+            arguments above leave them to the built env) with the default settings, for
+            ``zospi envs``; None: it builds the env to find them.
         overwrite: replace an existing registration instead of refusing it.
         **meta: free-form facts kept on the spec.
 
@@ -107,7 +136,12 @@ def register_env(name: str, factory: Callable[..., Env], *, episode_length: int 
         raise EnvError(f"env {name!r} is already registered (pass overwrite=True to replace it)")
     if episode_length is not None and (not isinstance(episode_length, int) or episode_length <= 0):
         raise EnvError(f"episode_length of env {name!r} must be a positive integer or None, got {episode_length!r}")
-    spec = EnvSpec(name, factory, episode_length, _bound(action_low), _bound(action_high), source, dict(meta))
+    if facts is not None:
+        facts = replace(facts, action_low=_bound(facts.action_low), action_high=_bound(facts.action_high))
+    spec = EnvSpec(name, factory, episode_length, _bound(action_low), _bound(action_high), source, dict(meta), facts)
+    if facts is not None and None in _listed(spec).values():
+        raise EnvError(f"facts of env {name!r} must give the time limit and action box that the registration "
+                       "leaves to the built env")
     _REGISTRY[name] = spec
     return spec
 
@@ -195,14 +229,36 @@ def wrap_env(env: Env, *, episode_length: int | None = None, action_low: Bound |
     return EnvInfo(env=wrapped, raw=env, episode_length=int(length), action_low=low, action_high=high)
 
 
-def describe(name: str) -> dict[str, Any]:
+def describe(name: str, *, build: bool = False) -> dict[str, Any]:
     """The facts ``zospi envs`` lists for ``name`` with its default settings: observation and
-    action sizes (from a traced reset, nothing compiled), time limit, action box and source."""
+    action sizes, time limit, action box and source.
+
+    Args:
+        name: a registered name.
+        build: build the env and trace its reset (``jax.eval_shape``, nothing compiled) even
+            where the registration declared the facts (``EnvFacts``); without declared facts
+            the env is always built.
+    """
     spec = get_spec(name)
+    if spec.facts is not None and not build:
+        return {"name": name, **_listed(spec), "source": spec.source}
     info = make_env(name)
     return {"name": name, "observation_size": info.observation_size, "action_size": info.action_size,
             "episode_length": info.episode_length, "action_low": info.action_low,
             "action_high": info.action_high, "source": spec.source}
+
+
+def _listed(spec: EnvSpec) -> dict[str, Any]:
+    """``spec.facts`` completed by the spec's own time limit and box."""
+    facts = spec.facts
+
+    def pick(declared, registered):
+        return declared if declared is not None else registered
+
+    return {"observation_size": facts.observation_size, "action_size": facts.action_size,
+            "episode_length": pick(facts.episode_length, spec.episode_length),
+            "action_low": pick(facts.action_low, spec.action_low),
+            "action_high": pick(facts.action_high, spec.action_high)}
 
 
 def _bound(value) -> Bound | None:

@@ -26,13 +26,17 @@ def assert_quiet(proc):
 
 
 def test_zospi_envs_and_train_help_print_no_third_party_messages(tmp_path):
+    # --env halfcheetah builds it: brax's maintenance warning and MuJoCo's settotalmass one.
+    proc = zospi(["envs", "--env", "halfcheetah"], tmp_path)
+    assert_quiet(proc)
+    assert proc.stdout.splitlines()[1].split()[:3] == ["halfcheetah", "17", "6"]
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()  # MuJoCo's log of its settotalmass warning
     import envs
 
     proc = zospi(["envs"], tmp_path)
     assert_quiet(proc)
     lines = proc.stdout.splitlines()
     assert lines[0].split()[:2] == ["name", "obs"] and [line.split()[0] for line in lines[1:]] == list(envs.env_names())
-    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()  # MuJoCo's log of its settotalmass warning
     proc = zospi(["train", "--help"], tmp_path)
     assert_quiet(proc)
     assert proc.stdout.startswith("usage: zospi train")

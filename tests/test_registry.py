@@ -166,17 +166,49 @@ def test_maze_diagnostics_come_from_the_env_and_a_plain_env_offers_none():
     assert diagnostics.summary(trainer, state) == {"optimal_return": 0.0}
 
 
-@pytest.mark.slow
-def test_zospi_envs_lists_every_registered_env(capsys):
+def test_zospi_envs_lists_every_registered_env_from_declared_facts(capsys, monkeypatch):
     from zospi_jax.cli import main
 
+    built = []
+    make = envs.registry.make_env
+    monkeypatch.setattr(envs.registry, "make_env", lambda name, **kw: built.append(name) or make(name, **kw))
     assert main(["envs"]) == 0
+    assert all(envs.get_spec(name).facts is None for name in built)  # other tests' envs without facts
     out = capsys.readouterr().out
     rows = {line.split()[0]: line.split() for line in out.splitlines()[1:]}
     assert set(env_names()) <= set(rows)
     assert rows["gymnax/Pendulum-v1"][1:4] == ["3", "1", "200"] and rows["gymnax/Pendulum-v1"][-1] == "gymnax"
     assert rows["hopper"][1:4] == ["11", "3", "1000"] and rows["hopper"][-1] == "brax"
     assert rows[envs.MAZE][1:4] == ["2", "2", "64"] and rows[envs.MAZE][-1] == "zospi_jax"
+
+
+def test_declared_facts_of_every_built_in_env_are_those_of_the_built_env_and_its_traced_reset():
+    # Builds all of them: about 10 s on 2 cores, most of it the five brax tasks' MuJoCo models.
+    built_in = [n for n in env_names() if envs.get_spec(n).source in ("zospi_jax", "brax", "gymnax")]
+    assert len(built_in) >= 12
+    for name in built_in:
+        assert envs.get_spec(name).facts is not None, name
+        declared, info = envs.describe(name), make_env(name)
+        obs = jax.eval_shape(info.env.reset, jax.random.PRNGKey(0)).obs
+        assert obs.shape == (declared["observation_size"],), name
+        assert declared["action_size"] == info.env.action_size == info.raw.action_size, name
+        assert (declared["episode_length"], declared["action_low"], declared["action_high"]) == (
+            info.episode_length, info.action_low, info.action_high), name
+
+
+def test_zospi_envs_builds_an_env_given_by_name_and_refuses_an_unknown_one(capsys):
+    from zospi_jax.cli import main
+
+    register_env("box_target_facts", BoxTarget, episode_length=5, action_low=LOW, action_high=HIGH, overwrite=True,
+                 facts=envs.EnvFacts(3, 2))  # wrong on purpose: --env builds it and shows the real sizes
+    assert envs.describe("box_target_facts")["observation_size"] == 3
+    assert main(["envs", "--env", "box_target_facts"]) == 0
+    (row,) = capsys.readouterr().out.splitlines()[1:]
+    assert row.split()[:4] == ["box_target_facts", "1", "2", "5"] and "[(-2, 0), (2, 1)]" in row
+    assert main(["envs", "--env", "box_targt_facts"]) == 2
+    assert "unknown env 'box_targt_facts'; did you mean box_target_facts" in capsys.readouterr().err
+    with pytest.raises(EnvError, match="must give the time limit and action box"):
+        register_env("box_target_no_box", BoxTarget, episode_length=5, action_low=None, facts=envs.EnvFacts(1, 2))
 
 
 def test_a_population_trains_on_an_env_object():

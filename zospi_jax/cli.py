@@ -10,6 +10,7 @@
     zospi compare runs/A runs/B --out cmp.png    # learning curves and a table of returns
     zospi train --env gymnax/Pendulum-v1 --env-kwargs max_torque=1.5   # any registered env
     zospi envs                                   # every registered env with its sizes
+    zospi envs --env hopper                      # one env, built to check it
 
 Bad input (an unknown flag or key, a wrong type, an out-of-range value, a missing or
 malformed file, an existing run folder, a checkpoint that cannot be resumed) prints one
@@ -34,7 +35,7 @@ commands:
   eval     evaluate a run's saved greedy policy (zospi eval --help)
   render   a video of a run's saved greedy policy (zospi render --help)
   compare  learning curves and a table of final and best returns of runs (zospi compare --help)
-  envs     list every registered env: observation/action sizes, time limit, source
+  envs     list every registered env: observation/action sizes, time limit, source (zospi envs --help)
 """
 
 RUN_OPTIONS = """run options (besides the config fields below):
@@ -224,15 +225,21 @@ def _presets(argv: list[str]) -> int:
 
 
 def _envs(argv: list[str]) -> int:
-    """Prints one row per registered env; sizes come from a traced reset (nothing compiles)."""
-    if argv:
-        if argv[0] in ("-h", "--help"):
-            print("usage: zospi envs\n\nLists every registered env (envs.register_env adds your own).")
-            return 0
-        return _error(f"zospi envs takes no arguments, got {' '.join(argv)}")
-    from envs import describe, env_names
+    """Prints one row per registered env. Its sizes are the facts its registration declares
+    (``envs.EnvFacts``: nothing is built); an env given with ``--env`` is built and its reset
+    traced (``jax.eval_shape``, nothing compiled), as is a registered env that declares none."""
+    parser = argparse.ArgumentParser(prog="zospi envs", description=(
+        "Lists every registered env (envs.register_env adds your own): observation and action sizes, time "
+        "limit and action box with its default settings, and its source."))
+    parser.add_argument("--env", action="append", default=None, metavar="NAME",
+                        help="only this env (repeatable), built to check it and to trace its sizes")
+    opts = parser.parse_args(argv)
+    from envs import EnvError, describe, env_names
 
-    rows = [describe(name) for name in env_names()]
+    try:
+        rows = [describe(name, build=True) for name in opts.env] if opts.env else [describe(n) for n in env_names()]
+    except EnvError as err:
+        return _error(str(err))
     width = max(len(r["name"]) for r in rows)
     print(f"{'name':<{width}}  {'obs':>4}  {'act':>3}  {'limit':>5}  {'action box':<22}  source")
     for r in rows:
