@@ -14,6 +14,7 @@ can keep the true final observation. Optional diagnostics an env may offer are d
 from __future__ import annotations
 
 import importlib.util
+import inspect
 
 from envs import quiet
 
@@ -55,6 +56,28 @@ def _brax_factory(name: str):
     return factory
 
 
+def _brax_settings(name: str):
+    """The settings of brax's ``name`` with their defaults: the keyword parameters of its class's
+    ``__init__`` and of the ones it hands ``**kwargs`` to (``PipelineEnv``: ``n_frames``, ``debug``).
+    None where a class passes ``**kwargs`` on to the end of its bases (then nothing is refused)."""
+    def settings():
+        from brax import envs as brax_envs
+
+        found = {}
+        for cls in brax_envs._envs[name].__mro__:  # the class get_environment(name) builds
+            if "__init__" not in cls.__dict__:
+                continue
+            params = inspect.signature(cls.__dict__["__init__"]).parameters.values()
+            for p in params:
+                if p.default is not p.empty and p.name != "backend":
+                    found.setdefault(p.name, p.default)
+            if not any(p.kind is p.VAR_KEYWORD for p in params):
+                return found
+        return None
+
+    return settings
+
+
 register_env(MAZE, FourSolutionMaze, episode_length=None, source="zospi_jax",
              facts=EnvFacts(2, 2, episode_length=2 * 32))  # 2N steps at the default size N = 32
 register_env("probe_two_peak", lambda: OneStepBandit("two_peak"), episode_length=OneStepBandit.episode_length,
@@ -71,7 +94,7 @@ register_env("probe_nan", NanReward, episode_length=NanReward.episode_length, so
              facts=EnvFacts(1, 1))
 for _name in BRAX_ENVS:
     register_env(_name, _brax_factory(_name), episode_length=BRAX_EPISODE_LENGTH, source="brax",
-                 facts=EnvFacts(*BRAX_SIZES[_name]))
+                 facts=EnvFacts(*BRAX_SIZES[_name]), settings=_brax_settings(_name))
 if importlib.util.find_spec("gymnax") is not None:
     from envs.gymnax_adapter import GYMNAX_ENVS, register_gymnax
 

@@ -106,6 +106,13 @@ def register_gymnax(name: str, **register_kwargs) -> None:
     def factory(**params):
         return GymnaxEnv(name, **params)
 
+    def settings():  # the EnvParams fields with their defaults
+        import gymnax
+
+        default = gymnax.make(name)[1]
+        return {key: getattr(default, key) for key in default.__dataclass_fields__}
+
+    register_kwargs.setdefault("settings", settings)
     if name in GYMNAX_FACTS:
         register_kwargs.setdefault("facts", EnvFacts(**GYMNAX_FACTS[name]))
     register_env(f"gymnax/{name}", factory, episode_length=None, action_low=None, action_high=None,

@@ -17,6 +17,7 @@ from __future__ import annotations
 import difflib
 import functools
 import inspect
+import numbers
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Mapping, Sequence, Union
 
@@ -102,6 +103,8 @@ class EnvSpec:
     meta: Mapping[str, Any] = field(default_factory=dict)
     facts: EnvFacts | None = None
     """What ``zospi envs`` lists, declared at registration; None: found by building the env."""
+    settings: Callable[[], Mapping[str, Any] | None] | None = None
+    """The env's settings and their defaults (``register_env``); None: the factory's signature."""
 
 
 _REGISTRY: dict[str, EnvSpec] = {}
@@ -110,14 +113,16 @@ _REGISTRY: dict[str, EnvSpec] = {}
 def register_env(name: str, factory: Callable[..., Env], *, episode_length: int | None,
                  action_low: Bound | Sequence[float] | None = -1.0,
                  action_high: Bound | Sequence[float] | None = 1.0, source: str = "user",
-                 facts: EnvFacts | None = None, overwrite: bool = False, **meta) -> EnvSpec:
+                 facts: EnvFacts | None = None, settings: Callable[[], Mapping[str, Any] | None] | None = None,
+                 overwrite: bool = False, **meta) -> EnvSpec:
     """Registers ``factory`` under ``name`` for ``Config(env=name)``.
 
     Args:
         name: the name users give (``Config.env``, ``zospi train --env``).
         factory: ``factory(**env_kwargs) -> brax Env`` whose observations are flat vectors;
             its keyword arguments are the env's settings (``Config.env_kwargs``), checked
-            against its signature before anything is built.
+            against its signature before anything is built: names it takes, and a value of
+            the type of the parameter's default (``check_env_kwargs``).
         episode_length: time limit in steps (truncation, not termination); None reads the
             built env's ``episode_length`` attribute (for limits that depend on a setting).
         action_low, action_high: the action box, a float or one float per action dimension;
@@ -126,6 +131,9 @@ def register_env(name: str, factory: Callable[..., Env], *, episode_length: int 
         facts: the observation and action sizes (and the time limit and action box where the
             arguments above leave them to the built env) with the default settings, for
             ``zospi envs``; None: it builds the env to find them.
+        settings: for a factory that takes ``**kwargs``: a function returning every setting
+            with its default (``{name: default}``), or None where it cannot tell; called only
+            when settings are checked. None: the factory's signature.
         overwrite: replace an existing registration instead of refusing it.
         **meta: free-form facts kept on the spec.
 
@@ -138,7 +146,8 @@ def register_env(name: str, factory: Callable[..., Env], *, episode_length: int 
         raise EnvError(f"episode_length of env {name!r} must be a positive integer or None, got {episode_length!r}")
     if facts is not None:
         facts = replace(facts, action_low=_bound(facts.action_low), action_high=_bound(facts.action_high))
-    spec = EnvSpec(name, factory, episode_length, _bound(action_low), _bound(action_high), source, dict(meta), facts)
+    spec = EnvSpec(name, factory, episode_length, _bound(action_low), _bound(action_high), source, dict(meta), facts,
+                   settings)
     if facts is not None and None in _listed(spec).values():
         raise EnvError(f"facts of env {name!r} must give the time limit and action box that the registration "
                        "leaves to the built env")
@@ -161,18 +170,59 @@ def get_spec(name: str) -> EnvSpec:
 
 
 def check_env_kwargs(name: str, env_kwargs: Mapping[str, Any]) -> None:
-    """Refuses settings that ``name``'s factory does not take (``EnvError``), before building it."""
+    """Refuses (``EnvError``, one line) settings that ``name``'s factory does not take, and a
+    value whose type is not that of the setting's default: a bool for a bool, an integer for an
+    int, a number (an integer too) for a float, text for text; a setting without a default, or
+    with a default of another type, takes any value. Nothing is built."""
     spec = get_spec(name)
-    params = inspect.signature(spec.factory).parameters
-    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+    if not env_kwargs:
         return
-    allowed = [n for n, p in params.items()
-               if p.kind in (inspect.Parameter.KEYWORD_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
-               and n != "backend"]
+    settings = known_settings(spec)
+    if settings is None:
+        return
+    allowed = list(settings)
     unknown = sorted(set(env_kwargs) - set(allowed))
     if unknown:
         raise EnvError(f"env {name!r} takes no setting {', '.join(map(repr, unknown))}; "
                        f"env_kwargs allowed: {', '.join(allowed) or 'none'}")
+    for key, value in env_kwargs.items():
+        wanted, got = _kind(settings[key]), _kind(value)
+        if wanted is not None and got != wanted and not (wanted == "float" and got == "int"):
+            raise EnvError(f"env {name!r} setting {key} takes {_KIND_TEXT[wanted]} (its default is "
+                           f"{settings[key]!r}), got {value!r}")
+
+
+def known_settings(spec: EnvSpec) -> dict[str, Any] | None:
+    """Every setting ``spec``'s env takes, with its default (``inspect.Parameter.empty`` where it
+    has none); None where that cannot be told (a factory taking ``**kwargs`` that declares none)."""
+    if spec.settings is not None:
+        declared = spec.settings()
+        return None if declared is None else dict(declared)
+    params = inspect.signature(spec.factory).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        return None
+    return {n: p.default for n, p in params.items()
+            if p.kind in (inspect.Parameter.KEYWORD_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD) and n != "backend"}
+
+
+_KIND_TEXT = {"bool": "true or false", "int": "an integer", "float": "a number", "str": "text"}
+
+
+def _kind(value: Any) -> str | None:
+    """``value``'s kind among the types an env setting is checked for (a numpy or JAX scalar
+    too); None: another type."""
+    if isinstance(value, (bool, np.bool_)):
+        return "bool"
+    if isinstance(value, str):
+        return "str"
+    if isinstance(value, numbers.Integral):
+        return "int"
+    if isinstance(value, numbers.Real):
+        return "float"
+    dtype = getattr(value, "dtype", None)
+    if dtype is not None and np.ndim(value) == 0:
+        return {"b": "bool", "i": "int", "u": "int", "f": "float"}.get(np.dtype(dtype).kind)
+    return None
 
 
 def make_env(name: str, *, env_kwargs: Mapping[str, Any] | None = None, backend: str = "mjx",

@@ -59,7 +59,8 @@ def test_gymnax_params_are_env_kwargs_and_bad_ones_are_refused():
     info = trainer.env_info
     assert (info.action_low, info.action_high, info.episode_length) == (-1.0, 1.0, 50)
     assert trainer.env_info.raw.params.max_torque == 1.0
-    with pytest.raises(ConfigError, match="gymnax Pendulum-v1 has no parameter torque"):
+    with pytest.raises(ConfigError, match="env 'gymnax/Pendulum-v1' takes no setting 'torque'; env_kwargs allowed: "
+                                          "max_steps_in_episode, max_speed, max_torque, dt, g, m, l"):
         make_trainer(Config(env=PENDULUM, env_kwargs={"torque": 1.0}))
 
 

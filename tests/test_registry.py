@@ -135,6 +135,28 @@ def test_registered_factory_with_settings_and_unknown_names_or_settings_refused(
         wrap_env(object())
 
 
+def test_an_env_setting_must_have_the_type_of_its_default():
+    register_env("box_target_typed", lambda scale=1.0, repeats=2, flag=False, label="a", free=None: BoxTarget(),
+                 episode_length=7, action_low=LOW, action_high=HIGH, overwrite=True)
+    check_env(Config(env="box_target_typed", env_kwargs={"scale": 3, "repeats": 4, "flag": True, "label": "b",
+                                                          "free": "anything"}))  # an int is a number too
+    envs.check_env_kwargs("box_target_typed", {"scale": np.float32(0.5), "repeats": np.int64(3)})
+    for key, value, wanted in (("scale", "abc", "a number"), ("scale", True, "a number"),
+                               ("repeats", 1.5, "an integer"), ("repeats", False, "an integer"),
+                               ("flag", 1, "true or false"), ("label", 3, "text")):
+        with pytest.raises(ConfigError, match=f"env 'box_target_typed' setting {key} takes {wanted} "
+                                              fr"\(its default is .*\), got {value!r}$"):
+            check_env(Config(env="box_target_typed", env_kwargs={key: value}))
+    # Settings behind **kwargs: gymnax's EnvParams fields and a brax class's own (and PipelineEnv's).
+    with pytest.raises(ConfigError, match="setting max_steps_in_episode takes an integer"):
+        check_env(Config(env="gymnax/Pendulum-v1", env_kwargs={"max_steps_in_episode": 2.5}))
+    with pytest.raises(ConfigError, match="setting terminate_when_unhealthy takes true or false"):
+        check_env(Config(env="hopper", env_kwargs={"terminate_when_unhealthy": 0}))
+    with pytest.raises(ConfigError, match="takes no setting 'n_frame'; .* n_frames, debug$"):
+        check_env(Config(env="hopper", env_kwargs={"n_frame": 2}))
+    check_env(Config(env="hopper", env_kwargs={"n_frames": 2, "reset_noise_scale": 0}))
+
+
 def test_env_kwargs_are_canonical_hashable_and_round_trip_through_json_and_tyro():
     import tyro
 

@@ -1,5 +1,6 @@
-"""The ``zospi`` commands print their own output only: none of the messages brax and MuJoCo print
-when imported or when they load a model (``envs/quiet.py``)."""
+"""What the ``zospi`` commands print: their own output only, none of the messages brax and MuJoCo
+print when imported or when they load a model (``envs/quiet.py``); and for an env setting of the
+wrong type, one error line before anything is announced, compiled or written."""
 
 import os
 import subprocess
@@ -40,3 +41,12 @@ def test_zospi_envs_and_train_help_print_no_third_party_messages(tmp_path):
     proc = zospi(["train", "--help"], tmp_path)
     assert_quiet(proc)
     assert proc.stdout.startswith("usage: zospi train")
+
+
+def test_an_env_setting_of_the_wrong_type_is_one_error_line_before_anything_is_announced_or_written(tmp_path):
+    proc = zospi(["train", "--env", "gymnax/Pendulum-v1", "--env-kwargs", "max_torque=abc", "--run-dir", "run"],
+                 tmp_path)
+    assert proc.returncode == 2
+    assert proc.stderr.splitlines() == [
+        "zospi: error: env 'gymnax/Pendulum-v1' setting max_torque takes a number (its default is 2.0), got 'abc'"]
+    assert proc.stdout == "" and not (tmp_path / "run").exists() and not (tmp_path / "runs").exists()
