@@ -60,8 +60,9 @@ def _import_mjx_quietly() -> None:
     except ImportError:  # no MJX in this MuJoCo: brax's own import will say so
         pass
     finally:
-        kept = [line for line in captured.getvalue().splitlines(keepends=True) if not WARP_PRINTS.match(line)]
-        sys.stdout.write("".join(kept))
+        kept = "".join(line for line in captured.getvalue().splitlines(keepends=True) if not WARP_PRINTS.match(line))
+        if kept and sys.stdout is not None:
+            sys.stdout.write(kept)
 
 
 def _install_mujoco_warning_handler() -> None:
