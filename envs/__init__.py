@@ -14,12 +14,17 @@ can keep the true final observation. Optional diagnostics an env may offer are d
 from __future__ import annotations
 
 import importlib.util
+import inspect
 
-from envs.maze import FourSolutionMaze
-from envs.probes import ConstantReward, NanReward, OneStepBandit
-from envs.registry import (
-    DEFAULT_EPISODE_LENGTH, EnvError, EnvInfo, EnvSpec, check_env_kwargs, describe, env_names, get_spec, make_env,
-    register_env, wrap_env,
+from envs import quiet
+
+quiet.install()  # before brax and MuJoCo are first imported: their known import and deprecation messages
+
+from envs.maze import FourSolutionMaze  # noqa: E402
+from envs.probes import ConstantReward, NanReward, OneStepBandit  # noqa: E402
+from envs.registry import (  # noqa: E402
+    DEFAULT_EPISODE_LENGTH, EnvError, EnvFacts, EnvInfo, EnvSpec, check_env_kwargs, describe, env_names, get_spec,
+    make_env, register_env, wrap_env,
 )
 
 MAZE = "four_solution_maze"
@@ -30,10 +35,13 @@ PROBE_ENVS = ("probe_two_peak", "probe_quadratic", "probe_narrow_far", "probe_mu
 BRAX_ENVS = ("hopper", "walker2d", "halfcheetah", "ant", "humanoid")
 BRAX_BACKENDS = ("mjx", "generalized", "positional", "spring")
 BRAX_EPISODE_LENGTH = 1000
+BRAX_SIZES = {"hopper": (11, 3), "walker2d": (17, 6), "halfcheetah": (17, 6), "ant": (27, 8), "humanoid": (244, 17)}
+"""(observation size, action size) of the brax tasks with their default settings, for ``zospi envs``
+(``EnvFacts``; tests/test_registry.py checks them against a traced reset)."""
 
 __all__ = [
-    "BRAX_BACKENDS", "BRAX_ENVS", "DEFAULT_ENV", "DEFAULT_EPISODE_LENGTH", "EnvError", "EnvInfo", "EnvSpec", "MAZE",
-    "PROBE_ENVS",
+    "BRAX_BACKENDS", "BRAX_ENVS", "DEFAULT_ENV", "DEFAULT_EPISODE_LENGTH", "EnvError", "EnvFacts", "EnvInfo", "EnvSpec",
+    "MAZE", "PROBE_ENVS",
     "check_env_kwargs", "describe", "env_names", "get_spec", "make_env", "register_env", "wrap_env",
 ]
 
@@ -48,19 +56,45 @@ def _brax_factory(name: str):
     return factory
 
 
-register_env(MAZE, FourSolutionMaze, episode_length=None, source="zospi_jax")
+def _brax_settings(name: str):
+    """The settings of brax's ``name`` with their defaults: the keyword parameters of its class's
+    ``__init__`` and of the ones it hands ``**kwargs`` to (``PipelineEnv``: ``n_frames``, ``debug``).
+    None where a class passes ``**kwargs`` on to the end of its bases (then nothing is refused)."""
+    def settings():
+        from brax import envs as brax_envs
+
+        found = {}
+        for cls in brax_envs._envs[name].__mro__:  # the class get_environment(name) builds
+            if "__init__" not in cls.__dict__:
+                continue
+            params = inspect.signature(cls.__dict__["__init__"]).parameters.values()
+            for p in params:
+                if p.default is not p.empty and p.name != "backend":
+                    found.setdefault(p.name, p.default)
+            if not any(p.kind is p.VAR_KEYWORD for p in params):
+                return found
+        return None
+
+    return settings
+
+
+register_env(MAZE, FourSolutionMaze, episode_length=None, source="zospi_jax",
+             facts=EnvFacts(2, 2, episode_length=2 * 32))  # 2N steps at the default size N = 32
 register_env("probe_two_peak", lambda: OneStepBandit("two_peak"), episode_length=OneStepBandit.episode_length,
-             source="zospi_jax")
+             source="zospi_jax", facts=EnvFacts(1, 1))
 register_env("probe_quadratic", lambda: OneStepBandit("quadratic"), episode_length=OneStepBandit.episode_length,
-             source="zospi_jax")
+             source="zospi_jax", facts=EnvFacts(1, 1))
 register_env("probe_narrow_far", lambda: OneStepBandit("narrow_far"), episode_length=OneStepBandit.episode_length,
-             source="zospi_jax")
+             source="zospi_jax", facts=EnvFacts(1, 1))
 register_env("probe_multi_peak_6d", lambda: OneStepBandit("multi_peak_6d"),
-             episode_length=OneStepBandit.episode_length, source="zospi_jax")
-register_env("probe_constant", ConstantReward, episode_length=ConstantReward.episode_length, source="zospi_jax")
-register_env("probe_nan", NanReward, episode_length=NanReward.episode_length, source="zospi_jax")
+             episode_length=OneStepBandit.episode_length, source="zospi_jax", facts=EnvFacts(1, 6))
+register_env("probe_constant", ConstantReward, episode_length=ConstantReward.episode_length, source="zospi_jax",
+             facts=EnvFacts(1, 1))
+register_env("probe_nan", NanReward, episode_length=NanReward.episode_length, source="zospi_jax",
+             facts=EnvFacts(1, 1))
 for _name in BRAX_ENVS:
-    register_env(_name, _brax_factory(_name), episode_length=BRAX_EPISODE_LENGTH, source="brax")
+    register_env(_name, _brax_factory(_name), episode_length=BRAX_EPISODE_LENGTH, source="brax",
+                 facts=EnvFacts(*BRAX_SIZES[_name]), settings=_brax_settings(_name))
 if importlib.util.find_spec("gymnax") is not None:
     from envs.gymnax_adapter import GYMNAX_ENVS, register_gymnax
 

@@ -17,7 +17,8 @@ from __future__ import annotations
 import difflib
 import functools
 import inspect
-from dataclasses import dataclass, field
+import numbers
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Mapping, Sequence, Union
 
 import jax
@@ -63,6 +64,30 @@ class EnvInfo:
 
 
 @dataclass(frozen=True)
+class EnvFacts:
+    """Sizes (and where the spec leaves them to the built env, time limit and action box) of a
+    registered env with its default settings, declared at registration so that ``zospi envs``
+    lists the env without building it.
+
+    Declared rather than traced and cached: building every built-in env to trace its reset
+    takes about 12 s on 2 otherwise idle CPU cores, more under load (the brax tasks load and
+    convert their MuJoCo models, gymnax is imported), while the built-in envs' sizes are fixed
+    by their code and by the versions pyproject.toml pins. A cache of traced sizes would still
+    pay that on first use, needs a writable folder and a key that knows every version involved.
+    Declared facts cost nothing, and tests/test_registry.py compares them with a traced reset of
+    every built-in env, so a version that changes a size fails there instead of being listed.
+    """
+
+    observation_size: int
+    action_size: int
+    episode_length: int | None = None
+    """None: the spec's (which must then give one)."""
+    action_low: Bound | None = None
+    """None: the spec's (which must then give one); so for ``action_high``."""
+    action_high: Bound | None = None
+
+
+@dataclass(frozen=True)
 class EnvSpec:
     """A registered env: how to build it and the facts ``wrap_env`` needs about it."""
 
@@ -76,6 +101,10 @@ class EnvSpec:
     source: str
     """Where the env comes from: zospi_jax, brax, gymnax, or whatever the registering code says."""
     meta: Mapping[str, Any] = field(default_factory=dict)
+    facts: EnvFacts | None = None
+    """What ``zospi envs`` lists, declared at registration; None: found by building the env."""
+    settings: Callable[[], Mapping[str, Any] | None] | None = None
+    """The env's settings and their defaults (``register_env``); None: the factory's signature."""
 
 
 _REGISTRY: dict[str, EnvSpec] = {}
@@ -84,6 +113,7 @@ _REGISTRY: dict[str, EnvSpec] = {}
 def register_env(name: str, factory: Callable[..., Env], *, episode_length: int | None,
                  action_low: Bound | Sequence[float] | None = -1.0,
                  action_high: Bound | Sequence[float] | None = 1.0, source: str = "user",
+                 facts: EnvFacts | None = None, settings: Callable[[], Mapping[str, Any] | None] | None = None,
                  overwrite: bool = False, **meta) -> EnvSpec:
     """Registers ``factory`` under ``name`` for ``Config(env=name)``.
 
@@ -91,12 +121,19 @@ def register_env(name: str, factory: Callable[..., Env], *, episode_length: int 
         name: the name users give (``Config.env``, ``zospi train --env``).
         factory: ``factory(**env_kwargs) -> brax Env`` whose observations are flat vectors;
             its keyword arguments are the env's settings (``Config.env_kwargs``), checked
-            against its signature before anything is built.
+            against its signature before anything is built: names it takes, and a value of
+            the type of the parameter's default (``check_env_kwargs``).
         episode_length: time limit in steps (truncation, not termination); None reads the
             built env's ``episode_length`` attribute (for limits that depend on a setting).
         action_low, action_high: the action box, a float or one float per action dimension;
             None reads the built env's ``action_low`` / ``action_high`` attributes.
         source: shown by ``zospi envs``.
+        facts: the observation and action sizes (and the time limit and action box where the
+            arguments above leave them to the built env) with the default settings, for
+            ``zospi envs``; None: it builds the env to find them.
+        settings: for a factory that takes ``**kwargs``: a function returning every setting
+            with its default (``{name: default}``), or None where it cannot tell; called only
+            when settings are checked. None: the factory's signature.
         overwrite: replace an existing registration instead of refusing it.
         **meta: free-form facts kept on the spec.
 
@@ -107,7 +144,13 @@ def register_env(name: str, factory: Callable[..., Env], *, episode_length: int 
         raise EnvError(f"env {name!r} is already registered (pass overwrite=True to replace it)")
     if episode_length is not None and (not isinstance(episode_length, int) or episode_length <= 0):
         raise EnvError(f"episode_length of env {name!r} must be a positive integer or None, got {episode_length!r}")
-    spec = EnvSpec(name, factory, episode_length, _bound(action_low), _bound(action_high), source, dict(meta))
+    if facts is not None:
+        facts = replace(facts, action_low=_bound(facts.action_low), action_high=_bound(facts.action_high))
+    spec = EnvSpec(name, factory, episode_length, _bound(action_low), _bound(action_high), source, dict(meta), facts,
+                   settings)
+    if facts is not None and None in _listed(spec).values():
+        raise EnvError(f"facts of env {name!r} must give the time limit and action box that the registration "
+                       "leaves to the built env")
     _REGISTRY[name] = spec
     return spec
 
@@ -127,18 +170,59 @@ def get_spec(name: str) -> EnvSpec:
 
 
 def check_env_kwargs(name: str, env_kwargs: Mapping[str, Any]) -> None:
-    """Refuses settings that ``name``'s factory does not take (``EnvError``), before building it."""
+    """Refuses (``EnvError``, one line) settings that ``name``'s factory does not take, and a
+    value whose type is not that of the setting's default: a bool for a bool, an integer for an
+    int, a number (an integer too) for a float, text for text; a setting without a default, or
+    with a default of another type, takes any value. Nothing is built."""
     spec = get_spec(name)
-    params = inspect.signature(spec.factory).parameters
-    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+    if not env_kwargs:
         return
-    allowed = [n for n, p in params.items()
-               if p.kind in (inspect.Parameter.KEYWORD_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)
-               and n != "backend"]
+    settings = known_settings(spec)
+    if settings is None:
+        return
+    allowed = list(settings)
     unknown = sorted(set(env_kwargs) - set(allowed))
     if unknown:
         raise EnvError(f"env {name!r} takes no setting {', '.join(map(repr, unknown))}; "
                        f"env_kwargs allowed: {', '.join(allowed) or 'none'}")
+    for key, value in env_kwargs.items():
+        wanted, got = _kind(settings[key]), _kind(value)
+        if wanted is not None and got != wanted and not (wanted == "float" and got == "int"):
+            raise EnvError(f"env {name!r} setting {key} takes {_KIND_TEXT[wanted]} (its default is "
+                           f"{settings[key]!r}), got {value!r}")
+
+
+def known_settings(spec: EnvSpec) -> dict[str, Any] | None:
+    """Every setting ``spec``'s env takes, with its default (``inspect.Parameter.empty`` where it
+    has none); None where that cannot be told (a factory taking ``**kwargs`` that declares none)."""
+    if spec.settings is not None:
+        declared = spec.settings()
+        return None if declared is None else dict(declared)
+    params = inspect.signature(spec.factory).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+        return None
+    return {n: p.default for n, p in params.items()
+            if p.kind in (inspect.Parameter.KEYWORD_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD) and n != "backend"}
+
+
+_KIND_TEXT = {"bool": "true or false", "int": "an integer", "float": "a number", "str": "text"}
+
+
+def _kind(value: Any) -> str | None:
+    """``value``'s kind among the types an env setting is checked for (a numpy or JAX scalar
+    too); None: another type."""
+    if isinstance(value, (bool, np.bool_)):
+        return "bool"
+    if isinstance(value, str):
+        return "str"
+    if isinstance(value, numbers.Integral):
+        return "int"
+    if isinstance(value, numbers.Real):
+        return "float"
+    dtype = getattr(value, "dtype", None)
+    if dtype is not None and np.ndim(value) == 0:
+        return {"b": "bool", "i": "int", "u": "int", "f": "float"}.get(np.dtype(dtype).kind)
+    return None
 
 
 def make_env(name: str, *, env_kwargs: Mapping[str, Any] | None = None, backend: str = "mjx",
@@ -195,14 +279,36 @@ def wrap_env(env: Env, *, episode_length: int | None = None, action_low: Bound |
     return EnvInfo(env=wrapped, raw=env, episode_length=int(length), action_low=low, action_high=high)
 
 
-def describe(name: str) -> dict[str, Any]:
+def describe(name: str, *, build: bool = False) -> dict[str, Any]:
     """The facts ``zospi envs`` lists for ``name`` with its default settings: observation and
-    action sizes (from a traced reset, nothing compiled), time limit, action box and source."""
+    action sizes, time limit, action box and source.
+
+    Args:
+        name: a registered name.
+        build: build the env and trace its reset (``jax.eval_shape``, nothing compiled) even
+            where the registration declared the facts (``EnvFacts``); without declared facts
+            the env is always built.
+    """
     spec = get_spec(name)
+    if spec.facts is not None and not build:
+        return {"name": name, **_listed(spec), "source": spec.source}
     info = make_env(name)
     return {"name": name, "observation_size": info.observation_size, "action_size": info.action_size,
             "episode_length": info.episode_length, "action_low": info.action_low,
             "action_high": info.action_high, "source": spec.source}
+
+
+def _listed(spec: EnvSpec) -> dict[str, Any]:
+    """``spec.facts`` completed by the spec's own time limit and box."""
+    facts = spec.facts
+
+    def pick(declared, registered):
+        return declared if declared is not None else registered
+
+    return {"observation_size": facts.observation_size, "action_size": facts.action_size,
+            "episode_length": pick(facts.episode_length, spec.episode_length),
+            "action_low": pick(facts.action_low, spec.action_low),
+            "action_high": pick(facts.action_high, spec.action_high)}
 
 
 def _bound(value) -> Bound | None:

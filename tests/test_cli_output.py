@@ -1,0 +1,52 @@
+"""What the ``zospi`` commands print: their own output only, none of the messages brax and MuJoCo
+print when imported or when they load a model (``envs/quiet.py``); and for an env setting of the
+wrong type, one error line before anything is announced, compiled or written."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).parent.parent
+KNOWN_NOISE = ("Failed to import warp", "Failed to import mujoco_warp", "not actively being maintained",
+               "settotalmass")
+
+
+def zospi(args, cwd):
+    """Runs ``zospi ARGS`` in a fresh process in ``cwd``, importing this checkout."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
+    return subprocess.run([sys.executable, "-m", "zospi_jax.cli", *args], cwd=cwd, env=env, capture_output=True,
+                          text=True, timeout=300)
+
+
+def assert_quiet(proc):
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    for stream, text in (("stdout", proc.stdout), ("stderr", proc.stderr)):
+        noisy = [line for line in text.splitlines() if any(n in line for n in KNOWN_NOISE)]
+        assert not noisy, f"{stream}: {noisy}"
+
+
+def test_zospi_envs_and_train_help_print_no_third_party_messages(tmp_path):
+    # --env halfcheetah builds it: brax's maintenance warning and MuJoCo's settotalmass one.
+    proc = zospi(["envs", "--env", "halfcheetah"], tmp_path)
+    assert_quiet(proc)
+    assert proc.stdout.splitlines()[1].split()[:3] == ["halfcheetah", "17", "6"]
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()  # MuJoCo's log of its settotalmass warning
+    import envs
+
+    proc = zospi(["envs"], tmp_path)
+    assert_quiet(proc)
+    lines = proc.stdout.splitlines()
+    assert lines[0].split()[:2] == ["name", "obs"] and [line.split()[0] for line in lines[1:]] == list(envs.env_names())
+    proc = zospi(["train", "--help"], tmp_path)
+    assert_quiet(proc)
+    assert proc.stdout.startswith("usage: zospi train")
+
+
+def test_an_env_setting_of_the_wrong_type_is_one_error_line_before_anything_is_announced_or_written(tmp_path):
+    proc = zospi(["train", "--env", "gymnax/Pendulum-v1", "--env-kwargs", "max_torque=abc", "--run-dir", "run"],
+                 tmp_path)
+    assert proc.returncode == 2
+    assert proc.stderr.splitlines() == [
+        "zospi: error: env 'gymnax/Pendulum-v1' setting max_torque takes a number (its default is 2.0), got 'abc'"]
+    assert proc.stdout == "" and not (tmp_path / "run").exists() and not (tmp_path / "runs").exists()
