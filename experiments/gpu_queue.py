@@ -160,12 +160,10 @@ def sweep_units(out: Path) -> tuple[int, int]:
 
 
 def algo_choices() -> tuple[str, ...]:
-    """Config.algo's choices (its Literal), as the library registers them."""
-    import typing
+    """The algorithms the library registers (``zospi algos``)."""
+    from zospi_jax.algos import algorithm_names
 
-    from zospi_jax.config import Config
-
-    return typing.get_args(typing.get_type_hints(Config)["algo"])
+    return algorithm_names()
 
 
 def needs_sac(script: Literal["maze", "locomotion"]) -> Callable[[], str | None]:
@@ -173,7 +171,7 @@ def needs_sac(script: Literal["maze", "locomotion"]) -> Callable[[], str | None]
     (maze_experiment's ``sac`` is brax's SAC until it is among its PROJECT_METHODS)."""
     def check() -> str | None:
         if "sac" not in algo_choices():
-            return "needs algo 'sac' registered (Config.algo's choices)"
+            return "needs algo 'sac' registered (zospi algos)"
         if script == "maze":
             from experiments import maze_experiment
             if "sac" not in maze_experiment.PROJECT_METHODS:
@@ -187,16 +185,17 @@ def needs_sac(script: Literal["maze", "locomotion"]) -> Callable[[], str | None]
 
 
 def needs_perturbation() -> str | None:
-    """The authors' ZOSPI has a perturbation network: a Config field for it (``perturb...``) that
-    the ``authors`` preset sets."""
-    from zospi_jax.config import Config
+    """The authors' ZOSPI has a perturbation network: the zospi setting ``perturb_phi``, which
+    the ``authors`` preset sets above 0."""
+    from zospi_jax.algos import get_algorithm
     from zospi_jax.presets import load_preset
 
-    names = [f.name for f in dataclasses.fields(Config) if "perturb" in f.name]
-    if not names:
-        return "needs the perturbation network (a Config field such as perturb_phi)"
-    if not any(load_preset("authors").values.get(n) for n in names):
-        return f"needs the authors preset to set {' or '.join(names)}"
+    settings = get_algorithm("zospi").settings
+    if settings is None or "perturb_phi" not in {f.name for f in dataclasses.fields(settings)}:
+        return "needs the perturbation network (the zospi setting perturb_phi)"
+    kwargs = dict(item.split("=", 1) for item in load_preset("authors").values.get("algo_kwargs", ()))
+    if float(kwargs.get("perturb_phi", 0)) <= 0:
+        return "needs the authors preset to set perturb_phi"
     return None
 
 
