@@ -53,6 +53,7 @@ from experiments import peers
 from experiments.common import ScriptError, exit_on_script_error, progress_bar, write_versions
 from experiments.peers import PEERS
 from zospi_jax import Config, ConfigError, checkpointing, driver, policy, stats
+from zospi_jax.algos import algorithm_names
 from zospi_jax.presets import load_preset
 from zospi_jax.provenance import versions
 from zospi_jax.training import greedy_episode_terms, make_trainer
@@ -72,7 +73,9 @@ PAPER = {"hopper": (2784, 2317), "walker2d": (3776, 1679), "halfcheetah": (8334,
 _PRESET = load_preset("locomotion").values
 _ZOSPI_ONLY = ("n_local", "n_global", "local_dist", "local_std", "eps_uniform")
 SETTINGS = {k: v for k, v in _PRESET.items() if k not in (*_ZOSPI_ONLY, "env", "algo", "total_steps", "eval_every")}
-ALGO_SETTINGS = {"zospi": {k: _PRESET[k] for k in _ZOSPI_ONLY}, "td3": dict()}
+ALGO_SETTINGS = {name: {k: _PRESET[k] for k in _ZOSPI_ONLY} if name == "zospi" else {} for name in algorithm_names()}
+"""Every registered algorithm (``zospi algos``) gets SETTINGS; ZOSPI also the zeroth-order values and
+eps_uniform (the table's other algorithms explore with Gaussian noise alone)."""
 SMOKE = dict(num_envs=2, updates_per_step=1, batch_size=16, actor_hidden=(8,), critic_hidden=(8,), start_steps=16,
              buffer_size=256, eval_episodes=1, n_local=2, n_global=2, episode_length=8)
 
@@ -250,7 +253,8 @@ def add_terms_from_policies(out: Path) -> None:
         _print_terms(result["task"], result["algo"], result["final_terms"])
 
 
-METHODS = {"zospi": "ZOSPI (ours)", "td3": "TD3 (ours)", "td3-rejax": "TD3 (rejax)", "sac-brax": "SAC (brax)"}
+METHODS = {"zospi": "ZOSPI (ours)", "td3": "TD3 (ours)", "sac": "SAC (ours)", "td3-rejax": "TD3 (rejax)",
+           "sac-brax": "SAC (brax)"}
 
 
 def _cell(run: dict) -> str:

@@ -1,9 +1,9 @@
-"""Figure 2 of the paper: six methods on the Four-Solution-Maze, several seeds, one interaction count.
+"""Figure 2 of the paper: the methods on the Four-Solution-Maze, several seeds, one interaction count.
 
-ZOSPI, ZOSPI-UCB, TD3 and DDPG are this project's trainers; the seeds of each run as ONE
+ZOSPI, ZOSPI-UCB, TD3, DDPG and SAC (every registered algorithm) are this project's trainers; the seeds of each run as ONE
 vmapped population through the run driver (``zospi_jax.driver.run``; seed i uses
 ``PRNGKey(i)``, so member i equals ``zospi train --algo A --seed i`` with the same settings).
-SAC and PPO are brax's own trainers (``brax.training.agents.sac`` / ``ppo``) run on this
+sac-brax and ppo-brax are brax's own trainers (``brax.training.agents.sac`` / ``ppo``) run on this
 project's maze through its brax ``Env`` interface, one seed after another (their training
 loops are Python loops around ``pmap``, not vmappable). Every method gets the same number of
 environment interactions and is evaluated with the same greedy score: the mean undiscounted
@@ -14,7 +14,7 @@ return of deterministic episodes from uniform random starts.
     # the smallest setting (CI): tiny networks on an 8x8 maze
     python -m experiments.maze_experiment --out /tmp/maze --smoke --total-steps 2000 --eval-every 1000 --seeds 2
 
-Methods can be run in separate commands into the same folder (``--methods sac ppo``); each
+Methods can be run in separate commands into the same folder (``--methods sac-brax ppo-brax``); each
 writes ``runs/<method>.*`` and the report (CSV, figures, table) is rebuilt from every method
 found there (``--report-only`` rebuilds it without training). Outputs in ``--out``:
 
@@ -49,16 +49,19 @@ import yaml
 from envs.maze import FourSolutionMaze
 from experiments.common import ScriptError, progress_bar
 from zospi_jax import Config, driver, outputs
+from zospi_jax.algos import algorithm_names
 from zospi_jax.config import ConfigError, coerce_values
 from zospi_jax.brax_compat import install as install_brax_compat
 from zospi_jax.evaluation import greedy_policy, greedy_value
 from zospi_jax.provenance import versions
 
-PROJECT_METHODS = ("zospi", "zospi_ucb", "td3", "ddpg")
-BRAX_METHODS = ("sac", "ppo")
+PROJECT_METHODS = algorithm_names()
+"""This project's algorithms: every registered one (``zospi algos``)."""
+BRAX_METHODS = ("sac-brax", "ppo-brax")
 METHODS = PROJECT_METHODS + BRAX_METHODS
-LABELS = {"zospi": "ZOSPI", "zospi_ucb": "ZOSPI-UCB", "td3": "TD3", "ddpg": "DDPG",
-          "sac": "SAC (brax)", "ppo": "PPO (brax)"}
+_NAMES = {"zospi": "ZOSPI", "zospi_ucb": "ZOSPI-UCB", "td3": "TD3", "ddpg": "DDPG", "sac": "SAC",
+          "sac-brax": "SAC (brax)", "ppo-brax": "PPO (brax)"}
+LABELS = {method: _NAMES.get(method, method) for method in METHODS}
 # brax PPO collects unroll_length * batch_size * num_minibatches interactions per update; with
 # these values that is 1000, so any eval_every that is a multiple of 1000 is hit exactly.
 PPO_SHAPE = dict(num_envs=20, unroll_length=10, batch_size=20, num_minibatches=5)
@@ -85,7 +88,8 @@ class Args:
     eval_every: int = 10_000
     """Interactions between evaluations; must divide total_steps and be a multiple of 1000."""
     methods: tuple[str, ...] = METHODS
-    """Which methods to train: zospi, zospi_ucb, td3, ddpg, sac, ppo."""
+    """Which methods to train: this project's algorithms (zospi, zospi_ucb, td3, ddpg, sac, ...: ``zospi
+    algos``) and brax's own trainers sac-brax, ppo-brax."""
     smoke: bool = False
     """Tiny networks and candidate sets on an 8x8 maze (for CI), instead of the defaults."""
     grid: int = 16
@@ -230,7 +234,7 @@ def brax_settings(args: Args, method: str, maze: FourSolutionMaze) -> dict[str, 
     common = dict(num_timesteps=args.total_steps, episode_length=maze.episode_length, num_evals=evals,
                   num_eval_envs=ours.eval_episodes, deterministic_eval=True, discounting=ours.gamma,
                   normalize_observations=False)
-    if method == "sac":
+    if method == "sac-brax":
         from brax.training.agents.sac import networks as sac_networks
 
         return dict(common, num_envs=ours.num_envs, batch_size=ours.batch_size, learning_rate=ours.critic_lr,
@@ -249,7 +253,7 @@ def brax_settings(args: Args, method: str, maze: FourSolutionMaze) -> dict[str, 
 
 def run_brax_method(args: Args, method: str, maze: FourSolutionMaze) -> dict[str, Any]:
     install_brax_compat()
-    if method == "sac":
+    if method == "sac-brax":
         from brax.training.agents.sac.train import train as brax_train
     else:
         from brax.training.agents.ppo.train import train as brax_train
@@ -276,7 +280,7 @@ def run_brax_method(args: Args, method: str, maze: FourSolutionMaze) -> dict[str
     positions = np.asarray(maze.start_grid(args.grid))
     obs = jax.vmap(maze.obs_from_position)(jnp.asarray(positions))
     actions = np.asarray(jax.vmap(functools.partial(policy_apply, params[0]))(obs))
-    if method == "ppo":
+    if method == "ppo-brax":
         network = settings["network_factory"](maze.observation_size, maze.action_size)
         values = np.asarray(network.value_network.apply(params[0][0], params[0][2], obs))
         value_label = "PPO's V(s)"
