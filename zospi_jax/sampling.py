@@ -165,6 +165,7 @@ def zeroth_order_search(
     *,
     search: str = "sample",
     refine: dict | None = None,
+    transform: Callable[[jax.Array, jax.Array], jax.Array] | None = None,
     **sample_kwargs,
 ) -> SearchResult:
     """a+ for every state of a batch.
@@ -181,6 +182,9 @@ def zeroth_order_search(
             (Algorithm 3: the global samples are first moved by ``refine_points``).
         refine: with ``search="refine"``, the keyword arguments ``steps``, ``n_samples``,
             ``scale`` and ``step_size`` of ``refine_points``.
+        transform: (obs [B, O], candidates [B, C - 1, A]) -> candidates: applied to every
+            candidate but the centre before scoring (the authors' perturbation network); a+ is
+            the transformed candidate that scores best. None: the candidates as sampled.
         **sample_kwargs: forwarded to ``sample_candidates``.
 
     Returns:
@@ -201,6 +205,8 @@ def zeroth_order_search(
         candidates = jnp.concatenate([candidates[:, :first_global], refined], axis=1)
     elif search != "sample":
         raise ValueError(f"unknown zo_search {search!r}")
+    if transform is not None:
+        candidates = jnp.concatenate([candidates[:, :1], transform(obs, candidates[:, 1:])], axis=1)
     scores = score_fn(obs, candidates)
     chex.assert_shape(scores, candidates.shape[:2])
     targets = best_candidates(candidates, scores)

@@ -2,9 +2,9 @@
 # Gaussian std 0.1: 533, 0.3: 554, 0.5: 606; uniform 0.5: 570; TD3 342). Wants a GPU.
 # Networks, Adam 3e-4, eps_uniform 0.1 and the default's uniform +-0.25 local samples follow the
 # authors' MuJoCo settings; width, batch, random steps and evaluation are experiments/locomotion.py's
-# (40 envs with 40 updates per vectorised step: one update per interaction, as the paper's one env
-# with one update; at one env, 100k sequential MJX steps alone take over 13 minutes on a GPU at about
-# 8 ms a step, docs/benchmarks.md).
+# (40 envs with 40 updates per vectorised step: one update per interaction; the authors' ZOSPI made
+# 10 per interaction at batch 25 through a perturbation network, docs/authors_variant.md; at one env,
+# 100k sequential MJX steps alone take over 13 minutes on a GPU at about 8 ms a step).
 #   zospi sweep experiments/sweeps/fig3_local_range_walker2d.yaml --out results/fig3_walker2d
 #   python experiments/fig3_walker2d.py --sweep results/fig3_walker2d    # the figure beside the paper's
 name: fig3_local_range_walker2d

@@ -111,11 +111,13 @@ def make_critic_loss(nets: Networks, next_value: NextValue):
     return critic_loss
 
 
-def make_policy_next_value(nets: Networks, smoothing: bool) -> NextValue:
-    """min_k Q'_k(s', pi'(s')), with TD3's clipped smoothing noise when ``smoothing``."""
+def make_policy_next_value(nets: Networks, smoothing: bool, act: Callable | None = None) -> NextValue:
+    """min_k Q'_k(s', pi'(s')), with TD3's clipped smoothing noise when ``smoothing``; ``act(params,
+    obs)`` gives pi'(s') (default: the target actor's ``apply``)."""
+    act = act or nets.actor.apply
 
     def policy_next_value(view: LearnerView, next_obs, key, hp):
-        next_action = nets.actor.apply(view.actor_target, next_obs)
+        next_action = act(view.actor_target, next_obs)
         if smoothing:
             clip = hp.target_noise_clip * nets.half_range
             noise = hp.target_noise * nets.half_range * jax.random.normal(key, next_action.shape)

@@ -7,19 +7,105 @@ code) and the targets every ``policy_delay`` updates. The switches ``zo_critic``
 with ``refine``) choose how a+ is found and which states count; ``zospi_jax.sampling`` holds
 the search itself. ``make_zeroth_order_actor_loss`` is shared with ZOSPI-UCB, which ranks the
 candidates by an upper bound instead.
+
+The authors' perturbation network (``--algo-kwargs perturb_phi=0.05``, the ``authors`` preset;
+docs/authors_variant.md): a residual xi(s, a) = clip(a + phi * half-range * tanh(MLP_400,300([s, a])),
+box), trained by gradient ascent on Q_1(s, xi(s, a)) over global samples. The agent acts and is
+evaluated with xi(s, pi(s)); every candidate but the centre passes through the TARGET xi before it
+is scored, and a+ is the perturbed winner that pi(s) is regressed onto; the critic target's next
+action is pi'(s') without it. So the published ZOSPI is a hybrid of the zeroth-order step and a
+policy gradient through xi. phi = 0 (the default) is the plain ZOSPI above.
 """
 
 from __future__ import annotations
 
-from typing import Callable
+import math
+from dataclasses import dataclass
+from typing import Callable, Sequence
 
+import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from zospi_jax.algos.base import ActorLoss, LearnerView, Networks, RunConfig, Schedule, make_policy_next_value
+from zospi_jax.algos.base import (ActorLoss, LearnerView, Networks, RunConfig, Schedule, deterministic_actor,
+                                  make_policy_next_value)
 from zospi_jax.algos.registry import Algorithm, register_algorithm
-from zospi_jax.networks import score_candidates
-from zospi_jax.sampling import zeroth_order_search
+from zospi_jax.networks import MLP, as_box, score_candidates
+from zospi_jax.sampling import global_samples, zeroth_order_search
+
+PERTURB_HIDDEN = (400, 300)
+"""The perturbation network's hidden layers, as the authors' PHI_NET (ReLU)."""
+
+
+@dataclass(frozen=True)
+class ZospiSettings:
+    """ZOSPI's own settings (``--algo-kwargs name=value``)."""
+
+    perturb_phi: float = 0.0
+    """Bound of the authors' perturbation network as a fraction of the action half-range (their
+    drivers: 0.05); 0 turns it off. It steps with the actor's optimiser and ``actor_lr`` (the
+    authors use 3e-4 for both) and its target with the actor's target."""
+    perturb_samples: int = 50
+    """Global samples per state in the perturbation network's loss (the authors' 50)."""
+
+    def __post_init__(self):
+        if not (math.isfinite(self.perturb_phi) and 0.0 <= self.perturb_phi <= 1.0):
+            raise ValueError(f"setting perturb_phi must be in [0, 1], got {self.perturb_phi}")
+        if self.perturb_samples < 1:
+            raise ValueError(f"setting perturb_samples must be >= 1, got {self.perturb_samples}")
+
+
+class PerturbedActor(nn.Module):
+    """pi(s) (``MLP_0``, the deterministic actor) followed by the perturbation network xi
+    (``perturb``); ``__call__`` is the action the agent takes, xi(s, pi(s))."""
+
+    hidden: Sequence[int]
+    action_size: int
+    action_low: float | tuple[float, ...] = -1.0
+    action_high: float | tuple[float, ...] = 1.0
+    phi: float = 0.05
+
+    def setup(self):
+        self.mlp = MLP(self.hidden, self.action_size, name="MLP_0")
+        self.residual = MLP(PERTURB_HIDDEN, self.action_size, name="perturb")
+
+    def base(self, obs):
+        """pi(s) alone: tanh scaled into the box, as ``networks.Actor``."""
+        low, high = as_box(self.action_low), as_box(self.action_high)
+        return low + (high - low) / 2.0 * (jnp.tanh(self.mlp(obs)) + 1.0)
+
+    def perturb(self, obs, actions):
+        """xi(s, a) for obs [..., O] and actions [..., A] of the same leading shape."""
+        low, high = as_box(self.action_low), as_box(self.action_high)
+        delta = jnp.tanh(self.residual(jnp.concatenate([obs, actions], axis=-1)))
+        return jnp.clip(actions + self.phi * (high - low) / 2.0 * delta, low, high)
+
+    def __call__(self, obs):
+        return self.perturb(obs, self.base(obs))
+
+
+def make_actor(config: RunConfig, action_size: int, action_low, action_high):
+    phi = config.algo_settings.perturb_phi
+    if phi == 0.0:
+        return deterministic_actor(config, action_size, action_low, action_high)
+    return PerturbedActor(tuple(config.actor_hidden), action_size, action_low, action_high, phi)
+
+
+def _perturbed(nets: Networks) -> bool:
+    return isinstance(nets.actor, PerturbedActor)
+
+
+def _base(nets: Networks, params, obs):
+    """pi(s) without the perturbation network (the whole actor when there is none)."""
+    if _perturbed(nets):
+        return nets.actor.apply(params, obs, method=PerturbedActor.base)
+    return nets.actor.apply(params, obs)
+
+
+def _perturb(nets: Networks, params, obs, actions):
+    """xi(s, a) for obs [B, O] and actions [B, N, A]."""
+    obs = jnp.broadcast_to(obs[:, None, :], actions.shape[:2] + obs.shape[-1:])
+    return nets.actor.apply(params, obs, actions, method=PerturbedActor.perturb)
 
 
 def reduce_scores(q: jax.Array, how: str) -> jax.Array:
@@ -39,9 +125,11 @@ def make_zeroth_order_actor_loss(nets: Networks, config: RunConfig, reduce: Call
     over the candidates. ``first_member_only``: score with the first critic alone (the rest
     are not evaluated: scoring is the hot spot, batch x candidates rows)."""
 
+    perturbed = _perturbed(nets)
+
     def zospi_actor_loss(actor_params, view: LearnerView, obs, key, hp):
-        current = nets.actor.apply(actor_params, obs)
-        centre = nets.actor.apply(view.actor_target, obs) if config.zo_center == "target" else current
+        current = _base(nets, actor_params, obs)
+        centre = _base(nets, view.actor_target, obs) if config.zo_center == "target" else current
         critic_params = view.critic_target if config.zo_critic == "target" else view.critic
         scoring_params = jax.tree.map(lambda p: p[:1], critic_params) if first_member_only else critic_params
 
@@ -57,6 +145,7 @@ def make_zeroth_order_actor_loss(nets: Networks, config: RunConfig, reduce: Call
             local_dist=config.local_dist, action_low=nets.action_low, action_high=nets.action_high,
             global_range=config.global_half_width(nets.actor.action_size),
             clip_global=config.clip_candidates,
+            transform=(lambda o, c: _perturb(nets, view.actor_target, o, c)) if perturbed else None,
         )
         errors = jnp.sum((current - found.action) ** 2, axis=-1)
         if config.zo_mask:
@@ -64,9 +153,32 @@ def make_zeroth_order_actor_loss(nets: Networks, config: RunConfig, reduce: Call
             loss = jnp.sum(improved * errors) / jnp.maximum(jnp.sum(improved), 1.0)
         else:
             loss = jnp.mean(errors)
-        return loss, {"q": jnp.mean(found.score)}
+        aux = {"q": jnp.mean(found.score)}
+        if perturbed:
+            perturb_loss = perturbation_loss(nets, config, actor_params, view, obs, jax.random.fold_in(key, 1))
+            aux["perturb_loss"] = perturb_loss
+            loss = loss + perturb_loss
+        return loss, aux
 
     return zospi_actor_loss
+
+
+def perturbation_loss(nets: Networks, config: RunConfig, actor_params, view: LearnerView, obs, key) -> jax.Array:
+    """-mean Q_1(s, xi(s, a)) over ``perturb_samples`` global samples a per state (the authors'
+    perturb_loss: the online critic's first member, the online xi). Its gradient reaches only
+    xi's parameters: the samples do not depend on pi."""
+    samples = global_samples(key, obs.shape[0] * config.algo_settings.perturb_samples, nets.actor.action_size,
+                             nets.action_low, nets.action_high, config.global_half_width(nets.actor.action_size))
+    samples = samples.reshape(obs.shape[0], config.algo_settings.perturb_samples, -1)
+    if config.clip_candidates:
+        samples = jnp.clip(samples, nets.action_low, nets.action_high)
+    first = jax.tree.map(lambda p: p[:1], view.critic)
+    return -jnp.mean(score_candidates(jnp.float32, first, obs, _perturb(nets, actor_params, obs, samples)))
+
+
+def make_next_value(nets: Networks, config: RunConfig):
+    """min_k Q'_k(s', pi'(s') + clipped noise), pi' without the perturbation network (as the authors)."""
+    return make_policy_next_value(nets, smoothing=True, act=lambda params, obs: _base(nets, params, obs))
 
 
 def validate_zeroth_order(config: RunConfig) -> None:
@@ -81,7 +193,9 @@ def scored_candidates(config: RunConfig) -> int:
     """Candidates each critic scores per state: pi(s), the local and the global samples (and,
     with ``refine``, the refinement samples of every global one)."""
     refined = config.n_global * config.n_refine * config.refine_steps if config.zo_search == "refine" else 0
-    return config.num_candidates + refined
+    settings = config.algo_settings
+    perturbation = settings.perturb_samples if settings is not None and settings.perturb_phi > 0 else 0
+    return config.num_candidates + refined + perturbation
 
 
 def make_actor_loss(nets: Networks, config: RunConfig) -> ActorLoss:
@@ -94,7 +208,9 @@ ZOSPI = register_algorithm(Algorithm(
     summary="zeroth-order regression of pi(s) onto the best sampled action (Algorithm 1)",
     schedule=lambda config: Schedule(num_critics=2, actor_every=1, target_every=config.policy_delay),
     make_actor_loss=make_actor_loss,
-    make_next_value=lambda nets, config: make_policy_next_value(nets, smoothing=True),
+    make_next_value=make_next_value,
+    make_actor=make_actor,
+    settings=ZospiSettings,
     validate=validate_zeroth_order,
     scored_actions=scored_candidates,
 ))

@@ -1,4 +1,4 @@
-description: ZOSPI as the authors' code ran it (target scoring and centring, mask, unclipped global box of half-width action_dim/2, batch 25 x 10 updates, 25k start steps); sources in docs/authors_variant.md
+description: ZOSPI as the authors' published drivers ran it (perturbation network phi 0.05, target scoring and centring, mask, global box of half-width action_dim/2 clamped by the perturbation, batch 25 x 10 updates per interaction, 25k start steps); sources in docs/authors_variant.md
 config:
   algo: zospi
   # the zeroth-order step
@@ -12,7 +12,9 @@ config:
   local_std: 0.25
   global_range: 0.5
   global_range_per_action_dim: true
-  clip_candidates: false
+  clip_candidates: false  # the perturbation network's clamp puts them into the box (as the authors' code)
+  # the perturbation network xi(s, a) (PHI_NET, phi 0.05 in every published driver)
+  algo_kwargs: {perturb_phi: 0.05, perturb_samples: 50}
   # exploration
   expl_noise: 0.1
   eps_uniform: 0.1
