@@ -193,9 +193,13 @@ def scored_candidates(config: RunConfig) -> int:
     """Candidates each critic scores per state: pi(s), the local and the global samples (and,
     with ``refine``, the refinement samples of every global one)."""
     refined = config.n_global * config.n_refine * config.refine_steps if config.zo_search == "refine" else 0
+    return config.num_candidates + refined
+
+
+def scored_actions(config: RunConfig) -> int:
+    """``scored_candidates``, and the perturbation network's samples when it is on."""
     settings = config.algo_settings
-    perturbation = settings.perturb_samples if settings is not None and settings.perturb_phi > 0 else 0
-    return config.num_candidates + refined + perturbation
+    return scored_candidates(config) + (settings.perturb_samples if settings.perturb_phi > 0 else 0)
 
 
 def make_actor_loss(nets: Networks, config: RunConfig) -> ActorLoss:
@@ -212,5 +216,5 @@ ZOSPI = register_algorithm(Algorithm(
     make_actor=make_actor,
     settings=ZospiSettings,
     validate=validate_zeroth_order,
-    scored_actions=scored_candidates,
+    scored_actions=scored_actions,
 ))
