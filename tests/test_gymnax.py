@@ -64,15 +64,15 @@ def test_gymnax_params_are_env_kwargs_and_bad_ones_are_refused():
         make_trainer(Config(env=PENDULUM, env_kwargs={"torque": 1.0}))
 
 
-# Checked over seeds 0-3 (one vmapped population per algorithm; docs/environments.md has the table):
-# every seed's final greedy return is -193 or better at 20k steps for both algorithms, against about
-# -1200 for random actions. The test trains seed 0 (td3: -138, zospi: -141 in that population).
+# Checked over seeds 0-3 (one vmapped population per algorithm; docs/results/baselines.md has the
+# table, from experiments/baselines.py): seed 0's final greedy return at 20k steps is td3 -144,
+# zospi -141, sac -137, against about -1200 for random actions. The test trains seed 0.
 PENDULUM_RUN = dict(env=PENDULUM, total_steps=20_000, num_envs=4, eval_every=2000, start_steps=1000,
                     eval_episodes=16, batch_size=128, updates_per_step=4, actor_hidden=(64, 64),
                     critic_hidden=(64, 64))
 
 
-PENDULUM_ALGOS = {"td3": {}, "zospi": dict(n_local=10, n_global=10)}  # 21 candidates: a 1-D action
+PENDULUM_ALGOS = {"td3": {}, "zospi": dict(n_local=10, n_global=10), "sac": {}}  # zospi: 21 candidates (1-D action)
 
 
 @pytest.mark.slow

@@ -157,3 +157,12 @@ def test_sac_learns_the_soft_value_of_the_constant_probe_and_its_saved_policy_ac
     obs = jnp.linspace(-1, 1, 4)[:, None]
     mean, _ = actor.apply(result.state.actor_params, obs, method=SquashedGaussianActor.distribution)
     np.testing.assert_allclose(policy.act_fn()(obs), jnp.tanh(mean), rtol=1e-5)
+
+
+def test_sac_climbs_the_single_peak_probe():
+    # probe_quadratic: reward 1 - (a - 0.5)^2. Seed 0: 0.517 before any update (1000 steps), 0.986
+    # at 4000 (seed 1: 0.987); the entropy bonus keeps the greedy action a little off the peak.
+    probe = dict(env="probe_quadratic", num_envs=8, total_steps=4000, eval_every=1000, start_steps=1000,
+                 batch_size=64, updates_per_step=4, eval_episodes=4, actor_hidden=(32, 32), critic_hidden=(32, 32))
+    returns = np.asarray(train(Config(algo="sac", **probe), progress=False).metrics["eval_return"])
+    assert returns[0] < 0.6 and returns[-1] > 0.97
