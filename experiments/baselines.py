@@ -92,7 +92,8 @@ def read_cells(out: Path) -> list[dict]:
     return [json.loads(p.read_text()) for p in sorted((out / "cells").glob("*.json"))]
 
 
-def _mean_interval(values: np.ndarray) -> tuple[float, float]:
+def mean_interval(values: np.ndarray) -> tuple[float, float]:
+    """The 95% bootstrap interval of the mean of ``values`` (``zospi_jax.stats.interval``)."""
     return interval(lambda draws: np.mean(draws[0], axis=1), [values])
 
 
@@ -109,7 +110,7 @@ def report(out: Path) -> str:
     for c in cells:
         final = np.asarray(c["eval_return"])[:, -1]
         auc = np.mean(np.asarray(c["eval_return"]), axis=1)
-        low, high = _mean_interval(final)
+        low, high = mean_interval(final)
         td3 = by.get((c["task"], "td3"))
         if td3 is None or c["algo"] == "td3":
             versus = ""
