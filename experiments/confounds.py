@@ -6,7 +6,7 @@ The authors' ZOSPI made 10 updates per interaction at batch 25 through a perturb
 env, {ZOSPI, TD3} x {batch 256 with 1 update per interaction; batch 25 with 10}, and ZOSPI with
 the perturbation network (``perturb_phi=0.05``) at 10, each cell's seeds as one vmapped population.
 
-    python -m experiments.confounds --out docs/data/confounds                   # 2 envs x 5 cells, 4 seeds
+    python -m experiments.confounds --out docs/data/confounds                   # 2 envs x 5 cells, 4 seeds, 12k steps
     python -m experiments.confounds --out /tmp/c --envs maze16 --seeds 2 --smoke   # seconds
 
 Envs: ``maze16`` (the Four-Solution-Maze at size 16) and ``idp`` (brax's inverted_double_pendulum
@@ -40,7 +40,8 @@ SETTINGS = {"b256x1": dict(batch_size=256, updates_per_interaction=1),
 """Replay batch and gradient updates per env interaction."""
 CELLS = (("zospi", "b256x1"), ("td3", "b256x1"), ("zospi", "b25x10"), ("td3", "b25x10"), ("zospi+xi", "b25x10"))
 """(method, setting); zospi+xi is ZOSPI with the authors' perturbation network (phi 0.05)."""
-BASE = dict(num_envs=8, eval_every=4000, start_steps=2000, eval_episodes=8)
+BASE = dict(num_envs=8, eval_every=2000, start_steps=2000, eval_episodes=8, n_local=25, n_global=25)
+"""The scale that fits a CPU: 51 candidates (ZOSPI's update cost is about proportional to them)."""
 
 
 @dataclass
@@ -54,7 +55,7 @@ class Args:
     """maze16, idp."""
     seeds: int = 4
     """Seeds per cell (0 .. seeds - 1)."""
-    total_steps: int = 24_000
+    total_steps: int = 12_000
     """Env interactions per seed."""
     smoke: bool = False
     """Tiny budgets and networks (for tests)."""

@@ -274,7 +274,7 @@ RESUME_BAD = [
     (["--resume", "run"], lambda r: (r / "config.json").write_text("{oops"), "is not a zospi run config"),
     (["--resume", "run"], lambda r: (r / "config.json").write_text("[1, 2]"), "is not a zospi run config"),
     (["--resume", "run"], lambda r: _edit_config(r, gamma=2.0), "gamma must be in [0, 1)"),
-    (["--resume", "run"], lambda r: _edit_config(r, algo="sac"), "algo must be one of"),
+    (["--resume", "run"], lambda r: _edit_config(r, algo="sax"), "algo must be one of"),
     (["--resume", "run"], _truncate_state, "checkpoints/640' cannot be read"),
     (["--resume", "run"], lambda r: shutil.rmtree(r / "checkpoints" / "640" / "state"), "cannot be read"),
     (["--resume", "run"], lambda r: (r / "checkpoints" / "640" / "meta" / "metadata").write_text("{x"),

@@ -12,7 +12,7 @@ from zospi_jax import Config, ConfigError
 from zospi_jax.config import HyperParams
 
 BAD_CONFIGS = [
-    (dict(algo="sac"), "algo must be one of"),
+    (dict(algo="sax"), "algo must be one of"),
     (dict(total_steps=0), "total_steps must be a positive"),
     (dict(num_envs=-1), "num_envs must be a positive"),
     (dict(batch_size=0), "batch_size must be a positive"),
@@ -87,7 +87,7 @@ def _tree_hash(root: Path) -> dict:
 CLI_BAD = [
     (["train", "--total-steps", "abc"], None),
     (["train", "--no-such-flag", "1"], None),
-    (["train", "--algo", "sac"], None),
+    (["train", "--algo", "sax"], "did you mean sac"),
     (["train", "--reset-redraw", "nope"], None),
     (["train", "--eps-uniform", "2"], "eps_uniform is a probability"),
     (["train", "--config-file", "missing.yaml"], "does not exist"),
@@ -100,7 +100,7 @@ CLI_BAD = [
     (["train", "--env", "gymnax/Pendulum"], "did you mean gymnax/Pendulum-v1"),
     (["train", "--env-kwargs", "sise=8"], "takes no setting 'sise'; env_kwargs allowed: size, step_penalty"),
     (["train", "--env-kwargs", "size=1", "--run-dir", "new"], "maze size must be an integer >= 2"),
-    (["envs", "extra"], "takes no arguments"),
+    (["envs", "extra"], "unrecognized arguments: extra"),
 ]
 
 
