@@ -56,11 +56,12 @@ def filled_state(trainer, key, fill: int):
     return state.replace(replay=make_replay(config).add(state.replay, batch))
 
 
-def bench_config(algo: str, batch: int, candidates: int, hidden: int, score_dtype: str = "float32") -> Config:
+def bench_config(algo: str, batch: int, candidates: int, hidden: int, score_dtype: str = "float32",
+                 diagnostics: bool = True) -> Config:
     n_global = (candidates - 1) // 2
     return Config(algo=algo, batch_size=batch, n_local=candidates - 1 - n_global, n_global=n_global,
                   actor_hidden=(hidden, hidden), critic_hidden=(hidden, hidden), buffer_size=4096,
-                  total_steps=4096, num_envs=8, eval_every=4096, score_dtype=score_dtype)
+                  total_steps=4096, num_envs=8, eval_every=4096, score_dtype=score_dtype, diagnostics=diagnostics)
 
 
 def time_scoring(batch: int, candidates: int, updates: int, repeats: int, hidden: int, score_dtype: str) -> float:
@@ -91,9 +92,10 @@ def time_scoring(batch: int, candidates: int, updates: int, repeats: int, hidden
 
 
 def time_updates(algo: str, batch: int, candidates: int, population: int, updates: int, repeats: int,
-                 hidden: int, score_dtype: str = "float32") -> float:
-    """Seconds per update per agent (population members run vmapped in one call)."""
-    config = bench_config(algo, batch, candidates, hidden, score_dtype)
+                 hidden: int, score_dtype: str = "float32", diagnostics: bool = True) -> float:
+    """Seconds per update per agent (population members run vmapped in one call); the
+    algorithm's diagnostics are computed and returned unless ``diagnostics`` is off."""
+    config = bench_config(algo, batch, candidates, hidden, score_dtype, diagnostics)
     trainer = make_trainer(config)
     hp = config.hyperparams()
     keys = jax.random.split(jax.random.PRNGKey(0), population)
@@ -102,8 +104,8 @@ def time_updates(algo: str, batch: int, candidates: int, population: int, update
     states = jax.jit(jax.vmap(lambda k: filled_state(trainer, k, 4096), out_axes=axes))(keys)
 
     def many(state, key):
-        state, losses = jax.lax.scan(lambda s, k: trainer.update(s, k, hp), state, jax.random.split(key, updates))
-        return state, losses[-1]
+        state, outputs = jax.lax.scan(lambda s, k: trainer.update(s, k, hp), state, jax.random.split(key, updates))
+        return state, jax.tree.map(lambda x: x[-1], outputs)  # losses and diagnostics, so neither is left out
 
     run = jax.jit(jax.vmap(many, in_axes=(axes, 0), out_axes=(axes, 0)))
     states, out = run(states, keys)
@@ -135,6 +137,9 @@ class Args:
     """Updates per compiled call."""
     repeats: int = 3
     """Timed calls per setting, after a warm-up call (the mean is reported)."""
+    diagnostics_cost: bool = False
+    """Also time the ZOSPI update with ``diagnostics=False`` beside it (population 1), and report
+    the diagnostics' share of the update."""
     out: Path | None = None
     """The JSON report (none when not given)."""
 
@@ -163,10 +168,19 @@ def measure(args: Args) -> list[dict]:
                                                  args.repeats, args.hidden, score_dtype)
                             scoring = (time_scoring(batch, candidates, args.updates, args.repeats, args.hidden,
                                                     score_dtype) if population == 1 else float("nan"))
+                            if args.diagnostics_cost and population == 1:
+                                bare = time_updates("zospi", batch, candidates, population, args.updates,
+                                                    args.repeats, args.hidden, score_dtype, diagnostics=False)
+                                again = time_updates("zospi", batch, candidates, population, args.updates,
+                                                     args.repeats, args.hidden, score_dtype)
+                                diagnostics_cost = (zospi + again) / (2 * bare) - 1.0
+                            else:
+                                diagnostics_cost = float("nan")
                             row = dict(precision=precision, population=population, batch=batch,
                                        candidates=candidates, score_dtype=score_dtype,
                                        zospi_updates_per_s=1.0 / zospi, td3_updates_per_s=1.0 / td3,
                                        zospi_over_td3_time=zospi / td3, scoring_fraction=scoring / zospi,
+                                       diagnostics_cost=diagnostics_cost,
                                        target_met=(bool(zospi / td3 <= TARGET)
                                                    if (population, batch, candidates) == TARGET_SETTING else None))
                             rows.append(row)
@@ -191,6 +205,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{r['precision']:>9} {r['population']:>4} {r['batch']:>5} {r['candidates']:>5} {r['score_dtype']:>8} "
               f"{r['zospi_updates_per_s']:>12.1f} {r['td3_updates_per_s']:>10.1f} {r['zospi_over_td3_time']:>15.2f} "
               f"{r['scoring_fraction']:>13.2f}")
+    for r in rows:
+        if r["diagnostics_cost"] == r["diagnostics_cost"]:  # timed: with / without, with measured twice around
+            print(f"diagnostics cost of the ZOSPI update (batch {r['batch']}, {r['candidates']} candidates): "
+                  f"{100 * r['diagnostics_cost']:+.1f}%")
     for r in rows:
         if r["target_met"] is not None:
             verdict = "met" if r["target_met"] else "MISSED"

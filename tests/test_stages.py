@@ -68,8 +68,9 @@ def _filled_state(config):
 def test_learn_does_nothing_during_warm_up():
     config = Config(**{**SMALL, "start_steps": 1000})
     parts, hp, state = _filled_state(config)
-    after, losses, learned = jax.jit(make_learn(parts).learn)(state, hp, jax.random.PRNGKey(2))
-    assert float(learned) == 0.0 and int(after.update_steps) == 0
+    after, losses, learned, diagnostics, actor_steps = jax.jit(make_learn(parts).learn)(state, hp, jax.random.PRNGKey(2))
+    assert float(learned) == 0.0 and int(after.update_steps) == 0 and float(actor_steps) == 0.0
+    np.testing.assert_array_equal(np.asarray(diagnostics), np.zeros(len(parts.algorithm.diagnostics)))
     np.testing.assert_array_equal(np.asarray(losses), np.zeros(3))
     for a, b in zip(_leaves(state), _leaves(after)):
         np.testing.assert_array_equal(a, b)
@@ -78,8 +79,9 @@ def test_learn_does_nothing_during_warm_up():
 def test_learn_runs_updates_per_step_updates_and_polyak_averages_the_targets():
     config = Config(**{**SMALL, "algo": "td3", "updates_per_step": 1, "policy_delay": 1, "tau": 0.25})
     parts, hp, state = _filled_state(config)
-    after, losses, learned = jax.jit(make_learn(parts).learn)(state, hp, jax.random.PRNGKey(2))
+    after, losses, learned, diagnostics, actor_steps = jax.jit(make_learn(parts).learn)(state, hp, jax.random.PRNGKey(2))
     assert float(learned) == 1.0 and int(after.update_steps) == 1 and np.all(np.isfinite(np.asarray(losses)))
+    assert float(actor_steps) == 1.0 and np.all(np.isfinite(np.asarray(diagnostics)))
     # One update with every step an actor and target step: target' = tau * online' + (1 - tau) * target.
     expected = optax.incremental_update(after.critic_params, state.critic_target, 0.25)
     for a, b in zip(_leaves(after.critic_target), _leaves(expected)):
@@ -88,5 +90,5 @@ def test_learn_runs_updates_per_step_updates_and_polyak_averages_the_targets():
         assert not np.array_equal(a, b)  # the actor stepped, and its target followed
     two = Config(**{**SMALL, "algo": "td3", "updates_per_step": 3})
     parts, hp, state = _filled_state(two)
-    after, _, _ = jax.jit(make_learn(parts).learn)(state, hp, jax.random.PRNGKey(2))
-    assert int(after.update_steps) == 3
+    after, _, _, _, actor_steps = jax.jit(make_learn(parts).learn)(state, hp, jax.random.PRNGKey(2))
+    assert int(after.update_steps) == 3 and float(actor_steps) == 2.0  # td3: the actor on updates 0 and 2

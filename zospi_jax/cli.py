@@ -201,11 +201,13 @@ def _compare(argv: list[str]) -> int:
         "and highest seed) and a markdown table of final and best returns, written beside it as .md."))
     parser.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run folders or sweep results folders")
     parser.add_argument("--out", default="compare.png", help="the figure (.png, .pdf or .svg; default compare.png)")
+    parser.add_argument("--metric", default="eval_return",
+                        help="the metrics.csv column to draw (default eval_return; e.g. zo_from_global, q_gap, alpha)")
     opts = parser.parse_args(argv)
     from zospi_jax.compare import CompareError, compare
 
     try:
-        figure, table_file, text = compare(opts.runs, opts.out)
+        figure, table_file, text = compare(opts.runs, opts.out, opts.metric)
     except CompareError as err:
         return _error(str(err))
     print(text, end="")

@@ -5,7 +5,8 @@ folders of ``zospi sweep`` (``plan.json``, ``configs/<id>.json``, ``members/<id>
 member counts as one run). Runs whose configs differ only in ``seed`` form one setting: the
 figure draws its mean evaluation return over seeds with the range between the lowest and the
 highest seed shaded, and the table gives, per setting, the final and the best evaluation
-return as mean +- std over seeds. A setting is named by the config fields that differ between
+return as mean +- std over seeds. ``metric`` draws any other column of ``metrics.csv`` instead
+(an algorithm's diagnostics, a loss). A setting is named by the config fields that differ between
 the settings (by its first folder's name where none or more than ``MAX_LABEL_FIELDS`` do).
 """
 
@@ -48,19 +49,28 @@ class Setting:
 
     @property
     def bests(self) -> np.ndarray:
-        return np.array([np.max(r.returns) for r in self.runs])
+        return np.array([np.nanmax(r.returns) if np.any(np.isfinite(r.returns)) else np.nan for r in self.runs])
 
 
-def _curve(path: Path) -> tuple[np.ndarray, np.ndarray]:
+def _curve(path: Path, metric: str = "eval_return") -> tuple[np.ndarray, np.ndarray]:
     try:
-        rows = list(csv.DictReader(path.open()))
+        with path.open() as f:
+            reader = csv.DictReader(f)
+            rows = list(reader)
+            columns = reader.fieldnames or []
+    except (OSError, UnicodeDecodeError) as err:
+        raise CompareError(f"{str(path)!r} cannot be read ({err})") from None
+    if metric not in columns:
+        listed = ", ".join(c for c in columns if c not in ("env_steps", "member"))
+        raise CompareError(f"{str(path)!r} has no column {metric!r}; its columns: {listed}")
+    try:
         steps = np.array([float(r["env_steps"]) for r in rows])
-        returns = np.array([float(r["eval_return"]) for r in rows])
-    except (OSError, KeyError, ValueError, TypeError) as err:
-        raise CompareError(f"{str(path)!r} is not a metrics file with env_steps and eval_return ({err})") from None
+        values = np.array([float(r[metric]) for r in rows])
+    except (KeyError, ValueError, TypeError) as err:
+        raise CompareError(f"{str(path)!r} is not a metrics file with env_steps and {metric} ({err})") from None
     if not len(rows):
         raise CompareError(f"{str(path)!r} holds no evaluations yet")
-    return steps, returns
+    return steps, values
 
 
 def _config(values, where: Path) -> dict:
@@ -70,8 +80,9 @@ def _config(values, where: Path) -> dict:
         raise CompareError(f"{str(where)!r} holds no valid config ({err})") from None
 
 
-def read_runs(path: str | Path) -> list[Run]:
-    """The runs in a run folder (one) or a sweep results folder (its finished members)."""
+def read_runs(path: str | Path, metric: str = "eval_return") -> list[Run]:
+    """The runs in a run folder (one) or a sweep results folder (its finished members), with the
+    ``metric`` column as their curve."""
     path = Path(path)
     if not path.is_dir():
         raise CompareError(f"{str(path)!r} is not a folder")
@@ -80,7 +91,7 @@ def read_runs(path: str | Path) -> list[Run]:
             values = json.loads((path / "config.json").read_text())["config"]
         except (json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError) as err:
             raise CompareError(f"{str(path / 'config.json')!r} is not a zospi run config ({err})") from None
-        return [Run(path.name, _config(values, path / "config.json"), *_curve(path / "metrics.csv"))]
+        return [Run(path.name, _config(values, path / "config.json"), *_curve(path / "metrics.csv", metric))]
     if (path / "plan.json").is_file():
         runs = []
         for member in json.loads((path / "plan.json").read_text()):
@@ -92,7 +103,7 @@ def read_runs(path: str | Path) -> list[Run]:
                 values = json.loads(config_file.read_text())
             except (OSError, json.JSONDecodeError, UnicodeDecodeError) as err:
                 raise CompareError(f"{str(config_file)!r} cannot be read ({err})") from None
-            runs.append(Run(f"{path.name}/{member['label']}", _config(values, config_file), *_curve(curve)))
+            runs.append(Run(f"{path.name}/{member['label']}", _config(values, config_file), *_curve(curve, metric)))
         if not runs:
             raise CompareError(f"sweep folder {str(path)!r} has no finished member yet")
         return runs
@@ -123,9 +134,11 @@ def _plain(value) -> str:
     return ",".join(map(str, value)) if isinstance(value, list) else str(value)
 
 
-def table(settings: list[Setting]) -> str:
-    """The markdown table: per setting, seeds, final and best return (mean +- std over seeds)."""
-    lines = ["| setting | seeds | steps | final return | best return |", "| --- | --- | --- | --- | --- |"]
+def table(settings: list[Setting], metric: str = "eval_return") -> str:
+    """The markdown table: per setting, seeds, final and best return (mean +- std over seeds), or
+    of ``metric`` (final and highest; nan evaluations, such as a chunk without updates, skipped)."""
+    name = "return" if metric == "eval_return" else metric
+    lines = [f"| setting | seeds | steps | final {name} | best {name} |", "| --- | --- | --- | --- | --- |"]
     for s in settings:
         steps = max(int(r.steps[-1]) for r in s.runs)
         lines.append(f"| {s.label} | {len(s.runs)} | {steps} | {_mean_std(s.finals)} | {_mean_std(s.bests)} |")
@@ -136,7 +149,7 @@ def _mean_std(values: np.ndarray) -> str:
     return f"{np.mean(values):.2f} +- {np.std(values):.2f}" if len(values) > 1 else f"{values[0]:.2f}"
 
 
-def plot(settings: list[Setting], path: Path, title: str) -> None:
+def plot(settings: list[Setting], path: Path, title: str, metric: str = "eval_return") -> None:
     """Mean evaluation return per setting, shaded between its lowest and highest seed; runs cut
     short count where they have points."""
     import matplotlib
@@ -154,11 +167,13 @@ def plot(settings: list[Setting], path: Path, title: str) -> None:
         line, = ax.plot(steps, curves.mean(axis=0), label=f"{s.label} ({len(s.runs)} seed{'s' * (len(s.runs) > 1)})")
         if len(s.runs) > 1:
             ax.fill_between(steps, curves.min(axis=0), curves.max(axis=0), color=line.get_color(), alpha=0.2)
-    plotting.finish_curves(fig, ax, path, title)
+    plotting.finish_curves(fig, ax, path, title, "evaluation return" if metric == "eval_return" else metric)
 
 
-def compare(paths: list[str | Path], out: str | Path = "compare.png") -> tuple[Path, Path, str]:
-    """Writes the figure to ``out`` and the table beside it (``out`` with suffix ``.md``).
+def compare(paths: list[str | Path], out: str | Path = "compare.png",
+            metric: str = "eval_return") -> tuple[Path, Path, str]:
+    """Writes the figure of ``metric`` (a metrics.csv column) to ``out`` and the table beside it
+    (``out`` with suffix ``.md``).
 
     Returns:
         ``(figure, table file, table text)``.
@@ -168,15 +183,15 @@ def compare(paths: list[str | Path], out: str | Path = "compare.png") -> tuple[P
     """
     if not paths:
         raise CompareError("give at least one run or sweep folder")
-    runs = [run for p in paths for run in read_runs(p)]
+    runs = [run for p in paths for run in read_runs(p, metric)]
     settings = group(runs)
     out = Path(out)
     if out.suffix.lower() not in (".png", ".pdf", ".svg"):
         raise CompareError(f"--out {str(out)!r}: the figure must be a .png, .pdf or .svg file")
     out.parent.mkdir(parents=True, exist_ok=True)
     envs = sorted({r.config["env"] for r in runs})
-    plot(settings, out, title=" / ".join(envs))
-    text = table(settings)
+    plot(settings, out, title=" / ".join(envs), metric=metric)
+    text = table(settings, metric)
     table_file = out.with_suffix(".md")
     table_file.write_text(text)
     return out, table_file, text

@@ -229,6 +229,12 @@ class Config:
     from (static). One batched reset per this many steps instead of one on nearly every step;
     an env that finishes twice within it restarts from the same initial state. 1: fresh every step."""
 
+    diagnostics: bool = True
+    """Compute the algorithm's own diagnostics every actor step (``zospi algos`` names them; the
+    columns after q_mean in metrics.csv, the diagnostics/ tags in TensorBoard; static). They are
+    reductions of values the update already computes (experiments/bench_updates.py --diagnostics
+    measures the cost); off: those columns are left out."""
+
     matmul_precision: Literal["default", "high", "highest"] = "default"
     """Precision of float32 matmuls inside the run (``jax.default_matmul_precision``; static).
     default: the backend's (TPUs then use one bfloat16 pass, GPUs may use TF32); highest: full

@@ -44,11 +44,18 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from zospi_jax import checkpointing, guards, policy, tb_logger
+from zospi_jax.algos import get_algorithm
 from zospi_jax.config import Config, ConfigError
 from zospi_jax.provenance import versions
 from zospi_jax.training import ChunkMetrics, Trainer, TrainState, make_trainer, population_axes
 
-METRIC_FIELDS = tuple(f.name for f in dataclasses.fields(ChunkMetrics))
+METRIC_FIELDS = tuple(f.name for f in dataclasses.fields(ChunkMetrics) if f.name != "diagnostics")
+"""The metrics every run reports; the algorithm's diagnostics follow them (``diagnostic_names``)."""
+
+
+def diagnostic_names(config: Config) -> tuple[str, ...]:
+    """The diagnostics columns of ``config``'s runs (``Algorithm.diagnostics``; none when off)."""
+    return get_algorithm(config.algo).diagnostics if config.diagnostics else ()
 POPULATION_AXIS = "population"
 
 
@@ -245,7 +252,8 @@ def run(members: Sequence[Config], *, run_dir: str | Path | None = None, resume:
 
 def _fields(program: Program) -> tuple[str, ...]:
     """The metrics columns: a population's rows say which member they are."""
-    return (("member",) if program.population else ()) + (*METRIC_FIELDS, "wall_time")
+    return (("member",) if program.population else ()) + (*METRIC_FIELDS, *diagnostic_names(program.members[0]),
+                                                          "wall_time")
 
 
 def _start(program: Program, run_dir: Path | None, resume: bool):
@@ -273,6 +281,8 @@ def _loop(program: Program, state, point, run_dir: Path | None, *, progress, log
     compile_s = time.perf_counter() - wall_start - (point.wall_time if point is not None else 0.0)
 
     history = point.history if point is not None else {k: [] for k in fields}
+    rows = len(history.get("env_steps", []))  # a run from before a column existed: nan in its rows
+    history = {k: history.get(k, [math.nan] * rows) for k in fields}
     resumes = point.resumes if point is not None else []
     train_s = point.train_s if point is not None else 0.0
     checkpoint = run_dir is not None if checkpoint is None else checkpoint
@@ -379,6 +389,8 @@ def save_policy(run_dir: Path, program: Program, state) -> Path:
 
 def _member_metrics(chunk_metrics: ChunkMetrics, program: Program) -> dict[str, np.ndarray]:
     values = dataclasses.asdict(jax.device_get(chunk_metrics))
+    diagnostics = np.asarray(values.pop("diagnostics"))
+    values.update({name: diagnostics[..., i] for i, name in enumerate(diagnostic_names(program.members[0]))})
     return {k: np.atleast_1d(np.asarray(v))[:program.size] for k, v in values.items()}
 
 

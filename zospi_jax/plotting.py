@@ -48,10 +48,11 @@ def plot_curves(curves: Mapping[str, Sequence[np.ndarray]], steps: np.ndarray | 
     finish_curves(fig, ax, path, title)
 
 
-def finish_curves(fig, ax, path: str | Path, title: str) -> None:
-    """Labels a figure of evaluation return against env steps, saves it to ``path`` and closes it."""
+def finish_curves(fig, ax, path: str | Path, title: str, ylabel: str = "evaluation return") -> None:
+    """Labels a figure of ``ylabel`` (evaluation return) against env steps, saves it to ``path``
+    and closes it."""
     ax.set_xlabel("environment steps")
-    ax.set_ylabel("evaluation return")
+    ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.legend(fontsize=8)
     fig.tight_layout()

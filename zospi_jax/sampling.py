@@ -155,6 +155,9 @@ class SearchResult(NamedTuple):
     """The score of a+ [B]."""
     centre_score: jax.Array
     """The score of candidate 0, the centre action [B]."""
+    index: jax.Array | None = None
+    """Which candidate won [B]: 0 the centre, then the local samples, then the global samples (or,
+    with ``refine``, the refined points), in ``sample_candidates``' order."""
 
 
 def zeroth_order_search(
@@ -210,7 +213,8 @@ def zeroth_order_search(
     scores = score_fn(obs, candidates)
     chex.assert_shape(scores, candidates.shape[:2])
     targets = best_candidates(candidates, scores)
-    return SearchResult(jax.lax.stop_gradient(targets), jnp.max(scores, axis=1), scores[:, 0])
+    return SearchResult(jax.lax.stop_gradient(targets), jnp.max(scores, axis=1), scores[:, 0],
+                        jnp.argmax(scores, axis=1))
 
 
 def zeroth_order_targets(

@@ -61,9 +61,9 @@ class TensorBoardLogger:
     def log(self, row: Mapping[str, float]) -> None:
         """Writes one metrics row (``runner.train``'s, with ``env_steps`` and ``wall_time``)."""
         step = int(row["env_steps"])
-        for column, tag in TAGS.items():
-            if column in row:
-                self._writer.add_scalar(tag, float(row[column]), step)
+        for column, value in row.items():
+            if column not in ("env_steps", "member"):  # the algorithm's own columns as diagnostics/<name>
+                self._writer.add_scalar(TAGS.get(column, f"diagnostics/{column}"), float(value), step)
         steps, wall = float(row["env_steps"]), float(row["wall_time"])
         if wall > self._last[1]:
             self._writer.add_scalar(STEPS_PER_S, (steps - self._last[0]) / (wall - self._last[1]), step)

@@ -94,6 +94,9 @@ class ChunkMetrics:
     critic_loss: jax.Array
     actor_loss: jax.Array
     q_mean: jax.Array
+    diagnostics: jax.Array
+    """[D] the algorithm's diagnostics (``Algorithm.diagnostics``, in that order), averaged over
+    the chunk's actor steps (nan when none ran); [0] with ``config.diagnostics`` off."""
 
 
 class Trainer(NamedTuple):
@@ -106,8 +109,9 @@ class Trainer(NamedTuple):
     train_chunk: Any
     evaluate: Any
     update: Any
-    """One gradient update ``(state, key, hp) -> (state, [critic_loss, actor_loss, q_mean])``
-    on a batch sampled from ``state.replay`` (exposed for benchmarks)."""
+    """One gradient update ``(state, key, hp) -> (state, ([critic_loss, actor_loss, q_mean],
+    diagnostics [D], actor_stepped))`` on a batch sampled from ``state.replay`` (exposed for
+    benchmarks)."""
     policy: Any
     """``(actor_params, obs_stats, obs) -> greedy action`` for raw observations."""
     iterate: Any
@@ -383,18 +387,20 @@ class Learn(NamedTuple):
     """The learning stage (``make_learn``)."""
 
     learn: Any
-    """``(state, hp, key) -> (state, losses [3], learned)``: ``updates_per_step`` updates once
-    warm-up is over (``lax.cond``), else none; ``losses`` is their mean (critic loss, actor
-    loss, Q), ``learned`` 1.0 when they ran."""
+    """``(state, hp, key) -> (state, losses [3], learned, diagnostics_sum [D], actor_steps)``:
+    ``updates_per_step`` updates once warm-up is over (``lax.cond``), else none; ``losses`` is
+    their mean (critic loss, actor loss, Q), ``learned`` 1.0 when they ran; the diagnostics are
+    summed over the ``actor_steps`` updates whose actor stepped."""
     update: Any
-    """``(state, key, hp) -> (state, [critic_loss, actor_loss, q_mean])``: one gradient
-    update on a batch sampled from the replay buffer."""
+    """``(state, key, hp) -> (state, (losses [3], diagnostics [D], actor_stepped))``: one
+    gradient update on a batch sampled from the replay buffer."""
 
 
 def make_learn(parts: Parts) -> Learn:
     """The learning stage: critic update, the algorithm's actor step on its schedule, and the
     Polyak-averaged targets (``optax.incremental_update``)."""
     config, spec, optimizer = parts.config, parts.schedule, parts.optimizer
+    names = parts.algorithm.diagnostics if config.diagnostics else ()
 
     def update(state, key, hp):
         k_sample, k_critic, k_actor = jax.random.split(key, 3)
@@ -411,13 +417,15 @@ def make_learn(parts: Parts) -> Learn:
                 state.actor_params, state.view(critic_params), batch.obs, k_actor, hp)
             params, opt = _adam_step(optimizer, state.actor_params, state.actor_opt, grads, hp.actor_lr)
             extra = parts.extra.update(state.extra, aux, hp) if parts.extra is not None else state.extra
-            return params, opt, loss, extra
+            diagnostics = jnp.stack([jnp.asarray(aux[n], jnp.float32) for n in names]) if names else jnp.zeros((0,))
+            return params, opt, loss, extra, diagnostics
 
         def no_actor_step(_):
-            return state.actor_params, state.actor_opt, jnp.zeros(()), state.extra
+            return state.actor_params, state.actor_opt, jnp.zeros(()), state.extra, jnp.zeros((len(names),))
 
-        actor_params, actor_opt, actor_loss, extra = jax.lax.cond(
-            state.update_steps % spec.actor_every == 0, actor_step, no_actor_step, None)
+        stepped = state.update_steps % spec.actor_every == 0
+        actor_params, actor_opt, actor_loss, extra, diagnostics = jax.lax.cond(stepped, actor_step, no_actor_step,
+                                                                               None)
         actor_target, critic_target = jax.lax.cond(
             state.update_steps % spec.target_every == 0,
             lambda: (optax.incremental_update(actor_params, state.actor_target, hp.tau),
@@ -429,16 +437,16 @@ def make_learn(parts: Parts) -> Learn:
             critic_params=critic_params, critic_target=critic_target,
             actor_opt=actor_opt, critic_opt=critic_opt, update_steps=state.update_steps + 1, extra=extra,
         )
-        return state, jnp.stack([critic_loss, actor_loss, q_mean])
+        return state, (jnp.stack([critic_loss, actor_loss, q_mean]), diagnostics, stepped.astype(jnp.float32))
 
     def learn(state: TrainState, hp: HyperParams, key: jax.Array):
         def updates(s):
-            s, losses = jax.lax.scan(lambda c, k: update(c, k, hp), s,
-                                     jax.random.split(key, config.updates_per_step))
-            return s, jnp.mean(losses, axis=0), jnp.ones(())
+            s, (losses, diagnostics, stepped) = jax.lax.scan(lambda c, k: update(c, k, hp), s,
+                                                             jax.random.split(key, config.updates_per_step))
+            return s, jnp.mean(losses, axis=0), jnp.ones(()), jnp.sum(diagnostics * stepped[:, None], 0), jnp.sum(stepped)
 
         def warm_up(s):
-            return s, jnp.zeros((3,)), jnp.zeros(())
+            return s, jnp.zeros((3,)), jnp.zeros(()), jnp.zeros((len(names),)), jnp.zeros(())
 
         return jax.lax.cond(state.env_steps > config.start_steps, updates, warm_up, state)
 
@@ -477,18 +485,19 @@ def make_trainer(config: Config, env: Env | EnvInfo | None = None) -> Trainer:
         finished = done > 0
         finished_return_sum = jnp.sum(jnp.where(finished, episode_return, 0.0))
         state = state.replace(episode_return=jnp.where(finished, 0.0, episode_return))
-        state, losses, learned = learning.learn(state, hp, k_learn)
+        state, losses, learned, diagnostics, actor_steps = learning.learn(state, hp, k_learn)
         mask = guards.nonfinite_mask(transition.reward, losses, state.actor_params, state.critic_params)
         nonfinite, nonfinite_step = guards.fold(state.nonfinite, state.nonfinite_step, mask, state.env_steps)
         state = state.replace(nonfinite=nonfinite, nonfinite_step=nonfinite_step)
-        return state, (losses, learned, finished_return_sum, jnp.sum(finished))
+        return state, (losses, learned, finished_return_sum, jnp.sum(finished), diagnostics, actor_steps)
 
     def iterate(state: TrainState, hp: HyperParams, length: int):
         """``length`` training iterations (no evaluation); per-iteration outputs stacked."""
         return jax.lax.scan(lambda c, _: iteration(c, hp), state, None, length=length)
 
     def train_chunk(state: TrainState, hp: HyperParams):
-        state, (losses, learned, ret_sum, ret_count) = iterate(state, hp, config.iterations_per_chunk)
+        state, (losses, learned, ret_sum, ret_count, diagnostics, actor_steps) = iterate(
+            state, hp, config.iterations_per_chunk)
         key, k_eval = jax.random.split(state.key)
         state = state.replace(key=key)
         returns = evaluate(state.actor_params, k_eval, state.obs_stats)
@@ -502,6 +511,8 @@ def make_trainer(config: Config, env: Env | EnvInfo | None = None) -> Trainer:
             critic_loss=mean_losses[0],
             actor_loss=mean_losses[1],
             q_mean=mean_losses[2],
+            diagnostics=jnp.where(jnp.sum(actor_steps) > 0,
+                                  jnp.sum(diagnostics, axis=0) / jnp.maximum(jnp.sum(actor_steps), 1.0), jnp.nan),
         )
         return state, metrics
 

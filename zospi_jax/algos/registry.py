@@ -75,6 +75,9 @@ class Algorithm:
     validate: Callable[[RunConfig], None] | None = None
     """``(config) -> None``: raises ``ValueError`` naming the field for a config this algorithm
     cannot run; called by ``Config``'s checks before anything compiles."""
+    diagnostics: tuple[str, ...] = ()
+    """Entries of the ``aux`` dict of ``actor_loss`` reported as metrics (scalars), averaged over
+    each chunk's actor steps: the columns after q_mean in metrics.csv."""
     scored_actions: Callable[[RunConfig], int] = _one_action
     """Actions each critic scores per state in one actor update (a zeroth-order search's
     candidates; 1 for a policy gradient): the memory estimate's row count."""

@@ -149,7 +149,9 @@ def make_actor_loss(nets: Networks, config: RunConfig):
         action, log_prob = _sample(nets, actor_params, obs, key)
         q = jnp.min(apply_critics(nets.critic, view.critic, obs, action), axis=0)
         alpha = jax.lax.stop_gradient(temperature(settings, view.extra))
-        return jnp.mean(alpha * log_prob - q), {"q": jnp.mean(q), "log_prob": jax.lax.stop_gradient(jnp.mean(log_prob))}
+        mean_log_prob = jax.lax.stop_gradient(jnp.mean(log_prob))
+        return jnp.mean(alpha * log_prob - q), {"q": jnp.mean(q), "log_prob": mean_log_prob, "alpha": alpha,
+                                                 "entropy": -mean_log_prob}
 
     return sac_actor_loss
 
@@ -200,4 +202,5 @@ SAC = register_algorithm(Algorithm(
     make_behaviour=make_behaviour,
     make_extra=make_temperature,
     settings=SacSettings,
+    diagnostics=("alpha", "entropy"),
 ))

@@ -17,14 +17,18 @@ from zospi_jax.algos.registry import Algorithm, register_algorithm
 
 
 def make_dpg_actor_loss(nets: Networks, config: RunConfig) -> ActorLoss:
-    """-Q_1(s, pi(s)) averaged over the batch, differentiated through the actor."""
-    del config
+    """-Q_1(s, pi(s)) averaged over the batch, differentiated through the actor. Diagnostics:
+    ``actor_q`` (that Q) and, with twin critics, ``q_gap`` = mean |Q_1 - Q_2| at pi(s)."""
 
     def dpg_actor_loss(actor_params, view: LearnerView, obs, key, hp):
         del key, hp
-        first_critic = jax.tree.map(lambda p: p[0], view.critic)
-        q = nets.critic.apply(first_critic, obs, nets.actor.apply(actor_params, obs))
-        return -jnp.mean(q), {"q": jnp.mean(q)}
+        action = nets.actor.apply(actor_params, obs)
+        q = nets.critic.apply(jax.tree.map(lambda p: p[0], view.critic), obs, action)
+        aux = {"q": jnp.mean(q), "actor_q": jax.lax.stop_gradient(jnp.mean(q))}
+        if config.diagnostics and jax.tree.leaves(view.critic)[0].shape[0] > 1:
+            second = nets.critic.apply(jax.tree.map(lambda p: p[1], view.critic), obs, jax.lax.stop_gradient(action))
+            aux["q_gap"] = jax.lax.stop_gradient(jnp.mean(jnp.abs(q - second)))
+        return -jnp.mean(q), aux
 
     return dpg_actor_loss
 
@@ -35,6 +39,7 @@ TD3 = register_algorithm(Algorithm(
     schedule=lambda config: Schedule(num_critics=2, actor_every=config.policy_delay, target_every=config.policy_delay),
     make_actor_loss=make_dpg_actor_loss,
     make_next_value=lambda nets, config: make_policy_next_value(nets, smoothing=True),
+    diagnostics=("actor_q", "q_gap"),
 ))
 
 DDPG = register_algorithm(Algorithm(
@@ -43,4 +48,5 @@ DDPG = register_algorithm(Algorithm(
     schedule=lambda config: Schedule(num_critics=1),
     make_actor_loss=make_dpg_actor_loss,
     make_next_value=lambda nets, config: make_policy_next_value(nets, smoothing=False),
+    diagnostics=("actor_q",),
 ))

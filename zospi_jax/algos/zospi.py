@@ -119,11 +119,39 @@ def reduce_scores(q: jax.Array, how: str) -> jax.Array:
     raise ValueError(f"unknown zo_score {how!r}")
 
 
+ZEROTH_ORDER_DIAGNOSTICS = ("zo_improved", "zo_from_centre", "zo_from_local", "zo_from_global", "zo_from_refined",
+                            "zo_gain", "zo_distance", "zo_regression_error")
+"""What the zeroth-order step did, per actor step (means over the batch's states): the share of
+states where a+ scores above the centre action; the shares of winners that are the centre, a local
+sample, a global sample, a refined point (``zo_search=refine``); the score gain of a+ over the
+centre; the distance |a+ - pi(s)|; the regression error |pi(s) - a+|^2 summed over dimensions."""
+
+
+def search_diagnostics(found, current: jax.Array, config: RunConfig) -> dict[str, jax.Array]:
+    """``ZEROTH_ORDER_DIAGNOSTICS`` of one search (``sampling.SearchResult``) from pi(s) ``current``."""
+    first_global = 1 + config.n_local
+    globals_ = (found.index >= first_global).astype(jnp.float32)
+    refined = config.zo_search == "refine"
+    difference = current - found.action
+    return {
+        "zo_improved": jnp.mean((found.score > found.centre_score).astype(jnp.float32)),
+        "zo_from_centre": jnp.mean((found.index == 0).astype(jnp.float32)),
+        "zo_from_local": jnp.mean(((found.index > 0) & (found.index < first_global)).astype(jnp.float32)),
+        "zo_from_global": jnp.zeros(()) if refined else jnp.mean(globals_),
+        "zo_from_refined": jnp.mean(globals_) if refined else jnp.zeros(()),
+        "zo_gain": jnp.mean(found.score - found.centre_score),
+        "zo_distance": jnp.mean(jnp.linalg.norm(difference, axis=-1)),
+        "zo_regression_error": jnp.mean(jnp.sum(difference ** 2, axis=-1)),
+    }
+
+
 def make_zeroth_order_actor_loss(nets: Networks, config: RunConfig, reduce: Callable[[jax.Array, object], jax.Array],
-                                 first_member_only: bool = False) -> ActorLoss:
+                                 first_member_only: bool = False,
+                                 at_best: Callable[[jax.Array, object], dict] | None = None) -> ActorLoss:
     """The L2 regression of pi(s) onto a+ (Eq. 2), where a+ maximises ``reduce(Q [K, ...], hp)``
     over the candidates. ``first_member_only``: score with the first critic alone (the rest
-    are not evaluated: scoring is the hot spot, batch x candidates rows)."""
+    are not evaluated: scoring is the hot spot, batch x candidates rows). The ``aux`` dict holds
+    ``search_diagnostics`` and, with ``at_best``, ``at_best(Q [K, B] at a+, hp)``'s entries."""
 
     perturbed = _perturbed(nets)
 
@@ -153,7 +181,10 @@ def make_zeroth_order_actor_loss(nets: Networks, config: RunConfig, reduce: Call
             loss = jnp.sum(improved * errors) / jnp.maximum(jnp.sum(improved), 1.0)
         else:
             loss = jnp.mean(errors)
-        aux = {"q": jnp.mean(found.score)}
+        aux = {"q": jnp.mean(found.score), **search_diagnostics(found, jax.lax.stop_gradient(current), config)}
+        if at_best is not None:
+            q_best = score_candidates(config.score_dtype, critic_params, obs, found.action[:, None])[..., 0]
+            aux.update(at_best(q_best, hp))
         if perturbed:
             perturb_loss = perturbation_loss(nets, config, actor_params, view, obs, jax.random.fold_in(key, 1))
             aux["perturb_loss"] = perturb_loss
@@ -216,5 +247,6 @@ ZOSPI = register_algorithm(Algorithm(
     make_actor=make_actor,
     settings=ZospiSettings,
     validate=validate_zeroth_order,
+    diagnostics=ZEROTH_ORDER_DIAGNOSTICS,
     scored_actions=scored_actions,
 ))

@@ -11,7 +11,10 @@ from __future__ import annotations
 
 from zospi_jax.algos.base import LearnerView, Networks, NextValue, RunConfig, Schedule
 from zospi_jax.algos.registry import Algorithm, register_algorithm
-from zospi_jax.algos.zospi import make_zeroth_order_actor_loss, scored_candidates, validate_zeroth_order
+import jax.numpy as jnp
+
+from zospi_jax.algos.zospi import (ZEROTH_ORDER_DIAGNOSTICS, make_zeroth_order_actor_loss, scored_candidates,
+                                   validate_zeroth_order)
 from zospi_jax.bootstrap import sampled_max_next_value, uniform_target_actions, upper_confidence_bound
 
 
@@ -30,7 +33,16 @@ def make_sampled_max_next_value(nets: Networks, config: RunConfig) -> NextValue:
 
 def make_ucb_actor_loss(nets: Networks, config: RunConfig):
     """a+ = argmax over the candidates of Q+ (Eq. 4)."""
-    return make_zeroth_order_actor_loss(nets, config, lambda q, hp: upper_confidence_bound(q, hp.phi))
+
+    def optimism(q_best, hp):
+        """The ensemble's std at a+, and the share phi * std / (|mean| + phi * std) of a+'s score
+        that the bonus makes up (0: no optimism; 1: the bonus alone)."""
+        std, mean = jnp.std(q_best, axis=0), jnp.mean(q_best, axis=0)
+        bonus = hp.phi * std
+        return {"ucb_std": jnp.mean(std), "ucb_bonus_share": jnp.mean(bonus / jnp.maximum(jnp.abs(mean) + bonus, 1e-8))}
+
+    return make_zeroth_order_actor_loss(nets, config, lambda q, hp: upper_confidence_bound(q, hp.phi),
+                                        at_best=optimism if config.diagnostics else None)
 
 
 def validate(config: RunConfig) -> None:
@@ -48,5 +60,6 @@ ZOSPI_UCB = register_algorithm(Algorithm(
     make_actor_loss=make_ucb_actor_loss,
     make_next_value=make_sampled_max_next_value,
     validate=validate,
+    diagnostics=ZEROTH_ORDER_DIAGNOSTICS + ("ucb_std", "ucb_bonus_share"),
     scored_actions=scored_candidates,
 ))
