@@ -269,12 +269,24 @@ def _cell(run: dict) -> str:
     return f"{text} (partial: {run['steps'][-1]} steps)"
 
 
+def platform(run: dict) -> str:
+    """Where a run ran and at which float32 matmul precision: "cpu, float32" (a CPU's default), or
+    the card and ``matmul_precision`` ("NVIDIA H200, default": TF32 on that card). "unknown" for
+    runs that did not record their device."""
+    device = (run.get("versions") or {}).get("device") or run.get("device")
+    if not device:
+        return "unknown"
+    if device == "cpu":
+        return "cpu, float32"
+    return f"{device}, {(run.get('config') or {}).get('matmul_precision', 'default')}"
+
+
 def _row(task: str, algo: str, run: dict | None) -> str:
     paper = {"zospi": PAPER[task][0], "td3": PAPER[task][1]}.get(algo, "")
     label = METHODS.get(algo, algo)
     if run is None or not run["returns"]:
         why = f"not run ({run['not_run']})" if run and "not_run" in run else "not run"
-        return f"| {task} | {label} | | | {why} | | | {paper} |"
+        return f"| {task} | {label} | | | {why} | | | {paper} | |"
     last = stats.last_mean(run["returns"])
     if run.get("complete", True):
         value, (low, high) = stats.iqm_interval([[c[-1] for c in run["returns"]]])
@@ -282,7 +294,7 @@ def _row(task: str, algo: str, run: dict | None) -> str:
     else:
         iqm = "(partial)"
     return (f"| {task} | {label} | {run['steps'][-1]} | {len(run['returns'])} | {_cell(run)} | "
-            f"{np.mean(last):.0f} +- {np.std(last):.0f} | {iqm} | {paper} |")
+            f"{np.mean(last):.0f} +- {np.std(last):.0f} | {iqm} | {paper} | {platform(run)} |")
 
 
 def _finals(run: dict | None) -> list[float] | None:
@@ -306,8 +318,8 @@ def tables(runs: list[dict]) -> str:
     beats rejax's, per task and averaged over the tasks where both finished, with intervals."""
     by_task = {task: {r["algo"]: r for r in runs if r["task"] == task} for task in TASKS}
     algos = list(METHODS) + sorted({r["algo"] for r in runs} - set(METHODS))
-    lines = ["| task | method | steps | seeds | final return | last 3 evaluations | IQM of final [95% CI] | paper |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = ["| task | method | steps | seeds | final return | last 3 evaluations | IQM of final [95% CI] | paper | "
+             "device, matmul precision |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for task, mine in by_task.items():
         if mine:
             lines += [_row(task, algo, mine.get(algo)) for algo in algos]
@@ -317,7 +329,7 @@ def tables(runs: list[dict]) -> str:
         if normalised:
             value, (low, high) = stats.iqm_interval(normalised)
             lines.append(f"| {_tasks_label(len(normalised))} | {METHODS.get(algo, algo)} | | | | | "
-                         f"{value:.2f} [{low:.2f}, {high:.2f}] of paper's TD3 | |")
+                         f"{value:.2f} [{low:.2f}, {high:.2f}] of paper's TD3 | | |")
     notes = [f"{METHODS[a]}: {peers.NOTES[a]}." for a in PEERS if any(r["algo"] == a for r in runs)]
     pairs = (("zospi", "td3"), ("td3", "td3-rejax"))
     lines += [""] + [f"Note: {n}" for n in notes] + ([""] if notes else [])
@@ -333,6 +345,10 @@ def tables(runs: list[dict]) -> str:
             if fx is None or fy is None:
                 cells.append("not run")
                 continue
+            where_x, where_y = platform(mine[x]), platform(mine[y])
+            if where_x != where_y or "unknown" in (where_x, where_y):  # another precision is another program
+                cells.append(f"no same-device pair ({where_x} vs {where_y})")
+                continue
             overall[(x, y)][0].append(fx)
             overall[(x, y)][1].append(fy)
             value, (low, high) = stats.improvement_interval([fx], [fy])
@@ -347,7 +363,7 @@ def tables(runs: list[dict]) -> str:
         else:
             cells.append("")
     if any(cells):
-        lines.append(f"| all finished tasks | {cells[0]} | {cells[1]} |")
+        lines.append(f"| all same-device tasks | {cells[0]} | {cells[1]} |")
     return "\n".join(lines) + "\n"
 
 

@@ -138,8 +138,10 @@ def test_report_builds_the_table_and_the_tidy_csv_from_run_files(tmp_path):
     runs = tmp_path / "runs"
     runs.mkdir()
 
-    def write(task, algo, steps, returns, complete=True):
+    def write(task, algo, steps, returns, complete=True, device=None, precision="default"):
         record = dict(task=task, algo=algo, steps=steps, returns=returns, complete=complete)
+        if device:
+            record.update(versions={"device": device}, config={"matmul_precision": precision})
         (runs / f"{task}-{algo}.json").write_text(json.dumps(record))
 
     # Finals 100, 200, 300: mean 200, population std sqrt(20000 / 3) = 81.65.
@@ -147,7 +149,12 @@ def test_report_builds_the_table_and_the_tidy_csv_from_run_files(tmp_path):
     # Finals 1000, 1010: mean 1005, std 5; stopped at 10 of 20 steps.
     write("walker2d", "td3", [10], [[1000.0], [1010.0]], complete=False)
     # Finals -3.4, -1.4: mean -2.4, std 1.0.
-    write("hopper", "td3", [10, 20], [[0.0, -3.4], [0.0, -1.4]])
+    write("hopper", "td3", [10, 20], [[0.0, -3.4], [0.0, -1.4]], device="cpu")
+    # A pair from two devices is no pair; one from the same card and precision is.
+    write("halfcheetah", "zospi", [10], [[1.0], [2.0]], device="NVIDIA H200")
+    write("halfcheetah", "td3", [10], [[0.0], [3.0]], device="cpu")
+    write("ant", "zospi", [10], [[1.0], [2.0]], device="NVIDIA H200", precision="highest")
+    write("ant", "td3", [10], [[0.0], [3.0]], device="NVIDIA H200", precision="highest")
 
     table = locomotion.report(tmp_path)
     h_zospi, h_td3 = locomotion.PAPER["hopper"]
@@ -155,16 +162,22 @@ def test_report_builds_the_table_and_the_tidy_csv_from_run_files(tmp_path):
     lines = table.splitlines()
     # Last-3 means per seed: walker2d ZOSPI (5+100)/2, (6+200)/2, (7+300)/2 = 52.5, 103, 153.5:
     # mean 103, std 41. The IQM of three finals is the middle one.
-    assert lines[2:4] == [f"| hopper | ZOSPI (ours) | | | not run | | | {h_zospi} |",
-                          f"| hopper | TD3 (ours) | 20 | 2 | -2 +- 1 | -1 +- 0 | -2 [-3, -1] | {h_td3} |"]
-    assert lines[6:8] == [f"| walker2d | ZOSPI (ours) | 20 | 3 | 200 +- 82 | 103 +- 41 | 200 [100, 300] | {w_zospi} |",
-                          f"| walker2d | TD3 (ours) | 10 | 2 | 1005 +- 5 (partial: 10 steps) | 1005 +- 5 | (partial) "
-                          f"| {w_td3} |"]
-    assert "| walker2d | not run | not run |" in lines  # no task has both methods finished
+    assert lines[2:4] == [f"| hopper | ZOSPI (ours) | | | not run | | | {h_zospi} | |",
+                          f"| hopper | TD3 (ours) | 20 | 2 | -2 +- 1 | -1 +- 0 | -2 [-3, -1] | {h_td3} | cpu, float32 |"]
+    walker = [line for line in lines if line.startswith(("| walker2d | ZOSPI (ours)", "| walker2d | TD3 (ours)"))]
+    assert walker == [f"| walker2d | ZOSPI (ours) | 20 | 3 | 200 +- 82 | 103 +- 41 | 200 [100, 300] | {w_zospi} | "
+                      "unknown |",
+                      f"| walker2d | TD3 (ours) | 10 | 2 | 1005 +- 5 (partial: 10 steps) | 1005 +- 5 | (partial) "
+                      f"| {w_td3} | unknown |"]
+    assert "| walker2d | not run | not run |" in lines  # its TD3 did not finish
+    assert ("| halfcheetah | no same-device pair (NVIDIA H200, default vs cpu, float32) | not run |" in lines)
+    # ant: finals 1, 2 against 0, 3: each ZOSPI seed beats one of two TD3 seeds, P = 0.5.
+    assert any(line.startswith("| ant | 0.50 [") for line in lines)
+    assert any(line.startswith("| ant | TD3 (ours) |") and line.endswith("| NVIDIA H200, highest |") for line in lines)
     assert (tmp_path / "table.md").read_text() == table
     rows = (tmp_path / "returns.csv").read_text().splitlines()
     assert rows[0] == "task,algo,seed,env_steps,eval_return"
-    assert len(rows) == 1 + 4 + 1 * 2 + 2 * 3  # hopper-td3, walker2d-td3, walker2d-zospi
+    assert len(rows) == 1 + 4 + 1 * 2 + 2 * 3 + 4 * 2  # hopper-td3, walker2d-td3, walker2d-zospi, halfcheetah, ant
     assert "walker2d,zospi,2,20,300.000" in rows and "walker2d,td3,1,10,1010.000" in rows
 
 
