@@ -2,6 +2,7 @@
 
     from zospi_jax import Config, train
     result = train(Config(algo="zospi", total_steps=48_000))   # the default env; `zospi envs` lists all
+    report = bench(Config(), against=("td3",))                  # what that costs here (zospi bench)
 """
 
 import os
@@ -14,5 +15,7 @@ if not os.environ.get("DISPLAY"):
 from zospi_jax.config import Config, ConfigError, HyperParams  # noqa: E402
 from zospi_jax.runner import TrainResult, train  # noqa: E402
 from zospi_jax.training import make_train, make_trainer  # noqa: E402
+from zospi_jax.bench import BenchReport, bench  # noqa: E402
 
-__all__ = ["Config", "ConfigError", "HyperParams", "TrainResult", "train", "make_train", "make_trainer"]
+__all__ = ["BenchReport", "Config", "ConfigError", "HyperParams", "TrainResult", "bench", "train", "make_train",
+           "make_trainer"]

@@ -37,6 +37,8 @@ commands:
   render   a video of a run's saved greedy policy (zospi render --help)
   compare  learning curves and a table of final and best returns of runs (zospi compare --help)
   envs     list every registered env: observation/action sizes, time limit, source (zospi envs --help)
+  bench    what a training config costs here: compile time, step/collect/learn times, steps/s, memory
+           (zospi bench --help; every zospi train flag, plus --population N and --against ALGO ...)
 """
 
 RUN_OPTIONS = """run options (besides the config fields below):
@@ -136,6 +138,74 @@ def _train(argv: list[str]) -> int:
         line += f" ({'; '.join(notes)})"
     print(line)
     print(f"run folder: {run_dir}")
+    return 0
+
+
+BENCH_OPTIONS = """bench options (besides the config fields below, as zospi train takes them):
+  --preset NAME, --config-file FILE   as zospi train
+  --population N       members vmapped in one call (default 1)
+  --against ALGO ...   the same config with other algorithms, side by side (ratios to the first)
+  --iterations N       vectorised iterations per timed call (default 20)
+  --repeats N          timed calls per part, best counts (default 2)
+  --out FILE           the report as JSON, with its provenance
+  --no-progress        no progress lines
+"""
+
+
+def _bench(argv: list[str]) -> int:
+    import json
+
+    import tyro
+
+    from zospi_jax.algos import algorithm_names
+    from zospi_jax.config import Config, ConfigError, check_env, read_config_file
+
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--preset")
+    pre.add_argument("--config-file")
+    pre.add_argument("--population", type=int, default=1)
+    pre.add_argument("--against", nargs="+", default=[])
+    pre.add_argument("--iterations", type=int, default=20)
+    pre.add_argument("--repeats", type=int, default=2)
+    pre.add_argument("--out")
+    pre.add_argument("--no-progress", action="store_true")
+    opts, rest = pre.parse_known_args(argv)
+    for name in ("population", "iterations", "repeats"):
+        if getattr(opts, name) < 1:
+            return _error(f"--{name} must be >= 1, got {getattr(opts, name)}")
+    unknown = [a for a in opts.against if a not in algorithm_names()]
+    if unknown:
+        return _error(f"--against: unknown algorithm {unknown[0]!r}; registered: {', '.join(algorithm_names())}")
+    if opts.out and not Path(opts.out).resolve().parent.is_dir():
+        return _error(f"--out {opts.out!r}: its folder does not exist")
+    try:
+        values = read_config_file(opts.config_file) if opts.config_file else {}
+        base = Config.from_preset(opts.preset, **values) if opts.preset else Config.from_dict(values)
+        config = tyro.cli(Config, args=rest, default=base, prog="zospi bench",
+                          description=f"Measure what training a config costs on this machine.\n\n{BENCH_OPTIONS}")
+        check_env(config)
+        for algo in opts.against:  # every variant checked before anything compiles
+            Config.from_dict({**config.to_dict(), "algo": algo, "algo_kwargs": []})
+    except ConfigError as err:
+        return _error(str(err))
+
+    from zospi_jax.bench import bench
+    from zospi_jax.provenance import provenance
+
+    def say(line: str) -> None:
+        if not opts.no_progress:
+            print(f"zospi bench: {line}", file=sys.stderr, flush=True)
+
+    say(f"{config.algo} on {config.env}, {config.num_envs} envs, population {opts.population}")
+    try:
+        report = bench(config, population=opts.population, against=opts.against, iterations=opts.iterations,
+                       repeats=opts.repeats, say=say)
+    except ConfigError as err:  # the env refused its settings
+        return _error(str(err))
+    if opts.out:
+        Path(opts.out).write_text(json.dumps({**report.to_dict(), "provenance": provenance()}, indent=2, default=str))
+        say(f"wrote {opts.out}")
+    print(report.table(), end="")
     return 0
 
 
@@ -285,6 +355,8 @@ def main(argv: list[str] | None = None) -> int:
         return _envs(rest)
     if command == "algos":
         return _algos(rest)
+    if command == "bench":
+        return _bench(rest)
     if command == "sweep":
         from zospi_jax.sweep import main as sweep_main
 
@@ -292,7 +364,7 @@ def main(argv: list[str] | None = None) -> int:
     commands = {"eval": _eval, "render": _render, "compare": _compare}
     if command in commands:
         return commands[command](rest)
-    return _error(f"unknown command {command!r}; commands: train, presets, algos, sweep, envs, eval, render, compare")
+    return _error(f"unknown command {command!r}; commands: train, presets, algos, sweep, envs, eval, render, compare, bench")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,71 @@
+"""zospi bench / zospi_jax.bench: the report's arithmetic on a fake clock, and the command's
+checks and files. Timing assertions belong in benchmarks, not here."""
+
+import json
+
+import pytest
+
+from zospi_jax import Config
+from zospi_jax.bench import bench
+
+TINY = dict(total_steps=64, eval_every=32, num_envs=4, updates_per_step=8, batch_size=8, eval_episodes=2,
+            env_kwargs={"size": 8}, actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=2)
+
+
+class FakeClock:
+    """Each reading advances by ``dt``; a timed call reads the clock twice, so it lasts ``dt``."""
+
+    def __init__(self):
+        self.now, self.dt = 0.0, 0.5
+
+    def __call__(self):
+        self.now += self.dt
+        return self.now
+
+
+def test_report_arithmetic_on_a_fake_clock():
+    clock = FakeClock()
+
+    def say(line):  # td3's calls last twice as long as zospi's
+        clock.dt = 1.0 if line.startswith("td3") else 0.5
+
+    report = bench(Config(**TINY), population=2, against=("td3",), iterations=4, repeats=2, clock=clock, say=say)
+    zospi, td3 = report.rows
+    assert (zospi.algo, td3.algo) == ("zospi", "td3")
+    assert zospi.compile_s == 0.5 and td3.compile_s == 1.0
+    assert zospi.seconds == {"step": 0.125, "collect": 0.125, "learn": 0.125, "scoring": 0.125}
+    assert set(td3.seconds) == {"step", "collect", "learn"} and td3.scoring_share is None  # no zeroth-order step
+    # 4 envs x 2 members per 0.125 s; 8 updates x 2 members per 0.125 s.
+    assert zospi.env_steps_per_s == 64.0 and zospi.env_steps_per_s_per_agent == 32.0
+    assert zospi.updates_per_s == 128.0 and zospi.updates_per_s_per_agent == 64.0
+    assert zospi.scoring_share == 1.0
+    assert report.ratios() == {"zospi": 1.0, "td3": 2.0}
+    table = report.table().splitlines()
+    assert table[1].split()[:3] == ["zospi", "0.5", "125.00"] and table[2].split()[:3] == ["td3", "1.0", "250.00"]
+    assert " 2.00 " in table[2] and " 1.00 " in table[1]
+    as_json = report.to_dict()
+    assert as_json["rows"][1]["time_over_first"] == 2.0 and as_json["population"] == 2
+    assert zospi.memory_source in ("estimate", "device peak") and zospi.memory_bytes > 0
+
+
+def test_bench_command_checks_first_then_writes_json_with_provenance(tmp_path, capsys):
+    from zospi_jax.cli import main
+
+    assert main(["bench", "--against", "sax"]) == 2
+    assert "unknown algorithm 'sax'" in capsys.readouterr().err
+    assert main(["bench", "--population", "0"]) == 2
+    assert main(["bench", "--out", str(tmp_path / "missing" / "b.json")]) == 2
+    assert main(["bench", "--env", "four_solution_maze", "--env-kwargs", "size=abc"]) == 2
+    assert not list(tmp_path.iterdir())
+    capsys.readouterr()
+    args = ["bench", "--total-steps", "64", "--eval-every", "32", "--num-envs", "4", "--updates-per-step", "8",
+            "--batch-size", "8", "--eval-episodes", "2", "--env-kwargs", "size=8", "--actor-hidden", "8",
+            "--critic-hidden", "8", "--n-local", "2", "--n-global", "2", "--against", "sac", "--iterations", "2",
+            "--repeats", "1", "--population", "2", "--out", str(tmp_path / "b.json")]
+    assert main(args) == 0
+    out, err = capsys.readouterr()
+    assert out.splitlines()[0].startswith("algo") and [line.split()[0] for line in out.splitlines()[1:]] == ["zospi", "sac"]
+    assert "zospi bench: zospi: compiling the training chunk" in err
+    report = json.loads((tmp_path / "b.json").read_text())
+    assert report["provenance"]["versions"]["jax"] and [r["algo"] for r in report["rows"]] == ["zospi", "sac"]
+    assert report["config"]["num_envs"] == 4 and report["population"] == 2

@@ -1,0 +1,219 @@
+"""``zospi bench`` and ``zospi_jax.bench(config)``: what one training config costs on this machine.
+
+For the exact training program of ``config`` (and, side by side in the same process, the same
+config with each algorithm of ``against``) it measures:
+
+* the compile time of the training chunk (``make_trainer(config).train_chunk``, vmapped over the
+  population when there is one);
+* per vectorised iteration, the whole step and its two parts, each timed as its own compiled
+  ``lax.scan`` of ``iterations`` iterations on a state whose replay already holds a batch:
+  ``step`` (collect then learn), ``collect`` (acting, env step, auto-reset, replay insert: the
+  same program with learning switched off) and ``learn`` (the ``updates_per_step`` updates alone);
+  for an algorithm with a zeroth-order step, ``scoring`` (its actor loss alone, forward, on as many
+  batches as the updates);
+* env steps/s and updates/s per agent and for the population;
+* the memory: the device's peak where the backend reports one (GPUs, TPUs), else the
+  ``population.estimate_memory`` figure, beside the device's capacity.
+
+Timings are the best of ``repeats`` calls after a warm-up call, measured with ``clock`` (a fake one in
+tests). Nothing here writes a file; ``zospi bench --out FILE`` writes the report as JSON with its
+provenance.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+
+from zospi_jax.config import Config
+from zospi_jax.population import device_capacity, estimate_memory
+from zospi_jax.replay import make_replay
+from zospi_jax.training import make_trainer, trainer_population_axes
+
+PARTS = ("step", "collect", "learn", "scoring")
+
+
+@dataclass
+class AlgoCost:
+    """One algorithm's figures (seconds per vectorised iteration of the whole population)."""
+
+    algo: str
+    compile_s: float
+    seconds: dict[str, float]
+    """Per iteration: ``step``, ``collect``, ``learn`` and, for zeroth-order algorithms, ``scoring``."""
+    env_steps_per_s: float
+    """Of the whole population."""
+    updates_per_s: float
+    """Of the whole population."""
+    population: int
+    memory_bytes: int
+    memory_source: str
+    capacity_bytes: int
+    capacity_source: str
+
+    @property
+    def env_steps_per_s_per_agent(self) -> float:
+        return self.env_steps_per_s / self.population
+
+    @property
+    def updates_per_s_per_agent(self) -> float:
+        return self.updates_per_s / self.population
+
+    @property
+    def scoring_share(self) -> float | None:
+        """The zeroth-order scoring's share of the updates' time (None without one)."""
+        return self.seconds["scoring"] / self.seconds["learn"] if "scoring" in self.seconds else None
+
+
+@dataclass
+class BenchReport:
+    config: Config
+    population: int
+    iterations: int
+    rows: list[AlgoCost] = field(default_factory=list)
+
+    def ratios(self) -> dict[str, float]:
+        """Each algorithm's step time over the first one's."""
+        first = self.rows[0].seconds["step"]
+        return {r.algo: r.seconds["step"] / first for r in self.rows}
+
+    def table(self) -> str:
+        ratios = self.ratios()
+        lines = [f"{'algo':<10} {'compile s':>9} {'step ms':>8} {'collect ms':>10} {'learn ms':>8} "
+                 f"{'env steps/s':>11} {'updates/s':>9} {'per agent':>17} {'scoring':>7} {'x first':>7} memory"]
+        for r in self.rows:
+            share = f"{100 * r.scoring_share:.0f}%" if r.scoring_share is not None else "-"
+            per_agent = f"{r.env_steps_per_s_per_agent:.0f} / {r.updates_per_s_per_agent:.0f}"
+            lines.append(f"{r.algo:<10} {r.compile_s:>9.1f} {1e3 * r.seconds['step']:>8.2f} "
+                         f"{1e3 * r.seconds['collect']:>10.2f} {1e3 * r.seconds['learn']:>8.2f} "
+                         f"{r.env_steps_per_s:>11.0f} {r.updates_per_s:>9.0f} {per_agent:>17} {share:>7} "
+                         f"{ratios[r.algo]:>7.2f} {r.memory_bytes / 2**30:.3g} of {r.capacity_bytes / 2**30:.3g} GiB "
+                         f"({r.memory_source})")
+        return "\n".join(lines) + "\n"
+
+    def to_dict(self) -> dict[str, Any]:
+        rows = [{**dataclasses.asdict(r), "env_steps_per_s_per_agent": r.env_steps_per_s_per_agent,
+                 "updates_per_s_per_agent": r.updates_per_s_per_agent, "scoring_share": r.scoring_share,
+                 "time_over_first": self.ratios()[r.algo]} for r in self.rows]
+        return {"config": self.config.to_dict(), "population": self.population, "iterations": self.iterations,
+                "rows": rows}
+
+
+def _best(fn: Callable, args: Sequence, repeats: int, clock: Callable[[], float]) -> float:
+    jax.block_until_ready(fn(*args))  # warm-up: compiles, and fills caches
+    best = float("inf")
+    for _ in range(repeats):
+        start = clock()
+        jax.block_until_ready(fn(*args))
+        best = min(best, clock() - start)
+    return best
+
+
+def _variant(config: Config, algo: str) -> Config:
+    """``config`` run by ``algo`` (its own algo_kwargs kept only for its own algorithm)."""
+    if algo == config.algo:
+        return config
+    return config.replace(algo=algo, algo_kwargs=())
+
+
+def measure_algo(config: Config, *, env: Any = None, population: int = 1, iterations: int = 20, repeats: int = 2,
+                 clock: Callable[[], float] = time.perf_counter, say: Callable[[str], None] = lambda _: None) -> AlgoCost:
+    """The figures of one config (see the module docstring)."""
+    num_envs, batch = config.num_envs, config.batch_size
+    start_steps = num_envs * -(-batch // num_envs)  # the first multiple of num_envs that holds a batch
+    capacity = max(start_steps + num_envs * (3 * iterations * (repeats + 1) + 2), batch)
+    timing = dict(start_steps=start_steps, buffer_size=max(capacity, min(config.replay_capacity, capacity)))
+    learning = make_trainer(config.replace(**timing), env)
+    acting = make_trainer(config.replace(**{**timing, "start_steps": 10**9}), env)
+    hp = config.hyperparams()
+    keys = jax.random.split(jax.random.PRNGKey(config.seed), population)
+    axes = trainer_population_axes(learning, hp)
+
+    def batched(fn):
+        return jax.jit(jax.vmap(fn, in_axes=(axes, 0), out_axes=(axes, 0)))
+
+    say(f"{config.algo}: compiling the training chunk")
+    chunk_trainer = make_trainer(config, env)
+    init = jax.jit(jax.vmap(chunk_trainer.init, in_axes=(0, None), out_axes=axes))
+    chunk_state = init(keys, hp)
+    chunk = jax.jit(jax.vmap(chunk_trainer.train_chunk, in_axes=(axes, None), out_axes=(axes, 0)))
+    start = clock()
+    chunk.lower(chunk_state, hp).compile()
+    compile_s = clock() - start
+    del chunk_state
+
+    state = jax.jit(jax.vmap(learning.init, in_axes=(0, None), out_axes=axes))(keys, hp)
+    fill = start_steps // num_envs + 1  # past start_steps: the next iteration learns
+    state = jax.jit(jax.vmap(lambda s: learning.iterate(s, hp, fill)[0], in_axes=(axes,), out_axes=axes))(state)
+
+    def updates(s, k):
+        return jax.lax.scan(lambda c, kk: learning.update(c, kk, hp), s, jax.random.split(k, config.updates_per_step))
+
+    def scan(body):
+        return batched(lambda s, k: jax.lax.scan(body, s, jax.random.split(k, iterations)))
+
+    parts = {"step": scan(lambda s, _: learning.iterate(s, hp, 1)),
+             "collect": scan(lambda s, _: acting.iterate(s, hp, 1)),
+             "learn": scan(updates)}
+    if learning.algorithm.scored_actions(config) > 1:
+        actor_loss = learning.algorithm.make_actor_loss(learning.nets, learning.config)
+        replay = make_replay(learning.config)
+
+        def scoring(s, k):
+            def one(carry, kk):
+                k_sample, k_loss = jax.random.split(kk)
+                obs = replay.sample(s.replay, k_sample).experience.obs
+                loss, _ = actor_loss(s.actor_params, s.view(), obs, k_loss, hp)
+                return carry + loss, None
+
+            total, _ = jax.lax.scan(one, jnp.zeros(()), jax.random.split(k, config.updates_per_step))
+            return s.replace(episode_return=s.episode_return + total), None
+
+        parts["scoring"] = scan(scoring)
+    seconds = {}
+    for name, fn in parts.items():
+        say(f"{config.algo}: timing {name}")
+        seconds[name] = _best(fn, (state, keys), repeats, clock) / iterations
+    memory, source = _memory(config, population, env)
+    capacity, capacity_source, _ = device_capacity(jax.local_devices()[0])
+    return AlgoCost(config.algo, compile_s, seconds, num_envs * population / seconds["step"],
+                    config.updates_per_step * population / seconds["step"], population, memory, source, capacity,
+                    capacity_source)
+
+
+def _memory(config: Config, population: int, env: Any) -> tuple[int, str]:
+    stats = jax.local_devices()[0].memory_stats() if hasattr(jax.local_devices()[0], "memory_stats") else None
+    if stats and stats.get("peak_bytes_in_use"):
+        return int(stats["peak_bytes_in_use"]), "device peak"
+    return estimate_memory(config, population, env=env).needed_bytes, "estimate"
+
+
+def bench(config: Config, *, env: Any = None, population: int = 1, against: Sequence[str] = (), iterations: int = 20,
+          repeats: int = 2, clock: Callable[[], float] = time.perf_counter,
+          say: Callable[[str], None] = lambda _: None) -> BenchReport:
+    """The cost of training ``config`` here, and of the same config with each of ``against``.
+
+    Args:
+        config: the training config (as ``train`` takes it).
+        env: a brax ``Env`` object, as ``train(config, env=...)`` takes it.
+        population: members vmapped in one call (``train_population``'s seeds).
+        against: other registered algorithms, timed on the same config in the same process.
+        iterations: vectorised iterations per timed call.
+        repeats: timed calls per part (the best counts), after a warm-up call.
+        clock: seconds now (``time.perf_counter``).
+        say: called with a line before each compile and timing (progress).
+
+    Returns:
+        A ``BenchReport``: one ``AlgoCost`` per algorithm, ``table()``, ``ratios()``, ``to_dict()``.
+    """
+    variants = [config] + [_variant(config, algo) for algo in against]  # every config checked before timing
+    report = BenchReport(config, population, iterations)
+    for variant in variants:
+        report.rows.append(measure_algo(variant, env=env, population=population, iterations=iterations,
+                                        repeats=repeats, clock=clock, say=say))
+    return report
