@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import tyro
 
-from experiments.common import exit_on_script_error, markdown_table, write_json, write_versions
+from experiments.common import ScriptError, exit_on_script_error, markdown_table, write_json, write_versions
 from zospi_jax import Config
 from zospi_jax.population import train_population
 from zospi_jax.stats import improvement_interval, interval
@@ -99,6 +99,8 @@ def mean_interval(values: np.ndarray) -> tuple[float, float]:
 
 def report(out: Path) -> str:
     cells = read_cells(out)
+    if not cells:
+        raise ScriptError(f"{str(out)!r} holds no finished cells (cells/*.json) to report")
     with (out / "returns.csv").open("w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(["task", "algo", "seed", "env_steps", "eval_return"])
