@@ -53,8 +53,8 @@ from experiments import peers
 from experiments.common import ScriptError, exit_on_script_error, progress_bar, write_versions
 from experiments.peers import PEERS
 from zospi_jax import Config, ConfigError, checkpointing, driver, policy, stats
+from zospi_jax.config import preset_values
 from zospi_jax.algos import algorithm_names
-from zospi_jax.presets import load_preset
 from zospi_jax.provenance import versions
 from zospi_jax.training import greedy_episode_terms, make_trainer
 
@@ -70,7 +70,7 @@ PAPER = {"hopper": (2784, 2317), "walker2d": (3776, 1679), "halfcheetah": (8334,
 # defaults (no uniform exploration).
 # The values live in the "locomotion" preset (zospi_jax/presets/locomotion.yaml); the run sets
 # env, algo, total_steps and eval_every itself, and TD3 gets the shared values only.
-_PRESET = load_preset("locomotion").values
+_PRESET = preset_values("locomotion")
 _ZOSPI_ONLY = ("n_local", "n_global", "local_dist", "local_std", "eps_uniform")
 SETTINGS = {k: v for k, v in _PRESET.items() if k not in (*_ZOSPI_ONLY, "env", "algo", "total_steps", "eval_every")}
 ALGO_SETTINGS = {name: {k: _PRESET[k] for k in _ZOSPI_ONLY} if name == "zospi" else {} for name in algorithm_names()}
@@ -133,7 +133,7 @@ def config_for(task: str, algo: str, args) -> Config:
     settings = {**SETTINGS, **ALGO_SETTINGS[algo]}
     preset = getattr(args, "preset", None)
     if preset:  # ZOSPI takes every value of the preset, TD3 the ones it shares with SETTINGS
-        values = {k: v for k, v in load_preset(preset).values.items() if k not in ("env", "algo", "total_steps", "eval_every")}
+        values = {k: v for k, v in preset_values(preset).items() if k not in ("env", "algo", "total_steps", "eval_every")}
         settings.update(values if algo == "zospi" else {k: v for k, v in values.items() if k in SETTINGS})
     if args.smoke:
         settings.update(SMOKE)

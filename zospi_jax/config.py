@@ -32,6 +32,7 @@ import jax.numpy as jnp
 
 from envs import BRAX_BACKENDS, DEFAULT_ENV, EnvError, EnvInfo, check_env_kwargs, get_spec, make_env, wrap_env
 from zospi_jax.algos import AlgorithmError, get_algorithm
+from zospi_jax.presets import PresetError, load_preset
 
 
 RETIRED_FIELDS = ("reset_redraw",)
@@ -308,9 +309,16 @@ class Config:
     def from_preset(cls, name: str, **overrides) -> "Config":
         """Preset ``name`` (``zospi_jax/presets/NAME.yaml``; ``zospi presets`` lists them) with
         ``overrides`` (Config fields) on top."""
-        from zospi_jax.presets import load_preset
+        return cls.from_dict({**preset_values(name), **overrides})
 
-        return cls.from_dict({**load_preset(name).values, **overrides})
+
+def preset_values(name: str) -> dict[str, Any]:
+    """Preset ``name``'s Config fields, checked and coerced (lists of widths as tuples); an
+    unknown name or a bad file raises ``ConfigError``."""
+    try:
+        return coerce_values(load_preset(name).values)
+    except PresetError as err:
+        raise ConfigError(str(err)) from None
 
 
 def coerce_values(values: Any) -> dict[str, Any]:

@@ -46,6 +46,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from zospi_jax import checkpointing, guards, policy, tb_logger
 from zospi_jax.algos import get_algorithm
 from zospi_jax.config import Config, ConfigError
+from zospi_jax.members import check_static, stack_inputs
 from zospi_jax.provenance import versions
 from zospi_jax.training import ChunkMetrics, Trainer, TrainState, make_trainer, population_axes
 
@@ -120,8 +121,6 @@ def prepare(members: Sequence[Config], *, devices: Sequence[jax.Device] | None =
     Raises:
         ConfigError: no member, or members differing in a static field.
     """
-    from zospi_jax.population import check_static, stack_inputs
-
     members = list(members)
     check_static(members)
     devices = list(devices or jax.local_devices())

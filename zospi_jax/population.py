@@ -36,16 +36,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from zospi_jax import driver
 from zospi_jax.config import Config, ConfigError, HyperParams
+from zospi_jax.members import STATIC_FIELDS, TRACED_FIELDS, check_static, stack_inputs, static_key
 from zospi_jax.training import TrainState, make_trainer
-
-TRACED_FIELDS: tuple[str, ...] = HyperParams.field_names()
-STATIC_FIELDS: tuple[str, ...] = tuple(
-    f.name for f in dataclasses.fields(Config) if f.name not in TRACED_FIELDS and f.name != "seed"
-)
-"""Config fields that are part of the compiled program: members differing in one of them
-are trained in separate calls."""
-
 
 
 class PopulationMemoryError(MemoryError):
@@ -53,6 +47,7 @@ class PopulationMemoryError(MemoryError):
 
 
 # --- members and groups -----------------------------------------------------------------------
+
 def expand_members(config: Config, seeds: Iterable[int] | None = None,
                    sweep: Mapping[str, Sequence[Any]] | None = None) -> list[Config]:
     """The cross product of ``sweep`` values and ``seeds`` as resolved configs.
@@ -80,11 +75,6 @@ def expand_members(config: Config, seeds: Iterable[int] | None = None,
             for values in itertools.product(*sweep.values()) for seed in seeds]
 
 
-def static_key(config: Config) -> tuple:
-    """The static fields of ``config``: members with equal keys share one compiled call."""
-    return tuple((name, getattr(config, name)) for name in STATIC_FIELDS)
-
-
 def group_members(configs: Sequence[Config]) -> list[list[int]]:
     """Indices of ``configs`` grouped by ``static_key``, groups in order of first appearance."""
     groups: dict[tuple, list[int]] = {}
@@ -99,14 +89,6 @@ def owned_by_this_process(num_members: int) -> list[int]:
     setting (and usually whole groups) together in one call."""
     k, p = jax.process_index(), jax.process_count()
     return list(range(k * num_members // p, (k + 1) * num_members // p))
-
-
-def stack_inputs(configs: Sequence[Config]) -> tuple[jax.Array, HyperParams]:
-    """Keys ``[P, 2]`` (``PRNGKey(seed)``, as the plain runner uses) and ``HyperParams`` with
-    leaves ``[P]``."""
-    keys = jnp.stack([jax.random.PRNGKey(c.seed) for c in configs])
-    hp = jax.tree.map(lambda *xs: jnp.stack(xs), *[c.hyperparams() for c in configs])
-    return keys, hp
 
 
 # --- memory -----------------------------------------------------------------------------------
@@ -198,15 +180,6 @@ class GroupResult:
     """One ``[members, evaluations]`` array per ``ChunkMetrics`` field."""
 
 
-def check_static(configs: Sequence[Config]) -> None:
-    """Raises ``ConfigError`` unless ``configs`` is non-empty and shares every static field."""
-    if not configs:
-        raise ConfigError("a group needs at least one member")
-    if len({static_key(c) for c in configs}) > 1:
-        differing = sorted({n for n, v in static_key(configs[0]) if any(getattr(c, n) != v for c in configs)})
-        raise ConfigError(f"members of one call must share static fields; they differ in {', '.join(differing)}")
-
-
 def train_group(configs: Sequence[Config], *, indices: Sequence[int] | None = None,
                 devices: Sequence[jax.Device] | None = None, check_memory: bool = True,
                 progress: bool = False, env: Any = None) -> GroupResult:
@@ -227,8 +200,6 @@ def train_group(configs: Sequence[Config], *, indices: Sequence[int] | None = No
         ConfigError: the members differ in a static field.
         PopulationMemoryError: the population does not fit (the message gives both numbers).
     """
-    from zospi_jax import driver
-
     configs = list(configs)
     check_static(configs)
     indices = list(range(len(configs)) if indices is None else indices)

@@ -1,0 +1,43 @@
+"""What the members of one compiled program share: the static fields, their check, and the
+stacked keys and hyper-parameters that a population's vmap takes. Used by the run driver and by
+populations alike (``zospi_jax.population`` re-exports them)."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Sequence
+
+import jax
+import jax.numpy as jnp
+
+from zospi_jax.config import Config, ConfigError, HyperParams
+
+TRACED_FIELDS: tuple[str, ...] = HyperParams.field_names()
+STATIC_FIELDS: tuple[str, ...] = tuple(
+    f.name for f in dataclasses.fields(Config) if f.name not in TRACED_FIELDS and f.name != "seed"
+)
+"""Config fields that are part of the compiled program: members differing in one of them
+are trained in separate calls."""
+
+
+
+def static_key(config: Config) -> tuple:
+    """The static fields of ``config``: members with equal keys share one compiled call."""
+    return tuple((name, getattr(config, name)) for name in STATIC_FIELDS)
+
+
+def check_static(configs: Sequence[Config]) -> None:
+    """Raises ``ConfigError`` unless ``configs`` is non-empty and shares every static field."""
+    if not configs:
+        raise ConfigError("a group needs at least one member")
+    if len({static_key(c) for c in configs}) > 1:
+        differing = sorted({n for n, v in static_key(configs[0]) if any(getattr(c, n) != v for c in configs)})
+        raise ConfigError(f"members of one call must share static fields; they differ in {', '.join(differing)}")
+
+
+def stack_inputs(configs: Sequence[Config]) -> tuple[jax.Array, HyperParams]:
+    """Keys ``[P, 2]`` (``PRNGKey(seed)``, as the plain runner uses) and ``HyperParams`` with
+    leaves ``[P]``."""
+    keys = jnp.stack([jax.random.PRNGKey(c.seed) for c in configs])
+    hp = jax.tree.map(lambda *xs: jnp.stack(xs), *[c.hyperparams() for c in configs])
+    return keys, hp
