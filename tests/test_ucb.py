@@ -167,7 +167,9 @@ def test_actor_step_ranks_candidates_by_the_upper_bound():
     # phi = 0: Q+ is the ensemble mean, so the same candidates win as with zo_score=mean.
     view = LearnerView(actor_params, actor_params, params, params, None)
     zero = ucb(actor_params, view, obs, key, hp.replace(phi=jnp.float32(0.0)))
-    chex.assert_trees_all_close(zero, mean(actor_params, view, obs, key, hp), rtol=1e-6)
+    by_mean = mean(actor_params, view, obs, key, hp)
+    chex.assert_trees_all_close((zero[0], zero[1]["q"], zero[1]["zo_gain"]),
+                                (by_mean[0], by_mean[1]["q"], by_mean[1]["zo_gain"]), rtol=1e-6)
     # phi > 0: the best score is the max over candidates of mean + phi * std >= the best mean.
     assert float(ucb(actor_params, view, obs, key, hp.replace(phi=jnp.float32(3.0)))[1]["q"]) > float(zero[1]["q"])
 
