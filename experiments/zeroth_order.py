@@ -120,18 +120,19 @@ def _figure(out: Path, cells: list[dict]) -> None:
 
     fig, (ax_found, ax_global) = plt.subplots(1, 2, figsize=(10, 3.6))
     for c in cells:
-        steps = c["env_steps"]
+        steps, color = c["env_steps"], f"C{list(CELLS).index(c['cell'])}"  # one colour per cell in both panels
         returns = np.asarray(c["curves"]["eval_return"])
-        ax_found.plot(steps, np.mean(returns >= c["threshold"], axis=0), label=c["cell"])
+        ax_found.plot(steps, np.mean(returns >= c["threshold"], axis=0), label=c["cell"], color=color)
         if "zo_from_global" in c["curves"]:
             wins = np.asarray(c["curves"]["zo_from_global"])
-            ax_global.plot(steps, [_share(wins[:, i]) for i in range(wins.shape[1])], label=c["cell"])
+            ax_global.plot(steps, [_share(wins[:, i]) for i in range(wins.shape[1])], label=c["cell"], color=color)
     ax_found.set_ylabel("share of seeds at the high peak")
     ax_global.set_ylabel("share of a+ that were global samples")
     for ax in (ax_found, ax_global):
         ax.set_xlabel("env steps")
         ax.grid(alpha=0.3)
     ax_found.legend(fontsize=8)
+    ax_global.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "curves.png", dpi=110)
     plt.close(fig)
