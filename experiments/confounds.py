@@ -53,6 +53,8 @@ class Args:
     """Output folder (created; finished cells in it are kept and skipped)."""
     envs: tuple[str, ...] = ENVS
     """maze16, idp."""
+    cells: tuple[str, ...] = tuple(f"{m}-{s}" for m, s in CELLS)
+    """Which cells: zospi-b256x1, td3-b256x1, zospi-b25x10, td3-b25x10, zospi+xi-b25x10."""
     seeds: int = 4
     """Seeds per cell (0 .. seeds - 1)."""
     total_steps: int = 12_000
@@ -169,12 +171,17 @@ def _figure(out: Path, cells: list[dict]) -> None:
 def main(args: Args) -> str:
     out = Path(args.out)
     if not args.report_only:
+        names = [f"{m}-{s}" for m, s in CELLS]
+        unknown = sorted(set(args.cells) - set(names))
+        if unknown:
+            raise ScriptError(f"--cells: unknown {', '.join(unknown)}; cells: {', '.join(names)}")
+        chosen = [cell for cell, name in zip(CELLS, names) if name in args.cells]
         for env in args.envs:
-            for method, setting in CELLS:
+            for method, setting in chosen:
                 cell_config(env, method, setting, args)  # every config checked before anything trains
         write_versions(out, args)
         for env in args.envs:
-            for method, setting in CELLS:
+            for method, setting in chosen:
                 path = out / "cells" / f"{env}-{method}-{setting}.json"
                 if path.exists():
                     print(f"{env} {method} {setting}: done already", flush=True)
