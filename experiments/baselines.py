@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import tyro
 
-from experiments.common import ScriptError, exit_on_script_error, markdown_table, write_json, write_versions
+from experiments.common import ScriptError, exit_on_script_error, markdown_table, run_missing_cells, write_versions
 from zospi_jax import Config
 from zospi_jax.population import train_population
 from zospi_jax.stats import improvement_interval, interval
@@ -159,14 +159,8 @@ def main(args: Args) -> str:
             for algo in args.algos:
                 task_config(task, algo, args.smoke)  # every cell's config checked before anything trains
         write_versions(out, args)
-        for task in args.tasks:
-            for algo in args.algos:
-                path = out / "cells" / f"{task}-{algo}.json"
-                if path.exists():
-                    print(f"{task} {algo}: done already ({path})", flush=True)
-                    continue
-                print(f"{task} {algo}: training {args.seeds} seeds", flush=True)
-                write_json(path, run_cell(task, algo, args))
+        run_missing_cells(out, [(f"{task}-{algo}", lambda task=task, algo=algo: run_cell(task, algo, args))
+                                for task in args.tasks for algo in args.algos], args.seeds)
     table = report(out)
     print(table)
     return table

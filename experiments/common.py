@@ -87,6 +87,18 @@ def write_versions(out: Path, args: Any, **extra: Any) -> Path:
     return write_json(Path(out) / "versions.json", {**provenance(), "args": _as_dict(args), **extra})
 
 
+def run_missing_cells(out: Path, cells: Sequence[tuple[str, Callable[[], Any]]], seeds: int) -> None:
+    """Runs each ``(name, run)`` of a study whose ``out/cells/<name>.json`` is missing and writes what
+    ``run()`` returns there; finished cells are skipped, so a stopped study loses at most one cell."""
+    for name, run in cells:
+        path = Path(out) / "cells" / f"{name}.json"
+        if path.exists():
+            print(f"{name}: done already", flush=True)
+            continue
+        print(f"{name}: training {seeds} seeds", flush=True)
+        write_json(path, run())
+
+
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     """A GitHub markdown table with one line per row."""
     lines = ["| " + " | ".join(map(str, header)) + " |", "| " + " | ".join("---" for _ in header) + " |"]

@@ -29,7 +29,7 @@ import numpy as np
 import tyro
 
 from experiments.baselines import mean_interval
-from experiments.common import ScriptError, exit_on_script_error, markdown_table, write_json, write_versions
+from experiments.common import ScriptError, exit_on_script_error, markdown_table, run_missing_cells, write_versions
 from zospi_jax import Config
 from zospi_jax.population import train_population
 from zospi_jax.stats import improvement_interval
@@ -180,14 +180,8 @@ def main(args: Args) -> str:
             for method, setting in chosen:
                 cell_config(env, method, setting, args)  # every config checked before anything trains
         write_versions(out, args)
-        for env in args.envs:
-            for method, setting in chosen:
-                path = out / "cells" / f"{env}-{method}-{setting}.json"
-                if path.exists():
-                    print(f"{env} {method} {setting}: done already", flush=True)
-                    continue
-                print(f"{env} {method} {setting}: training {args.seeds} seeds", flush=True)
-                write_json(path, run_cell(env, method, setting, args))
+        run_missing_cells(out, [(f"{env}-{m}-{s}", lambda env=env, m=m, s=s: run_cell(env, m, s, args))
+                                for env in args.envs for m, s in chosen], args.seeds)
     table = report(out)
     print(table)
     return table

@@ -29,7 +29,7 @@ import tyro
 from scipy.stats import binomtest
 
 from experiments.baselines import mean_interval
-from experiments.common import ScriptError, exit_on_script_error, markdown_table, write_json, write_versions
+from experiments.common import ScriptError, exit_on_script_error, markdown_table, run_missing_cells, write_versions
 from zospi_jax import Config
 from zospi_jax.population import train_population
 
@@ -147,13 +147,7 @@ def main(args: Args) -> str:
         for cell in args.cells:
             cell_config(cell, args)
         write_versions(out, args)
-        for cell in args.cells:
-            path = out / "cells" / f"{cell}.json"
-            if path.exists():
-                print(f"{cell}: done already", flush=True)
-                continue
-            print(f"{cell}: training {args.seeds} seeds", flush=True)
-            write_json(path, run_cell(cell, args))
+        run_missing_cells(out, [(cell, lambda cell=cell: run_cell(cell, args)) for cell in args.cells], args.seeds)
     table = report(out)
     print(table)
     return table
