@@ -17,7 +17,7 @@ Measures, side by side in one process:
    (``--profile-envs`` envs, ``--profile-updates`` updates per iteration, batch 256, 256x256
    networks, ``--profile-population`` seeds vmapped): bare env physics, acting + auto-reset +
    replay insert, the gradient updates, and replay sampling alone, each as its own compiled
-   scan on the same filled state (best of two calls; the parts are separate programs, so their
+   scan on the same filled state (``zospi_jax.bench.time_parts``, as ``zospi bench`` times them) (best of two calls; the parts are separate programs, so their
    fractions need not add up to one exactly); printed as fractions of the full iteration, with the wall
    time that a 300k-step run at these settings would take (evaluation not included).
 Update throughput (ZOSPI vs TD3 updates/s) is ``experiments/bench_updates.py``.
@@ -38,12 +38,11 @@ import jax.numpy as jnp
 import tyro
 
 from envs import BRAX_BACKENDS, env_names, make_env
-from experiments.common import (ScriptError, best_time, exit_on_script_error, report_head, require_positive, timed,
-                                write_json)
+from experiments.common import ScriptError, exit_on_script_error, report_head, require_positive, timed, write_json
 from zospi_jax import Config
 from zospi_jax.algos import algorithm_names
-from zospi_jax.replay import make_replay
-from zospi_jax.training import make_train, make_trainer, trainer_population_axes
+from zospi_jax.bench import best_time, time_parts
+from zospi_jax.training import make_train, make_trainer
 
 NETWORKS = dict(batch_size=256, actor_hidden=(256, 256), critic_hidden=(256, 256))
 SMALL_NETWORKS = dict(batch_size=16, actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=2)
@@ -163,52 +162,25 @@ def bare_step_time(env_name: str, backend: str, num_envs: int, iterations: int, 
     return best_time(jax.jit(bare), states, jax.random.PRNGKey(1)) / iterations
 
 
+PROFILE_PARTS = {"step": "full", "collect": "no_updates", "learn": "updates", "sampling": "sampling"}
+"""``zospi_jax.bench.time_parts``' parts and this profile's names for them."""
+
+
 def profile(env_name: str, backend: str, algo: str, num_envs: int, updates_per_step: int, population: int,
             iterations: int, sizes: dict = NETWORKS) -> dict:
     """Per-iteration time of the training step and of its parts, on one filled state.
 
-    Parts, each timed as its own compiled ``lax.scan`` of ``iterations`` iterations after a
-    warm-up call: ``full`` (act, step, reset, insert, ``updates_per_step`` updates), ``no_updates``
-    (the same with learning switched off), ``updates`` (the updates alone, on the filled buffer),
-    ``sampling`` (replay sampling alone, the batches summed so that nothing is skipped) and
-    ``physics`` (bare ``vmap(env.step)`` on the same number of envs). Population members are vmapped."""
-    batch = sizes["batch_size"]
-    start_steps = num_envs * -(-batch // num_envs)  # the first multiple of num_envs >= one batch
-    common = dict(env=env_name, backend=backend, algo=algo, num_envs=num_envs, updates_per_step=updates_per_step,
-                  eval_episodes=1, buffer_size=max(start_steps + num_envs * (4 * iterations + 2), 256),
-                  total_steps=num_envs, eval_every=num_envs, **sizes)
-    learning = make_trainer(Config(start_steps=start_steps, **common))
-    acting = make_trainer(Config(start_steps=10**9, **common))
-    hp = learning.config.hyperparams()
-    keys = jax.random.split(jax.random.PRNGKey(0), population)
-    axes = trainer_population_axes(learning, hp)  # shared counters: conds stay conds
-    state = jax.jit(jax.vmap(learning.init, in_axes=(0, None), out_axes=axes))(keys, hp)
-    # Fill past start_steps, so that the next iteration learns.
-    fill = start_steps // num_envs + 1
-    state = jax.jit(jax.vmap(lambda s: learning.iterate(s, hp, fill)[0], in_axes=(axes,), out_axes=axes))(state)
-    replay = make_replay(learning.config)
-
-    def scanned(name, body):
-        def part(s, k):
-            return jax.lax.scan(body, s, jax.random.split(k, iterations))
-
-        part.__name__ = name  # names the program in profiles and dumps
-        return jax.jit(jax.vmap(part, in_axes=(axes, 0), out_axes=(axes, 0)))
-
-    def sample_sum(s, k):
-        batch_sum = sum(jnp.sum(x) for x in jax.tree.leaves(replay.sample(s.replay, k).experience))
-        return s.replace(episode_return=s.episode_return + batch_sum), None
-
-    def updates(s, k):
-        return jax.lax.scan(lambda c, kk: learning.update(c, kk, hp), s, jax.random.split(k, updates_per_step))
-
-    parts = [
-        scanned("full", lambda s, _: learning.iterate(s, hp, 1)),
-        scanned("no_updates", lambda s, _: acting.iterate(s, hp, 1)),
-        scanned("updates", updates),
-        scanned("sampling", lambda s, k: jax.lax.scan(sample_sum, s, jax.random.split(k, updates_per_step))),
-    ]
-    seconds = {fn.__name__: best_time(fn, state, keys, repeats=2) / iterations for fn in parts}
+    ``zospi_jax.bench.time_parts`` (what ``zospi bench`` reports), best of two calls after a warm-up:
+    ``full`` (its ``step``: act, step, reset, insert, ``updates_per_step`` updates), ``no_updates``
+    (``collect``: the same with learning switched off), ``updates`` (``learn``: the updates alone),
+    ``sampling`` (replay sampling alone), and ``physics`` (bare ``vmap(env.step)`` on the same number
+    of envs). Population members are vmapped."""
+    config = Config(env=env_name, backend=backend, algo=algo, num_envs=num_envs, updates_per_step=updates_per_step,
+                    eval_episodes=1, total_steps=num_envs, eval_every=num_envs,
+                    buffer_size=max(sizes["batch_size"], 256), **sizes)  # time_parts sizes the replay itself
+    timed_parts = time_parts(config, population=population, iterations=iterations, repeats=2,
+                             parts=tuple(PROFILE_PARTS))
+    seconds = {PROFILE_PARTS[k]: v for k, v in timed_parts.items()}
     seconds["physics"] = bare_step_time(env_name, backend, num_envs, iterations, population)
     full = seconds["full"]
     return dict(env=env_name, algo=algo, num_envs=num_envs, updates_per_step=updates_per_step,

@@ -1,10 +1,11 @@
 """Agent-steps/s of maze training against population size, on whatever device JAX finds.
 
-Each size P trains P seeds of the same maze config as ONE compiled population through the run
-driver (``driver.run``, the path of ``population.train_group``, sharded over every local
-device). Compilation is timed apart from the run; the run is the driver's training chunks,
-each timed to ``block_until_ready``. agent-steps/s = P * total_steps /
-run seconds; the ratio column is that over population 1's. One run per size.
+Each size P times P seeds of the same maze config as ONE vmapped population with
+``zospi_jax.bench.measure_algo`` (what ``zospi bench --population P`` reports): the compile of the
+training chunk, and the training step (collect, then learn) as a compiled scan, the fastest of two
+calls after a warm-up. agent-steps/s = P * num_envs / step seconds; ``run_s`` is what
+``total_steps`` env steps per agent take at that rate (training only: evaluation and the run
+driver's per-chunk work are not in it); the ratio column is agent-steps/s over population 1's.
 
     python -m experiments.bench_population                              # sizes 1 4 16 64
     python -m experiments.bench_population --sizes 1 2 --total-steps 800 --out /tmp/b.json
@@ -23,7 +24,7 @@ import jax
 import tyro
 
 from experiments.common import ScriptError, exit_on_script_error, report_head, require_positive, write_json
-from zospi_jax import driver
+from zospi_jax.bench import measure_algo
 from zospi_jax.config import Config, ConfigError
 from zospi_jax.population import estimate_memory
 
@@ -37,19 +38,18 @@ SMALL = dict(eval_every=400, start_steps=400, eval_episodes=4, env_kwargs={"size
 """--small: an 8x8 maze and tiny networks (tests)."""
 
 
-def bench(config: Config, sizes: list[int]) -> list[dict]:
+def bench(config: Config, sizes: list[int], iterations: int = 20) -> list[dict]:
     rows = []
     for size in sizes:
-        configs = [config.replace(seed=s) for s in range(size)]
         estimate = estimate_memory(config, size)
         if not estimate.fits:
             rows.append({"population": size, "skipped": estimate.describe()})
             continue
-        result = driver.run(configs, progress=False)
-        run_s = result.train_s
-        rows.append({"population": size, "devices": len(result.program.devices),
-                     "compile_s": round(result.compile_s, 3), "run_s": round(run_s, 3),
-                     "agent_steps_per_s": size * config.total_steps / run_s})
+        cost = measure_algo(config, population=size, iterations=iterations)
+        run_s = config.total_steps / config.num_envs * cost.seconds["step"]
+        rows.append({"population": size, "devices": 1, "compile_s": round(cost.compile_s, 3), "run_s": round(run_s, 3),
+                     "agent_steps_per_s": cost.env_steps_per_s, "step_ms": 1e3 * cost.seconds["step"],
+                     "memory_bytes": cost.memory_bytes, "memory_source": cost.memory_source})
     base = next((r["agent_steps_per_s"] for r in rows if r["population"] == 1 and "run_s" in r), None)
     for r in rows:
         if base and "run_s" in r:

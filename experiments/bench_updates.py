@@ -6,10 +6,11 @@ One run measures every setting on the same device, so the ratios are meaningful:
     python -m experiments.bench_updates --batch 25 256 1024 --candidates 11 101 1001 \
         --population 1 64 --precision default highest --out bench_updates.json
 
-For each (precision, population, batch, candidates) it times ``repeats`` compiled calls of a
-``lax.scan`` over ``updates`` gradient updates (ZOSPI: critic step + zeroth-order actor step
-every update; TD3: critic step every update, actor and targets every 2nd), after a warm-up
-call, on a replay buffer filled with random maze transitions. The table (printed last) gives
+For each (precision, population, batch, candidates) it times, through ``zospi_jax.bench.time_parts``
+(what ``zospi bench`` reports as ``learn``), a compiled ``lax.scan`` over ``updates`` gradient
+updates (ZOSPI: critic step + zeroth-order actor step every update; TD3: critic step every update,
+actor and targets every 2nd), the fastest of ``repeats`` calls after a warm-up call, on the maze's
+replay filled by the training step. The table (printed last) gives
 updates/s per agent and the ZOSPI/TD3 time ratio; rows at population 1, batch 256 and 101
 candidates also say whether the ratio meets ``TARGET`` (``target_met``).
 """
@@ -24,14 +25,11 @@ from pathlib import Path
 from typing import Literal
 
 import jax
-import jax.numpy as jnp
 import tyro
 
 from experiments.common import ScriptError, exit_on_script_error, report_head, require_positive, write_json
 from zospi_jax import Config
-from zospi_jax.algos import Transition
-from zospi_jax.replay import make_replay
-from zospi_jax.training import make_trainer, trainer_population_axes
+from zospi_jax.bench import time_parts
 
 PROG = "experiments.bench_updates"
 TARGET = 1.5
@@ -40,81 +38,35 @@ TARGET_SETTING = (1, 256, 101)
 """(population, batch, candidates) of the target."""
 
 
-def filled_state(trainer, key, fill: int):
-    """A training state whose replay holds ``fill`` random transitions."""
-    config = trainer.config
-    state = trainer.init(key, config.hyperparams())
-    obs_size, action_size = trainer.env_info.observation_size, trainer.env_info.env.action_size
-    k1, k2, k3, k4 = jax.random.split(key, 4)
-    batch = Transition(
-        obs=jax.random.uniform(k1, (fill, obs_size), minval=-1, maxval=1),
-        action=jax.random.uniform(k2, (fill, action_size), minval=-1, maxval=1),
-        reward=jax.random.normal(k3, (fill,)),
-        next_obs=jax.random.uniform(k4, (fill, obs_size), minval=-1, maxval=1),
-        terminated=jnp.zeros((fill,)),
-    )
-    return state.replace(replay=make_replay(config).add(state.replay, batch))
-
-
 def bench_config(algo: str, batch: int, candidates: int, hidden: int, score_dtype: str = "float32",
-                 diagnostics: bool = True) -> Config:
+                 diagnostics: bool = True, updates: int = 50) -> Config:
+    """The maze config of one setting: ``updates`` updates per vectorised step, so that one timed
+    iteration of ``zospi_jax.bench.time_parts`` is ``updates`` updates."""
     n_global = (candidates - 1) // 2
     return Config(algo=algo, batch_size=batch, n_local=candidates - 1 - n_global, n_global=n_global,
                   actor_hidden=(hidden, hidden), critic_hidden=(hidden, hidden), buffer_size=4096,
-                  total_steps=4096, num_envs=8, eval_every=4096, score_dtype=score_dtype, diagnostics=diagnostics)
+                  total_steps=4096, num_envs=8, eval_every=4096, score_dtype=score_dtype, diagnostics=diagnostics,
+                  updates_per_step=updates)
 
 
 def time_scoring(batch: int, candidates: int, updates: int, repeats: int, hidden: int, score_dtype: str) -> float:
-    """Seconds per zeroth-order target computation alone (sample, score B x C rows, argmax)."""
-    config = bench_config("zospi", batch, candidates, hidden, score_dtype)
-    trainer = make_trainer(config)
-    hp = config.hyperparams()
-    state = trainer.init(jax.random.PRNGKey(0), hp)
-    actor_loss = trainer.algorithm.make_actor_loss(trainer.nets, config)
-    obs_size = trainer.env_info.observation_size
-
-    def many(key):
-        def body(carry, k):
-            obs = jax.random.uniform(k, (batch, obs_size), minval=-1, maxval=1)
-            loss, aux = actor_loss(state.actor_params, state.view(), obs, k, hp)
-            best_q = aux["q"]
-            return carry + loss + best_q, None
-
-        return jax.lax.scan(body, 0.0, jax.random.split(key, updates))[0]
-
-    run = jax.jit(many)
-    jax.block_until_ready(run(jax.random.PRNGKey(1)))
-    start = time.perf_counter()
-    for r in range(repeats):
-        out = run(jax.random.PRNGKey(r))
-    jax.block_until_ready(out)
-    return (time.perf_counter() - start) / (repeats * updates)
+    """Seconds per zeroth-order actor loss alone (sample a batch, score B x C rows, argmax, the
+    regression), forward: ``time_parts``' ``scoring`` part."""
+    config = bench_config("zospi", batch, candidates, hidden, score_dtype, updates=updates)
+    seconds = time_parts(config, iterations=1, repeats=repeats, parts=("scoring",), clock=time.perf_counter)
+    return seconds["scoring"] / updates
 
 
 def time_updates(algo: str, batch: int, candidates: int, population: int, updates: int, repeats: int,
                  hidden: int, score_dtype: str = "float32", diagnostics: bool = True) -> float:
-    """Seconds per update per agent (population members run vmapped in one call); the
-    algorithm's diagnostics are computed and returned unless ``diagnostics`` is off."""
-    config = bench_config(algo, batch, candidates, hidden, score_dtype, diagnostics)
-    trainer = make_trainer(config)
-    hp = config.hyperparams()
-    keys = jax.random.split(jax.random.PRNGKey(0), population)
-    # Shared step counters keep TD3's delayed-actor cond a cond under vmap (population_axes).
-    axes = trainer_population_axes(trainer, hp)
-    states = jax.jit(jax.vmap(lambda k: filled_state(trainer, k, 4096), out_axes=axes))(keys)
-
-    def many(state, key):
-        state, outputs = jax.lax.scan(lambda s, k: trainer.update(s, k, hp), state, jax.random.split(key, updates))
-        return state, jax.tree.map(lambda x: x[-1], outputs)  # losses and diagnostics, so neither is left out
-
-    run = jax.jit(jax.vmap(many, in_axes=(axes, 0), out_axes=(axes, 0)))
-    states, out = run(states, keys)
-    jax.block_until_ready(out)
-    start = time.perf_counter()
-    for _ in range(repeats):
-        states, out = run(states, keys)
-    jax.block_until_ready(out)
-    return (time.perf_counter() - start) / (repeats * updates * population)
+    """Seconds per update per agent (population members run vmapped in one call; shared step
+    counters keep TD3's delayed-actor cond a cond): ``time_parts``' ``learn`` part, the updates
+    alone on a replay filled by the training step itself. The algorithm's diagnostics are
+    computed unless ``diagnostics`` is off."""
+    config = bench_config(algo, batch, candidates, hidden, score_dtype, diagnostics, updates)
+    seconds = time_parts(config, population=population, iterations=1, repeats=repeats, parts=("learn",),
+                         clock=time.perf_counter)
+    return seconds["learn"] / (updates * population)
 
 
 @dataclass(frozen=True)
@@ -136,7 +88,7 @@ class Args:
     updates: int = 50
     """Updates per compiled call."""
     repeats: int = 3
-    """Timed calls per setting, after a warm-up call (the mean is reported)."""
+    """Timed calls per setting, after a warm-up call (the fastest is reported)."""
     diagnostics_cost: bool = False
     """Also time the ZOSPI update with ``diagnostics=False`` beside it (population 1), and report
     the diagnostics' share of the update."""

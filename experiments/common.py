@@ -52,13 +52,6 @@ def timed(fn: Callable, *args: Any) -> tuple[float, Any]:
     return time.perf_counter() - start, out
 
 
-def best_time(fn: Callable, *args: Any, repeats: int = 3) -> float:
-    """Fastest of ``repeats`` timed calls after one warm-up call (the compile): the least noisy
-    estimate of what a call costs on a shared machine."""
-    timed(fn, *args)
-    return min(timed(fn, *args)[0] for _ in range(repeats))
-
-
 def _as_dict(args: Any) -> dict[str, Any]:
     return dataclasses.asdict(args) if dataclasses.is_dataclass(args) else dict(vars(args))
 

@@ -22,7 +22,7 @@ def _width(args) -> int:
 
 def fake_best_time(seconds):
     """A ``best_time`` that runs nothing: a call of the program named N costs ``seconds(N, args)``."""
-    def best_time(fn, *args, repeats=3):
+    def best_time(fn, *args, repeats=3, clock=None):
         return seconds(fn.__name__, args)
 
     return best_time
@@ -42,6 +42,7 @@ class FakeClock:
 
 def test_best_time_is_the_fastest_call_after_the_warm_up(monkeypatch):
     from experiments import common
+    from zospi_jax.bench import best_time
 
     clock = FakeClock()
     costs = iter([1.0, 3.0, 2.0, 4.0])  # the warm-up (compile) call first: the fastest here, and not counted
@@ -50,8 +51,8 @@ def test_best_time_is_the_fastest_call_after_the_warm_up(monkeypatch):
         clock.now += next(costs)
         return np.zeros(())
 
+    assert best_time(call, repeats=3, clock=clock.perf_counter) == 2.0
     monkeypatch.setattr(common, "time", clock)
-    assert common.best_time(call, repeats=3) == 2.0
     costs = iter([0.25])
     assert common.timed(call) == (0.25, 0.0)
 
@@ -84,6 +85,8 @@ def test_training_step_benchmark_runs_every_part_on_the_maze(tmp_path, capsys):
 OVERHEAD_MS = {8: dict(bare=1.0, autoreset=1.2, autoreset_refresh=1.3, train_steps=1.5),
                1024: dict(bare=2.0, autoreset=2.05, autoreset_refresh=2.08, train_steps=2.1)}
 PROFILE_MS = dict(full=10.0, no_updates=4.0, updates=5.5, sampling=1.0, bare=2.0)  # per iteration
+PROFILE_PART = dict(step="full", collect="no_updates", learn="updates", sampling="sampling", bare="bare")
+"""zospi_jax.bench.time_parts' program names and the profile's."""
 POOL_DRAW_MS = 0.8
 
 
@@ -96,9 +99,15 @@ def test_training_step_benchmark_figures_from_known_costs(tmp_path, capsys, monk
         if name == "redraw_pool":
             return POOL_DRAW_MS / 1e3
         width = _width(args)  # the profile's programs run 2 members (or 2 x 1 envs): the width of PROFILE_MS
-        return (PROFILE_MS if width == 2 else OVERHEAD_MS[width])[name] / 1e3 * iterations
+        if width == 2:
+            return PROFILE_MS[PROFILE_PART[name]] / 1e3 * iterations
+        return OVERHEAD_MS[width][name] / 1e3 * iterations
+
+    import importlib
 
     monkeypatch.setattr(bench, "best_time", fake_best_time(seconds))
+    # The profile's parts time in zospi_jax.bench (the module: the package's `bench` is the function).
+    monkeypatch.setattr(importlib.import_module("zospi_jax.bench"), "best_time", fake_best_time(seconds))
     monkeypatch.setattr(bench, "OVERHEAD_TARGET_MIN_ENVS", 8)  # judged at both widths: one misses, one meets
     out = tmp_path / "bench.json"
     assert bench.main(["--envs", MAZE, "--num-envs", "8", "1024", "--iterations", str(iterations), "--skip", "e2e",
@@ -251,7 +260,7 @@ def test_update_benchmark_ratios_and_target_from_known_costs(tmp_path, capsys, m
 def test_update_benchmark_runs_end_to_end_and_divides_by_calls_updates_and_agents(tmp_path, capsys, monkeypatch):
     from experiments import bench_updates
 
-    # Every timed loop "takes" 12 s: 12 / (2 repeats x 3 updates x 2 agents) = 1 s per update.
+    # Every timed call "takes" 12 s, the fastest too: 12 / (3 updates x 2 agents) = 2 s per update.
     monkeypatch.setattr(bench_updates, "time", FakeClock(tick=12.0))
     out = tmp_path / "updates.json"
     assert bench_updates.main(["--batch", "16", "--candidates", "5", "--population", "2", "--hidden", "8",
@@ -260,10 +269,10 @@ def test_update_benchmark_runs_end_to_end_and_divides_by_calls_updates_and_agent
     assert report["hidden"] == 8 and report["provenance"]["command"]
     (row,) = report["rows"]
     assert (row["batch"], row["candidates"], row["population"], row["target_met"]) == (16, 5, 2, None)
-    assert (row["zospi_updates_per_s"], row["td3_updates_per_s"], row["zospi_over_td3_time"]) == (1.0, 1.0, 1.0)
+    assert (row["zospi_updates_per_s"], row["td3_updates_per_s"], row["zospi_over_td3_time"]) == (0.5, 0.5, 1.0)
     assert np.isnan(row["scoring_fraction"]) and "ZOSPI/TD3" in capsys.readouterr().out
-    # The scoring pass alone runs one agent: 12 / (2 repeats x 3 updates).
-    assert bench_updates.time_scoring(16, 5, updates=3, repeats=2, hidden=8, score_dtype="bfloat16") == 2.0
+    # The scoring pass alone runs one agent: 12 / 3 updates.
+    assert bench_updates.time_scoring(16, 5, updates=3, repeats=2, hidden=8, score_dtype="bfloat16") == 4.0
 
 
 def test_scoring_benchmark_ratio_and_table_from_known_costs(tmp_path, capsys, monkeypatch):

@@ -161,49 +161,31 @@ def test_fig1c_script_in_its_smallest_setting(tmp_path):
     assert np.all(np.diff(values, axis=2) >= -1e-6)
 
 
-def test_population_benchmark_agent_steps_per_second_from_known_chunk_times(tmp_path, capsys, monkeypatch):
-    """The real runs of populations 1 and 4 on a clock that moves only by what each compile and each
-    chunk is said to take: 2 chunks of 0.5 s (population 1) and of 1.0 s (population 4), so 800
-    agent-steps/s against 4 x 800 / 2 = 1600, a ratio of 2."""
-    import dataclasses
-    from types import SimpleNamespace
-
+def test_population_benchmark_agent_steps_per_second_from_known_step_times(tmp_path, capsys, monkeypatch):
+    """bench_population's arithmetic on measure_algo's figures (measure_algo itself runs for real in
+    tests/test_bench_command.py): compiles of 1 s and 2 s and steps of 0.05 s and 0.1 s for
+    populations 1 and 4, so 8 envs / 0.05 s = 160 agent-steps/s against 8 x 4 / 0.1 = 320, a ratio of
+    2, and 800 steps / 8 envs x 0.05 s = 5 s of training against 10 s."""
     from experiments import bench_population
-    from zospi_jax import driver
+    from zospi_jax.bench import AlgoCost
 
-    compile_s, chunk_s = {1: 2.0, 4: 3.0}, {1: 0.5, 4: 1.0}
-    clock = SimpleNamespace(now=1000.0)
-    clock.perf_counter = lambda: clock.now
-    real_prepare = driver.prepare
+    def measure(config, population, iterations):
+        step = {1: 0.05, 4: 0.1}[population]
+        return AlgoCost(config.algo, {1: 1.0, 4: 2.0}[population], {"step": step}, config.num_envs * population / step,
+                        config.updates_per_step * population / step, population, 1000 * population, "estimate",
+                        2**30, "test")
 
-    def prepare(members, **kw):
-        program, size = real_prepare(members, **kw), len(members)
-
-        def lower(*args):
-            lowered = program.chunk.lower(*args)
-
-            def compile_():
-                compiled = lowered.compile()
-                clock.now += compile_s[size]
-
-                def call(*a):
-                    clock.now += chunk_s[size]
-                    return compiled(*a)
-                return call
-            return SimpleNamespace(compile=compile_)
-        return dataclasses.replace(program, chunk=SimpleNamespace(lower=lower))
-
-    monkeypatch.setattr(driver, "time", clock)
-    monkeypatch.setattr(driver, "prepare", prepare)
+    monkeypatch.setattr(bench_population, "measure_algo", measure)
     out = tmp_path / "bench.json"
     assert bench_population.main(["--sizes", "1", "4", "--total-steps", "800", "--small", "--out", str(out)]) == 0
     report = json.loads(out.read_text())
-    assert report["config"]["total_steps"] == 800 and report["config"]["eval_every"] == 400  # two chunks
+    assert report["config"]["total_steps"] == 800 and report["config"]["num_envs"] == 8
     assert report["versions"]["jax"] and report["device"].startswith("cpu") and report["provenance"]["command"]
-    assert report["rows"] == [
-        {"population": 1, "devices": 1, "compile_s": 2.0, "run_s": 1.0, "agent_steps_per_s": 800.0,
-         "ratio_to_population_1": 1.0},
-        {"population": 4, "devices": 1, "compile_s": 3.0, "run_s": 2.0, "agent_steps_per_s": 1600.0,
-         "ratio_to_population_1": 2.0}]
+    got = [{k: r[k] for k in ("population", "compile_s", "run_s", "agent_steps_per_s", "ratio_to_population_1",
+                              "memory_bytes")} for r in report["rows"]]
+    assert got == [{"population": 1, "compile_s": 1.0, "run_s": 5.0, "agent_steps_per_s": pytest.approx(160.0),
+                    "ratio_to_population_1": 1.0, "memory_bytes": 1000},
+                   {"population": 4, "compile_s": 2.0, "run_s": 10.0, "agent_steps_per_s": pytest.approx(320.0),
+                    "ratio_to_population_1": pytest.approx(2.0), "memory_bytes": 4000}]
     table = capsys.readouterr().out.strip().splitlines()[-2:]
-    assert [line.split() for line in table] == [["1", "2.0", "1.00", "800", "1.00"], ["4", "3.0", "2.00", "1600", "2.00"]]
+    assert [line.split() for line in table] == [["1", "1.0", "5.00", "160", "1.00"], ["4", "2.0", "10.00", "320", "2.00"]]

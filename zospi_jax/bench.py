@@ -15,9 +15,10 @@ config with each algorithm of ``against``) it measures:
 * the memory: the device's peak where the backend reports one (GPUs, TPUs), else the
   ``population.estimate_memory`` figure, beside the device's capacity.
 
-Timings are the best of ``repeats`` calls after a warm-up call, measured with ``clock`` (a fake one in
-tests). Nothing here writes a file; ``zospi bench --out FILE`` writes the report as JSON with its
-provenance.
+Timings are the best of ``repeats`` calls after a warm-up call (``best_time``), measured with ``clock`` (a fake
+one in tests). The scripts in ``experiments/`` (``bench_updates``, ``bench``, ``bench_population``) time
+through ``best_time``, ``time_parts`` and ``measure_algo``. Nothing here writes a file; ``zospi bench
+--out FILE`` writes the report as JSON with its provenance.
 """
 
 from __future__ import annotations
@@ -36,6 +37,8 @@ from zospi_jax.replay import make_replay
 from zospi_jax.training import make_trainer, trainer_population_axes
 
 PARTS = ("step", "collect", "learn", "scoring")
+"""What ``zospi bench`` reports (``scoring`` only for algorithms with a zeroth-order step)."""
+ALL_PARTS = PARTS + ("sampling",)
 
 
 @dataclass
@@ -104,8 +107,11 @@ class BenchReport:
                 "rows": rows}
 
 
-def _best(fn: Callable, args: Sequence, repeats: int, clock: Callable[[], float]) -> float:
-    jax.block_until_ready(fn(*args))  # warm-up: compiles, and fills caches
+def best_time(fn: Callable, *args: Any, repeats: int = 3, clock: Callable[[], float] = time.perf_counter) -> float:
+    """Fastest of ``repeats`` timed calls of ``fn(*args)`` (each up to ``block_until_ready``) after one
+    warm-up call, which compiles and fills caches: the least noisy estimate of a call's cost on a
+    shared machine. Every benchmark here and in ``experiments/`` times through this function."""
+    jax.block_until_ready(fn(*args))
     best = float("inf")
     for _ in range(repeats):
         start = clock()
@@ -121,67 +127,111 @@ def _variant(config: Config, algo: str) -> Config:
     return config.replace(algo=algo, algo_kwargs=())
 
 
-def measure_algo(config: Config, *, env: Any = None, population: int = 1, iterations: int = 20, repeats: int = 2,
-                 clock: Callable[[], float] = time.perf_counter, say: Callable[[str], None] = lambda _: None) -> AlgoCost:
-    """The figures of one config (see the module docstring)."""
+def default_parts(config: Config) -> tuple[str, ...]:
+    """``step``, ``collect``, ``learn``, and ``scoring`` for an algorithm with a zeroth-order step."""
+    from zospi_jax.algos import get_algorithm
+
+    return PARTS if get_algorithm(config.algo).scored_actions(config) > 1 else PARTS[:3]
+
+
+def time_parts(config: Config, *, env: Any = None, population: int = 1, iterations: int = 20, repeats: int = 2,
+               parts: Sequence[str] | None = None, clock: Callable[[], float] = time.perf_counter,
+               say: Callable[[str], None] = lambda _: None) -> dict[str, float]:
+    """Seconds per vectorised iteration (of the whole population) of each part of ``config``'s
+    training step, each its own compiled ``lax.scan`` of ``iterations`` iterations on one state
+    whose replay holds a batch, timed by ``best_time``.
+
+    Parts: ``step`` (collect then learn), ``collect`` (acting, env step, auto-reset, replay insert),
+    ``learn`` (the ``updates_per_step`` updates alone), ``scoring`` (the actor loss alone, forward,
+    on as many replay batches as the updates; algorithms with a zeroth-order step) and
+    ``sampling`` (replay sampling alone, as many batches as the updates). ``parts`` defaults to
+    ``default_parts(config)``; only the parts asked for are compiled."""
+    parts = tuple(default_parts(config) if parts is None else parts)
+    unknown = sorted(set(parts) - set(ALL_PARTS))
+    if unknown:
+        raise ValueError(f"unknown benchmark parts {unknown}; parts: {', '.join(ALL_PARTS)}")
     num_envs, batch = config.num_envs, config.batch_size
     start_steps = num_envs * -(-batch // num_envs)  # the first multiple of num_envs that holds a batch
     capacity = max(start_steps + num_envs * (3 * iterations * (repeats + 1) + 2), batch)
     timing = dict(start_steps=start_steps, buffer_size=max(capacity, min(config.replay_capacity, capacity)))
     learning = make_trainer(config.replace(**timing), env)
-    acting = make_trainer(config.replace(**{**timing, "start_steps": 10**9}), env)
     hp = config.hyperparams()
     keys = jax.random.split(jax.random.PRNGKey(config.seed), population)
-    axes = trainer_population_axes(learning, hp)
-
-    def batched(fn):
-        return jax.jit(jax.vmap(fn, in_axes=(axes, 0), out_axes=(axes, 0)))
-
-    say(f"{config.algo}: compiling the training chunk")
-    chunk_trainer = make_trainer(config, env)
-    init = jax.jit(jax.vmap(chunk_trainer.init, in_axes=(0, None), out_axes=axes))
-    chunk_state = init(keys, hp)
-    chunk = jax.jit(jax.vmap(chunk_trainer.train_chunk, in_axes=(axes, None), out_axes=(axes, 0)))
-    start = clock()
-    chunk.lower(chunk_state, hp).compile()
-    compile_s = clock() - start
-    del chunk_state
-
+    axes = trainer_population_axes(learning, hp)  # shared counters: conds stay conds under vmap
     state = jax.jit(jax.vmap(learning.init, in_axes=(0, None), out_axes=axes))(keys, hp)
     fill = start_steps // num_envs + 1  # past start_steps: the next iteration learns
     state = jax.jit(jax.vmap(lambda s: learning.iterate(s, hp, fill)[0], in_axes=(axes,), out_axes=axes))(state)
+    replay = make_replay(learning.config)
 
-    def updates(s, k):
-        return jax.lax.scan(lambda c, kk: learning.update(c, kk, hp), s, jax.random.split(k, config.updates_per_step))
+    def scan(name, body):
+        def part(s, k):
+            return jax.lax.scan(body, s, jax.random.split(k, iterations))
 
-    def scan(body):
-        return batched(lambda s, k: jax.lax.scan(body, s, jax.random.split(k, iterations)))
+        part.__name__ = name  # names the program in profiles, dumps and fake timers
+        return jax.jit(jax.vmap(part, in_axes=(axes, 0), out_axes=(axes, 0)))
 
-    parts = {"step": scan(lambda s, _: learning.iterate(s, hp, 1)),
-             "collect": scan(lambda s, _: acting.iterate(s, hp, 1)),
-             "learn": scan(updates)}
-    if learning.algorithm.scored_actions(config) > 1:
+    def per_update(body):
+        """``updates_per_step`` calls of ``body(state, key) -> (state, ())`` as one iteration."""
+        return lambda s, k: jax.lax.scan(body, s, jax.random.split(k, config.updates_per_step))
+
+    def step(s, _):
+        return learning.iterate(s, hp, 1)
+
+    def collect(s, _):
+        return acting.iterate(s, hp, 1)
+
+    def update(s, k):
+        return learning.update(s, k, hp)
+
+    def sample(s, k):
+        batch_sum = sum(jnp.sum(x) for x in jax.tree.leaves(replay.sample(s.replay, k).experience))
+        return s.replace(episode_return=s.episode_return + batch_sum), None
+
+    def score(s, k):
+        k_sample, k_loss = jax.random.split(k)
+        obs = replay.sample(s.replay, k_sample).experience.obs
+        loss, _ = actor_loss(s.actor_params, s.view(), obs, k_loss, hp)
+        return s.replace(episode_return=s.episode_return + loss), None
+
+    bodies = {"step": step, "collect": collect, "learn": per_update(update), "sampling": per_update(sample),
+              "scoring": per_update(score)}
+    if "collect" in parts:
+        acting = make_trainer(config.replace(**{**timing, "start_steps": 10**9}), env)
+    if "scoring" in parts:
+        if learning.algorithm.scored_actions(config) <= 1:
+            raise ValueError(f"{config.algo} has no zeroth-order step to time (part 'scoring')")
         actor_loss = learning.algorithm.make_actor_loss(learning.nets, learning.config)
-        replay = make_replay(learning.config)
-
-        def scoring(s, k):
-            def one(carry, kk):
-                k_sample, k_loss = jax.random.split(kk)
-                obs = replay.sample(s.replay, k_sample).experience.obs
-                loss, _ = actor_loss(s.actor_params, s.view(), obs, k_loss, hp)
-                return carry + loss, None
-
-            total, _ = jax.lax.scan(one, jnp.zeros(()), jax.random.split(k, config.updates_per_step))
-            return s.replace(episode_return=s.episode_return + total), None
-
-        parts["scoring"] = scan(scoring)
     seconds = {}
-    for name, fn in parts.items():
+    for name in parts:
         say(f"{config.algo}: timing {name}")
-        seconds[name] = _best(fn, (state, keys), repeats, clock) / iterations
+        seconds[name] = best_time(scan(name, bodies[name]), state, keys, repeats=repeats, clock=clock) / iterations
+    return seconds
+
+
+def compile_seconds(config: Config, *, env: Any = None, population: int = 1,
+                    clock: Callable[[], float] = time.perf_counter) -> float:
+    """Seconds to trace and compile ``config``'s training chunk (vmapped over ``population``)."""
+    trainer = make_trainer(config, env)
+    hp = config.hyperparams()
+    keys = jax.random.split(jax.random.PRNGKey(config.seed), population)
+    axes = trainer_population_axes(trainer, hp)
+    state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None), out_axes=axes))(keys, hp)
+    chunk = jax.jit(jax.vmap(trainer.train_chunk, in_axes=(axes, None), out_axes=(axes, 0)))
+    start = clock()
+    chunk.lower(state, hp).compile()
+    return clock() - start
+
+
+def measure_algo(config: Config, *, env: Any = None, population: int = 1, iterations: int = 20, repeats: int = 2,
+                 clock: Callable[[], float] = time.perf_counter, say: Callable[[str], None] = lambda _: None) -> AlgoCost:
+    """The figures of one config (see the module docstring)."""
+    say(f"{config.algo}: compiling the training chunk")
+    compile_s = compile_seconds(config, env=env, population=population, clock=clock)
+    seconds = time_parts(config, env=env, population=population, iterations=iterations, repeats=repeats, clock=clock,
+                         say=say)
     memory, source = _memory(config, population, env)
     capacity, capacity_source, _ = device_capacity(jax.local_devices()[0])
-    return AlgoCost(config.algo, compile_s, seconds, num_envs * population / seconds["step"],
+    return AlgoCost(config.algo, compile_s, seconds, config.num_envs * population / seconds["step"],
                     config.updates_per_step * population / seconds["step"], population, memory, source, capacity,
                     capacity_source)
 
