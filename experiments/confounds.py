@@ -4,7 +4,8 @@ updates per interaction, and what does the authors' perturbation network add?
 The authors' ZOSPI made 10 updates per interaction at batch 25 through a perturbation network
 (docs/authors_variant.md); the paper's TD3 made one at batch 256 or 25. This script runs, on each
 env, {ZOSPI, TD3} x {batch 256 with 1 update per interaction; batch 25 with 10}, and ZOSPI with
-the perturbation network (``perturb_phi=0.05``) at 10, each cell's seeds as one vmapped population.
+the perturbation network (``perturb_phi=0.05``, as wide as the actor) at 10,
+each cell's seeds as one vmapped population.
 
     python -m experiments.confounds --out docs/data/confounds                   # 2 envs x 5 cells, 4 seeds, 12k steps
     python -m experiments.confounds --out /tmp/c --envs maze16 --seeds 2 --smoke   # seconds
@@ -41,7 +42,11 @@ SETTINGS = {"b256x1": dict(batch_size=256, updates_per_interaction=1),
 CELLS = (("zospi", "b256x1"), ("td3", "b256x1"), ("zospi", "b25x10"), ("td3", "b25x10"), ("zospi+xi", "b25x10"))
 """(method, setting); zospi+xi is ZOSPI with the authors' perturbation network (phi 0.05)."""
 BASE = dict(num_envs=8, eval_every=2000, start_steps=2000, eval_episodes=8, n_local=25, n_global=25)
-"""The scale that fits a CPU: 51 candidates (ZOSPI's update cost is about proportional to them)."""
+"""The scale that fits a CPU: 51 candidates (ZOSPI's update cost is about proportional to them),
+and the Config defaults' 64x64 actor and critic."""
+# The perturbation network's widths here are the actor's (64x64), as in the authors' code, where
+# actor, critic and perturbation network are all 400x300. At 400x300 beside 64x64 networks its 50
+# samples per state at 10 updates per interaction would cost about 10^14 flops a cell: hours here.
 
 
 @dataclass
@@ -92,7 +97,11 @@ def cell_config(env: str, method: str, setting: str, args: Args) -> Config:
         values["updates_per_step"] = SETTINGS[setting]["updates_per_interaction"] * 4
         if env == "maze16":
             values.update(env_kwargs={"size": 8}, episode_length=0)
-    return Config(**values)
+    config = Config(**values)
+    if method == "zospi+xi":  # the perturbation network as wide as the actor
+        config = config.replace(algo_kwargs={"perturb_phi": 0.05,
+                                             "perturb_hidden": "x".join(map(str, config.actor_hidden))})
+    return config
 
 
 def run_cell(env: str, method: str, setting: str, args: Args) -> dict:

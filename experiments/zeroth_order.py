@@ -1,4 +1,4 @@
-"""When does the global search pay? Dose and response on the two-peak probe.
+"""When does the global search pay? Dose and response on the two-peak probe and on the maze.
 
 ``n_global`` in {0, 10, 50, 200} with ``n_local`` fixed at 50, and TD3 beside them, on
 ``probe_two_peak`` (a wide low peak at a = -0.5, a narrow high one at a = 0.8 that gradient ascent
@@ -10,11 +10,20 @@ zeroth-order diagnostics of the chunk (where a+ came from; ``zospi_jax.algos.zos
     python -m experiments.zeroth_order --out docs/data/zeroth_order
     python -m experiments.zeroth_order --out /tmp/z --seeds 2 --smoke      # seconds
 
+``--study maze`` runs the same dose and response on the Four-Solution-Maze (N=32, the ``Config``
+defaults: 8 envs, batch 128, 4 updates per vectorised step, 64x64 networks, 50 local samples) at
+100k steps, with ZOSPI-UCB and TD3 beside it: the greedy return and the diagnostics every 5k steps,
+and at 100k each seed's nearest-region fraction (the share of a 16x16 grid of starts whose greedy
+rollout ends in the region nearest to the start).
+
+    python -m experiments.zeroth_order --study maze --out docs/data/zeroth_order_maze
+
 Writes into ``--out``: ``cells/<cell>.json`` (config, per-seed curves of the return and of every
 diagnostic; finished cells are skipped on a rerun), ``table.md`` (per cell: seeds that found the high
 peak with a Wilson 95% interval, the final return's mean with a bootstrap interval, the share of
 winners that were global samples in the first and in the last chunk with updates), ``curves.png``
-(success rate and global-winner share against steps) and ``versions.json``.
+(success rate and global-winner share against steps) and ``versions.json``; for the maze, the table
+gives the nearest-region fraction in place of "found", and ``curves.png`` the return.
 """
 
 from __future__ import annotations
@@ -23,6 +32,7 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import tyro
@@ -39,6 +49,24 @@ TOLERANCE = 0.05
 CELLS = {"td3": dict(algo="td3"), **{f"zospi-global{n}": dict(algo="zospi", n_global=n) for n in (0, 10, 50, 200)}}
 BASE = dict(env=PROBE, num_envs=20, updates_per_step=20, batch_size=32, start_steps=1000, actor_hidden=(32, 32),
             critic_hidden=(32, 32), eval_episodes=1, n_local=50, total_steps=20_000, eval_every=1000)
+MAZE_CELLS = {"td3": dict(algo="td3"), **{f"zospi-global{n}": dict(algo="zospi", n_global=n) for n in (0, 10, 50, 200)},
+              "zospi_ucb": dict(algo="zospi_ucb")}
+"""zospi-global50 is ZOSPI at the Config defaults; zospi_ucb runs them too (K=5, phi=1, 50 + 50)."""
+MAZE_BASE = dict(env="four_solution_maze", n_local=50, total_steps=100_000, eval_every=5000)
+MAZE_GRID = 16
+"""Start grid side of the nearest-region fraction (as the maze page)."""
+PROBE_VARIANTS = {"zospi": ("maze", {}), "refine": ("refine", {}), "authors": ("authors", {}),
+                  "td3": ("maze", {"algo": "td3"}), "sac": ("sac", {})}
+"""variant -> (preset, changes): as experiments/probes.py, with SAC."""
+PROBE_TOLERANCE = {"probe_two_peak": 0.05, "probe_narrow_far": 0.025}
+"""Half the global peak's width, as experiments/probes.py."""
+PROBE_CELLS = {f"{v}-{probe.removeprefix('probe_')}": dict(variant=v, env=probe)
+               for probe in PROBE_TOLERANCE for v in PROBE_VARIANTS}
+PROBE_SCALE = {k: v for k, v in BASE.items() if k not in ("env", "n_local")}
+"""Each variant's preset at the dose study's scale (one update per interaction, batch 32, 32x32
+networks, 1000 random steps, 20k steps), where the critic fits the reward; the authors'
+perturbation network as wide as the actor (32x32)."""
+STUDIES = {"two_peak": (CELLS, BASE), "maze": (MAZE_CELLS, MAZE_BASE), "probes": (PROBE_CELLS, PROBE_SCALE)}
 
 
 @dataclass
@@ -47,8 +75,13 @@ class Args:
 
     out: Path = Path("results/zeroth_order")
     """Output folder (created; finished cells are kept and skipped)."""
-    cells: tuple[str, ...] = tuple(CELLS)
-    """Which cells: td3, zospi-global0, zospi-global10, zospi-global50, zospi-global200."""
+    study: Literal["two_peak", "maze", "probes"] = "two_peak"
+    """two_peak (n_global on the probe, 20k steps), maze (n_global on the maze, 100k steps, with
+    zospi_ucb) or probes (zospi, refine, authors, td3 and sac from their presets on two_peak and
+    narrow_far at one update per interaction)."""
+    cells: tuple[str, ...] = ()
+    """Which cells (default: all of the study's): td3, zospi-global0, zospi-global10, zospi-global50,
+    zospi-global200, and zospi_ucb on the maze."""
     seeds: int = 8
     """Seeds per cell."""
     smoke: bool = False
@@ -57,31 +90,57 @@ class Args:
     """Rebuild table.md and curves.png from cells/."""
 
 
+def study_cells(args: Args) -> dict[str, dict]:
+    return STUDIES[args.study][0]
+
+
 def cell_config(cell: str, args: Args) -> Config:
-    values = {**BASE, **CELLS[cell]}
+    cells, base = STUDIES[args.study]
+    if args.study == "probes":
+        preset, changes = PROBE_VARIANTS[cells[cell]["variant"]]
+        values = {**Config.from_preset(preset).to_dict(), **changes, **base, "env": cells[cell]["env"]}
+        if values.get("algo_kwargs") and cells[cell]["variant"] == "authors":  # xi as wide as the actor
+            values["algo_kwargs"] = {**dict(kv.split("=") for kv in values["algo_kwargs"]),
+                                     "perturb_hidden": "x".join(map(str, base["actor_hidden"]))}
+    else:
+        values = {**base, **cells[cell]}
     if args.smoke:
         values.update(total_steps=400, eval_every=200, start_steps=100, num_envs=4, updates_per_step=4, batch_size=8,
                       actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=min(values.get("n_global", 2), 2))
-    return Config(**values)
+        if args.study == "maze":
+            values.update(env_kwargs={"size": 8}, ensemble_size=2)
+    return Config.from_dict(values)
 
 
 def run_cell(cell: str, args: Args) -> dict:
     from envs import make_env
+    from zospi_jax.training import make_trainer
 
     config = cell_config(cell, args)
     start = time.perf_counter()
     (result,) = train_population(config, seeds=range(args.seeds))
-    threshold = float(make_env(PROBE).raw.success_return(TOLERANCE))
     curves = {k: np.asarray(v, dtype=np.float64).tolist() for k, v in result.metrics.items()
               if k not in ("env_steps", "wall_time")}
-    return {"cell": cell, "config": config.to_dict(), "seeds": list(range(args.seeds)), "threshold": threshold,
-            "env_steps": [int(s) for s in np.asarray(result.metrics["env_steps"])[0]], "curves": curves,
-            "wall_s": time.perf_counter() - start}
+    row = {"cell": cell, "study": args.study, "config": config.to_dict(), "seeds": list(range(args.seeds)),
+           "env_steps": [int(s) for s in np.asarray(result.metrics["env_steps"])[0]], "curves": curves}
+    if args.study == "maze":
+        from experiments.maze_experiment import nearest_region_fractions
+
+        maze = make_env(config.env, env_kwargs=config.env_settings).raw
+        actor = make_trainer(config).nets.actor
+        row["nearest_region_fraction"] = nearest_region_fractions(maze, actor.apply, result.state.actor_params,
+                                                                  MAZE_GRID).tolist()
+    else:
+        tolerance = PROBE_TOLERANCE.get(config.env, TOLERANCE)
+        row["threshold"] = float(make_env(config.env).raw.success_return(tolerance))
+    row["wall_s"] = time.perf_counter() - start
+    return row
 
 
 def read_cells(out: Path) -> list[dict]:
     cells = {p.stem: json.loads(p.read_text()) for p in (out / "cells").glob("*.json")}
-    return [cells[c] for c in CELLS if c in cells]
+    order = list(CELLS) + [c for c in MAZE_CELLS if c not in CELLS] + list(PROBE_CELLS)
+    return [cells[c] for c in order if c in cells]
 
 
 def _share(values: np.ndarray) -> float:
@@ -93,19 +152,30 @@ def report(out: Path) -> str:
     cells = read_cells(out)
     if not cells:
         raise ScriptError(f"{str(out)!r} holds no finished cells (cells/*.json) to report")
+    maze = cells[0].get("study") == "maze"
     rows = []
     for c in cells:
         returns = np.asarray(c["curves"]["eval_return"])
-        found = returns[:, -1] >= c["threshold"]
-        ci = binomtest(int(found.sum()), found.size).proportion_ci(method="wilson")
+        if maze:
+            fractions = np.asarray(c["nearest_region_fraction"])
+            f_low, f_high = mean_interval(fractions)
+            outcome = f"{fractions.mean():.2f} [{f_low:.2f}, {f_high:.2f}]"
+        else:
+            found = returns[:, -1] >= c["threshold"]
+            ci = binomtest(int(found.sum()), found.size).proportion_ci(method="wilson")
+            outcome = f"{int(found.sum())}/{found.size} [{ci.low:.2f}, {ci.high:.2f}]"
         low, high = mean_interval(returns[:, -1])
         wins = np.asarray(c["curves"].get("zo_from_global", np.full_like(returns, np.nan)))
         learned = [i for i in range(wins.shape[1]) if np.any(np.isfinite(wins[:, i]))]
         first = f"{_share(wins[:, learned[0]]):.2f}" if learned else "-"
         last = f"{_share(wins[:, learned[-1]]):.2f}" if learned else "-"
-        rows.append([c["cell"], f"{int(found.sum())}/{found.size} [{ci.low:.2f}, {ci.high:.2f}]",
-                     f"{returns[:, -1].mean():.2f} [{low:.2f}, {high:.2f}]", first, last, f"{c['wall_s']:.0f}"])
-    table = markdown_table(["cell", "found a = 0.8 (final) [Wilson 95%]", "final return: mean [95% CI]",
+        digits = 1 if maze else 2
+        rows.append([c["cell"], outcome, f"{returns[:, -1].mean():.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]",
+                     first, last, f"{c['wall_s']:.0f}"])
+    outcome_head = ("nearest-region fraction at the end: mean [95% CI]" if maze
+                    else "found the optimum (final) [Wilson 95%]" if cells[0].get("study") == "probes"
+                    else "found a = 0.8 (final) [Wilson 95%]")
+    table = markdown_table(["cell", outcome_head, "final return: mean [95% CI]",
                             "global-winner share, first chunk with updates", "same, last chunk", "wall s"], rows)
     (out / "table.md").write_text(table)
     _figure(out, cells)
@@ -118,15 +188,18 @@ def _figure(out: Path, cells: list[dict]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    maze = cells[0].get("study") == "maze"
+    order = list(PROBE_CELLS) if cells[0].get("study") == "probes" else list(MAZE_CELLS)
     fig, (ax_found, ax_global) = plt.subplots(1, 2, figsize=(10, 3.6))
     for c in cells:
-        steps, color = c["env_steps"], f"C{list(CELLS).index(c['cell'])}"  # one colour per cell in both panels
+        steps, color = c["env_steps"], f"C{order.index(c['cell'])}"  # one colour per cell in both panels
         returns = np.asarray(c["curves"]["eval_return"])
-        ax_found.plot(steps, np.mean(returns >= c["threshold"], axis=0), label=c["cell"], color=color)
+        ax_found.plot(steps, returns.mean(axis=0) if maze else np.mean(returns >= c["threshold"], axis=0),
+                      label=c["cell"], color=color)
         if "zo_from_global" in c["curves"]:
             wins = np.asarray(c["curves"]["zo_from_global"])
             ax_global.plot(steps, [_share(wins[:, i]) for i in range(wins.shape[1])], label=c["cell"], color=color)
-    ax_found.set_ylabel("share of seeds at the high peak")
+    ax_found.set_ylabel("greedy return, mean over seeds" if maze else "share of seeds at the high peak")
     ax_global.set_ylabel("share of a+ that were global samples")
     for ax in (ax_found, ax_global):
         ax.set_xlabel("env steps")
@@ -141,13 +214,15 @@ def _figure(out: Path, cells: list[dict]) -> None:
 def main(args: Args) -> str:
     out = Path(args.out)
     if not args.report_only:
-        unknown = sorted(set(args.cells) - set(CELLS))
+        cells = args.cells or tuple(study_cells(args))
+        unknown = sorted(set(cells) - set(study_cells(args)))
         if unknown:
-            raise ScriptError(f"--cells: unknown {', '.join(unknown)}; cells: {', '.join(CELLS)}")
-        for cell in args.cells:
+            raise ScriptError(f"--cells: unknown {', '.join(unknown)}; cells of --study {args.study}: "
+                              f"{', '.join(study_cells(args))}")
+        for cell in cells:
             cell_config(cell, args)
         write_versions(out, args)
-        run_missing_cells(out, [(cell, lambda cell=cell: run_cell(cell, args)) for cell in args.cells], args.seeds)
+        run_missing_cells(out, [(cell, lambda cell=cell: run_cell(cell, args)) for cell in cells], args.seeds)
     table = report(out)
     print(table)
     return table

@@ -9,7 +9,7 @@ import pytest
 
 from zospi_jax import Config, ConfigError, train
 from zospi_jax.algos import LearnerView, Networks, get_algorithm
-from zospi_jax.algos.zospi import PERTURB_HIDDEN, PerturbedActor
+from zospi_jax.algos.zospi import PerturbedActor
 from zospi_jax.networks import MLP, Actor, Critic, apply_critics, init_critics
 from zospi_jax.sampling import global_samples, zeroth_order_search
 
@@ -28,9 +28,9 @@ def _setup(phi=0.05, low=-1.0, high=1.0, **config_changes):
     return config, nets, params, target, critics, obs
 
 
-def _xi_by_hand(params, obs, actions, phi, low=-1.0, high=1.0):
+def _xi_by_hand(params, obs, actions, phi, low=-1.0, high=1.0, hidden=(400, 300)):
     """clip(a + phi * half * tanh(MLP_400,300([s, a])), box), written out from the parameters."""
-    residual = MLP(PERTURB_HIDDEN, ACT).apply({"params": params["params"]["perturb"]},
+    residual = MLP(hidden, ACT).apply({"params": params["params"]["perturb"]},
                                               jnp.concatenate([obs, actions], axis=-1))
     return jnp.clip(actions + phi * (high - low) / 2 * jnp.tanh(residual), low, high)
 
@@ -49,6 +49,20 @@ def test_the_residual_stays_within_phi_of_the_action_and_inside_the_box():
     base = Actor((16,), ACT, -2.0, 2.0).apply({"params": {"MLP_0": params["params"]["MLP_0"]}}, obs)
     np.testing.assert_allclose(nets.actor.apply(params, obs), _xi_by_hand(params, obs, base, 0.05, -2.0, 2.0),
                                rtol=1e-5, atol=1e-6)
+
+
+def test_perturb_hidden_sets_the_residual_widths_and_bad_text_is_one_clear_error():
+    config = Config(actor_hidden=(16,), critic_hidden=(16,), algo_kwargs={"perturb_phi": 0.1, "perturb_hidden": "8x4"})
+    actor = get_algorithm("zospi").make_actor(config, ACT, -1.0, 1.0)
+    params = actor.init(jax.random.PRNGKey(0), jnp.zeros(OBS))
+    kernels = [params["params"]["perturb"][f"Dense_{i}"]["kernel"].shape for i in range(3)]
+    assert kernels == [(OBS + ACT, 8), (8, 4), (4, ACT)]
+    obs = jax.random.normal(jax.random.PRNGKey(1), (B, OBS))
+    actions = jax.random.uniform(jax.random.PRNGKey(2), (B, ACT), minval=-1, maxval=1)
+    np.testing.assert_allclose(actor.apply(params, obs, actions, method=PerturbedActor.perturb),
+                               _xi_by_hand(params, obs, actions, 0.1, hidden=(8, 4)), rtol=1e-5, atol=1e-6)
+    with pytest.raises(ConfigError, match="perturb_hidden must be positive widths joined by x"):
+        Config(algo_kwargs={"perturb_phi": 0.1, "perturb_hidden": "8,4"})
 
 
 def test_actor_loss_is_the_regression_onto_the_perturbed_winner_plus_the_perturbation_loss():

@@ -24,3 +24,34 @@ def test_zeroth_order_script_records_where_the_winners_came_from(tmp_path):
     assert "zo_from_global" not in cells[0]["curves"] and "q_gap" in cells[0]["curves"]
     row = [line for line in table.splitlines() if line.startswith("| zospi-global10")][0]
     assert row.split("|")[2].strip().endswith("]") and (tmp_path / "curves.png").stat().st_size > 0
+
+
+def test_maze_study_records_each_seeds_nearest_region_fraction(tmp_path):
+    configs = {c: cell_config(c, Args(study="maze")) for c in ("td3", "zospi-global0", "zospi-global200", "zospi_ucb")}
+    assert {c.total_steps for c in configs.values()} == {100_000} and {c.n_local for c in configs.values()} == {50}
+    assert configs["zospi-global200"].n_global == 200 and configs["zospi_ucb"].algo == "zospi_ucb"
+    assert configs["zospi-global0"].updates_per_step == 4 and configs["zospi-global0"].env == "four_solution_maze"
+    with pytest.raises(ScriptError, match="cells of --study maze"):
+        main(Args(out=tmp_path, study="maze", cells=("zospi-ucb",)))
+    table = main(Args(out=tmp_path, study="maze", cells=("td3", "zospi_ucb"), seeds=2, smoke=True))
+    cells = read_cells(tmp_path)
+    assert [c["cell"] for c in cells] == ["td3", "zospi_ucb"]
+    for c in cells:
+        assert len(c["nearest_region_fraction"]) == 2 and all(0 <= f <= 1 for f in c["nearest_region_fraction"])
+    assert "ucb_bonus_share" in cells[1]["curves"] and "nearest-region fraction" in table.splitlines()[0]
+    assert (tmp_path / "curves.png").stat().st_size > 0
+
+
+def test_probe_study_trains_each_variant_from_its_preset_at_one_update_per_interaction(tmp_path):
+    configs = {c: cell_config(c, Args(study="probes")) for c in ("zospi-narrow_far", "authors-two_peak", "sac-two_peak",
+                                                                 "refine-narrow_far")}
+    for config in configs.values():
+        assert (config.updates_per_step, config.num_envs, config.batch_size, config.actor_hidden) == (20, 20, 32, (32, 32))
+    assert configs["authors-two_peak"].algo_settings.perturb_hidden == "32x32"
+    assert configs["authors-two_peak"].algo_settings.perturb_phi == 0.05 and configs["authors-two_peak"].zo_mask
+    assert configs["refine-narrow_far"].zo_search == "refine" and configs["sac-two_peak"].algo == "sac"
+    assert configs["zospi-narrow_far"].env == "probe_narrow_far"
+    table = main(Args(out=tmp_path, study="probes", cells=("authors-narrow_far", "sac-narrow_far"), seeds=2, smoke=True))
+    cells = read_cells(tmp_path)
+    assert [c["cell"] for c in cells] == ["authors-narrow_far", "sac-narrow_far"]
+    assert "found the optimum" in table.splitlines()[0] and "entropy" in cells[1]["curves"]

@@ -9,8 +9,8 @@ the search itself. ``make_zeroth_order_actor_loss`` is shared with ZOSPI-UCB, wh
 candidates by an upper bound instead.
 
 The authors' perturbation network (``--algo-kwargs perturb_phi=0.05``, the ``authors`` preset;
-docs/authors_variant.md): a residual xi(s, a) = clip(a + phi * half-range * tanh(MLP_400,300([s, a])),
-box), trained by gradient ascent on Q_1(s, xi(s, a)) over global samples. The agent acts and is
+docs/authors_variant.md): a residual xi(s, a) = clip(a + phi * half-range * tanh(MLP([s, a])), box),
+its MLP 400x300 as the authors' (``perturb_hidden``), trained by gradient ascent on Q_1(s, xi(s, a)) over global samples. The agent acts and is
 evaluated with xi(s, pi(s)); every candidate but the centre passes through the TARGET xi before it
 is scored, and a+ is the perturbed winner that pi(s) is regressed onto; the critic target's next
 action is pi'(s') without it. So the published ZOSPI is a hybrid of the zeroth-order step and a
@@ -33,7 +33,7 @@ from zospi_jax.algos.registry import Algorithm, register_algorithm
 from zospi_jax.networks import MLP, as_box, score_candidates
 from zospi_jax.sampling import global_samples, zeroth_order_search
 
-PERTURB_HIDDEN = (400, 300)
+PERTURB_HIDDEN = "400x300"
 """The perturbation network's hidden layers, as the authors' PHI_NET (ReLU)."""
 
 
@@ -47,8 +47,19 @@ class ZospiSettings:
     authors use 3e-4 for both) and its target with the actor's target."""
     perturb_samples: int = 50
     """Global samples per state in the perturbation network's loss (the authors' 50)."""
+    perturb_hidden: str = PERTURB_HIDDEN
+    """The perturbation network's hidden widths joined by ``x`` (the authors' ``400x300``; a run
+    with smaller actor and critic may match them, e.g. ``64x64``)."""
+
+    @property
+    def perturb_layers(self) -> tuple[int, ...]:
+        return tuple(int(w) for w in str(self.perturb_hidden).split("x"))
 
     def __post_init__(self):
+        widths = str(self.perturb_hidden).split("x")
+        if not all(w.isdigit() and int(w) > 0 for w in widths):
+            raise ValueError(f"setting perturb_hidden must be positive widths joined by x (like 400x300), "
+                             f"got {self.perturb_hidden!r}")
         if not (math.isfinite(self.perturb_phi) and 0.0 <= self.perturb_phi <= 1.0):
             raise ValueError(f"setting perturb_phi must be in [0, 1], got {self.perturb_phi}")
         if self.perturb_samples < 1:
@@ -64,10 +75,11 @@ class PerturbedActor(nn.Module):
     action_low: float | tuple[float, ...] = -1.0
     action_high: float | tuple[float, ...] = 1.0
     phi: float = 0.05
+    perturb_hidden: Sequence[int] = (400, 300)
 
     def setup(self):
         self.mlp = MLP(self.hidden, self.action_size, name="MLP_0")
-        self.residual = MLP(PERTURB_HIDDEN, self.action_size, name="perturb")
+        self.residual = MLP(tuple(self.perturb_hidden), self.action_size, name="perturb")
 
     def base(self, obs):
         """pi(s) alone: tanh scaled into the box, as ``networks.Actor``."""
@@ -88,7 +100,8 @@ def make_actor(config: RunConfig, action_size: int, action_low, action_high):
     phi = config.algo_settings.perturb_phi
     if phi == 0.0:
         return deterministic_actor(config, action_size, action_low, action_high)
-    return PerturbedActor(tuple(config.actor_hidden), action_size, action_low, action_high, phi)
+    return PerturbedActor(tuple(config.actor_hidden), action_size, action_low, action_high, phi,
+                          config.algo_settings.perturb_layers)
 
 
 def _perturbed(nets: Networks) -> bool:
