@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import json
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+from zospi_jax import files
 from zospi_jax.provenance import provenance
 
 
@@ -63,15 +63,8 @@ def report_head(args: Any) -> dict[str, Any]:
     return {"versions": record["versions"], "provenance": record, "args": _as_dict(args)}
 
 
-def write_json(path: Path, data: Any) -> Path:
-    """Writes ``data`` as indented JSON to ``path`` (parents created) through a temporary file, so
-    that a call cut short never leaves half a file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=str))
-    tmp.replace(path)
-    return path
+write_json = files.write_json
+"""Writes JSON atomically (``zospi_jax.files``): a call cut short never leaves half a file."""
 
 
 def write_versions(out: Path, args: Any, **extra: Any) -> Path:

@@ -50,7 +50,7 @@ import numpy as np
 import tyro
 
 from experiments import peers
-from experiments.common import ScriptError, exit_on_script_error, progress_bar, write_versions
+from experiments.common import ScriptError, exit_on_script_error, progress_bar, write_json, write_versions
 from experiments.peers import PEERS
 from zospi_jax import Config, ConfigError, checkpointing, driver, policy, stats
 from zospi_jax.config import preset_values
@@ -179,7 +179,7 @@ def run(task: str, algo: str, args: Args, run_file: Path | None = None, bar=None
         result["returns"] = report.history["eval_return"].tolist()
         result["complete"] = report.complete
         if run_file is not None:
-            driver.write_json(run_file, result)
+            write_json(run_file, result)
         print(f"{task:>12} {algo:>6}: {result['steps'][-1]:>8} steps  return {np.mean(report.metrics['eval_return']):8.1f}  "
               f"{result['run_s']:6.0f} s", flush=True)
 
@@ -193,7 +193,7 @@ def run(task: str, algo: str, args: Args, run_file: Path | None = None, bar=None
                                             args.seeds)
         _print_terms(task, algo, result["final_terms"])
     if run_file is not None:
-        driver.write_json(run_file, result)
+        write_json(run_file, result)
     return result
 
 

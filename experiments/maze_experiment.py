@@ -47,6 +47,7 @@ import tyro
 import yaml
 
 from envs.maze import FourSolutionMaze
+from envs.maze_drawing import draw_policy
 from experiments.common import ScriptError, progress_bar
 from zospi_jax import Config, driver, outputs
 from zospi_jax.algos import algorithm_names
@@ -390,8 +391,8 @@ def _write_figures(out: Path, runs: dict[str, dict[str, Any]], maze: FourSolutio
     rows = -(-len(runs) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 4.2 * rows), squeeze=False)
     for ax, (method, run) in zip(axes.ravel(), runs.items()):
-        image = maze.draw_policy(
-            ax, run["positions"], run["actions"], run["values"],
+        image = draw_policy(
+            maze, ax, run["positions"], run["actions"], run["values"],
             f"{LABELS[method]} (seed 0): nearest from {100 * run['fractions'][0]:.0f}%\ncolour: {run['value_label']}")
         fig.colorbar(image, ax=ax, fraction=0.046)
     for ax in axes.ravel()[len(runs):]:

@@ -23,7 +23,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
-import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +30,7 @@ from typing import Any
 
 import jax
 
+from zospi_jax import files
 from zospi_jax.config import Config, ConfigError
 
 FORMAT_VERSION = 1
@@ -198,25 +198,17 @@ def write_run_config(run_dir: Path, members: Config | list[Config], versions: di
     record = {"config": members[0].to_dict(), "env_class": env_class, "versions": versions, "resumes": resumes}
     if len(members) > 1:
         record["members"] = [m.to_dict() for m in members]
-    _atomic_write(run_dir / "config.json", json.dumps(record, indent=2))
+    files.write_json(run_dir / "config.json", record)
 
 
 def rewrite_metrics(path: Path, history: dict[str, list[float]]) -> None:
     """Replaces ``metrics.csv`` by the checkpoint's rows: rows logged after the checkpoint, by
     the run that was stopped, are dropped and come again, identical, from the resumed run."""
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", newline="") as f:
+    with files.written(path) as tmp, tmp.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(history))
         writer.writeheader()
         for values in zip(*history.values()):
             writer.writerow(dict(zip(history, values)))
-    os.replace(tmp, path)
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 # --- resume --------------------------------------------------------------------------------------

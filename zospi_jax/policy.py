@@ -9,13 +9,9 @@ A policy folder holds what acting needs and nothing else:
   arrays (orbax ``StandardSave``; a population's leaves carry a leading member axis).
 
 A run folder of ``runner.train`` holds one policy per checkpoint in ``policies/<env_steps>/``
-(the newest is the final one). ``load_policy`` also reads folders written before this format:
-
-* ``params/`` of a run folder (actor, critics and targets; no observation statistics, so a
-  run trained with ``normalize_obs`` is refused unless it has a full-state checkpoint);
-* full-state checkpoints ``checkpoints/<step>/`` (``zospi_jax.checkpointing``);
-* ``experiments/locomotion.py``'s ``runs/<task>-<algo>-policy/`` (actor and statistics stacked
-  over seeds) with its run file ``runs/<task>-<algo>.json`` beside it.
+(the newest is the final one). ``load_policy`` also reads a run's full-state checkpoints
+``checkpoints/<step>/`` (``zospi_jax.checkpointing``), and the layouts written before this format
+through ``zospi_jax.legacy``.
 
 Nothing is unpickled: arrays are read as orbax saved them and checked against the shapes the
 config implies before they are used.
@@ -24,9 +20,6 @@ config implies before they are used.
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -35,8 +28,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from zospi_jax.config import Config, ConfigError
+from zospi_jax import files, legacy
 from zospi_jax.algos import get_algorithm
+from zospi_jax.config import Config, ConfigError
 from zospi_jax.networks import Params
 from zospi_jax.normalization import RunningStats, normalize
 
@@ -121,19 +115,11 @@ def save_policy(path: str | Path, actor_params: Params, obs_stats: RunningStats,
             "env_steps": None if env_steps is None else int(env_steps), "members": members,
             "observation_size": observation_size, "action_size": action_size,
             "action_low": float(action_low), "action_high": float(action_high), **(extra or {})}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
-    try:
+    with files.written_dir(path) as tmp:
         tree = {"actor": actor_params, "obs_stats": _stats_dict(obs_stats)}
         with ocp.StandardCheckpointer() as checkpointer:
             checkpointer.save(tmp / "params", tree)
         (tmp / POLICY_FILE).write_text(json.dumps(meta, indent=2))
-        if path.exists():
-            shutil.rmtree(path)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
     return path
 
 
@@ -235,10 +221,13 @@ def _find(path: Path, step: int | None) -> SavedPolicy:
     elif step is not None:
         raise PolicyError(f"{str(path)!r} has no policy at step {step}; saved steps: "
                           f"{', '.join(map(str, steps)) or 'none'}")
-    if (path / "params").is_dir() and (path / "config.json").is_file():
-        return _read_old_params(path)
-    if (path / "_CHECKPOINT_METADATA").is_file() and path.name.endswith("-policy"):
-        return _read_locomotion(path)
+    try:
+        old = legacy.read_old_layout(path, restore=_restore, read_config=_config)
+    except legacy.LegacyLayoutError as err:
+        raise PolicyError(str(err)) from None
+    if old is not None:
+        return _checked(old.actor, old.obs_stats, old.config, old.path, old.layout, old.env_steps, old.members,
+                        -1.0, 1.0)
     raise PolicyError(f"{str(path)!r} holds no saved policy (no {POLICY_FILE}, {POLICIES}/, checkpoints/ or params/)")
 
 
@@ -282,17 +271,6 @@ def _read_policy_folder(path: Path) -> SavedPolicy:
                     meta.get("members"), meta["action_low"], meta["action_high"])
 
 
-def _read_old_params(run_dir: Path) -> SavedPolicy:
-    from zospi_jax.checkpointing import CheckpointError, run_config
-
-    try:
-        config = run_config(run_dir)
-    except CheckpointError as err:
-        raise PolicyError(str(err)) from None
-    tree = _restore(run_dir / "params", "parameters")
-    return _checked(tree.get("actor"), None, config, run_dir / "params", "params", None, None, -1.0, 1.0)
-
-
 def _read_checkpoint(run_dir: Path, step: int) -> SavedPolicy:
     """The actor and statistics of a full-state checkpoint. Its shapes come from ``config.json``:
     a resume may change only fields that keep them (``checkpointing.SAFE_FIELDS``)."""
@@ -309,24 +287,6 @@ def _read_checkpoint(run_dir: Path, step: int) -> SavedPolicy:
     return _checked(state.actor_params, _stats_dict(state.obs_stats), config, run_dir / "checkpoints" / str(step),
                     "checkpoint", int(state.env_steps), None, trainer.env_info.action_low,
                     trainer.env_info.action_high)
-
-
-def _read_locomotion(path: Path) -> SavedPolicy:
-    run_file = path.with_name(path.name[: -len("-policy")] + ".json")
-    if not run_file.is_file():
-        raise PolicyError(f"{str(path)!r} looks like experiments/locomotion.py's policies, but its run file "
-                          f"{str(run_file)!r} (which holds the config) is missing")
-    try:
-        result = json.loads(run_file.read_text())
-        values = result["config"]
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as err:
-        raise PolicyError(f"{str(run_file)!r} is not a locomotion run file ({err})") from None
-    config = _config(values, run_file)
-    tree = _restore(path, "policies")
-    actor = tree.get("actor")
-    members = int(_kernels(actor)[0].shape[0]) if actor is not None and _kernels(actor) else None
-    steps = result.get("steps") or [None]
-    return _checked(actor, tree.get("obs_stats"), config, path, "locomotion", steps[-1], members, -1.0, 1.0)
 
 
 def _kernels(actor_params) -> list:

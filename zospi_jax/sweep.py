@@ -51,6 +51,7 @@ from typing import Annotated, Any
 import numpy as np
 import tyro
 
+from zospi_jax import files
 from zospi_jax.config import Config, ConfigError, check_env
 
 SWEEP_KEYS = ("name", "base", "base_file", "seeds", "grid", "random", "variants", "max_population")
@@ -204,12 +205,6 @@ def _read_member(out: Path, member: Member) -> list[list[str]]:
     return list(csv.reader((out / "members" / f"{member.id}.csv").open()))[1:]
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
-
-
 def write_results(sweep: Sweep, out: Path) -> Path:
     """Rebuilds ``results.csv`` from the member files (plan order) and draws the figures."""
     header = ["member", "label", "seed", *sweep.swept_fields, *MEMBER_FIELDS]
@@ -336,10 +331,10 @@ def run_sweep(path: str | Path, out: str | Path | None = None, *, progress: bool
     if plan_path.exists() and json.loads(plan_path.read_text()) != json.loads(json.dumps(plan)):
         raise ConfigError(f"results folder {str(out)!r} holds a different sweep; choose another folder")
     if jax.process_index() == 0:
-        _write_atomic(plan_path, json.dumps(plan, indent=1))
-        _write_atomic(out / "sweep.yaml", Path(path).read_text())
+        files.write_text(plan_path, json.dumps(plan, indent=1))
+        files.write_text(out / "sweep.yaml", Path(path).read_text())
         for m in sweep.members:
-            _write_atomic(out / "configs" / f"{m.id}.json", json.dumps(m.config.to_dict(), indent=1))
+            files.write_text(out / "configs" / f"{m.id}.json", json.dumps(m.config.to_dict(), indent=1))
 
     owned = owned_by_this_process(len(sweep.members))
     done = {i for i in owned if (out / "members" / f"{sweep.members[i].id}.csv").exists()}
@@ -358,7 +353,7 @@ def run_sweep(path: str | Path, out: str | Path | None = None, *, progress: bool
             result = train_group([sweep.members[i].config for i in call], indices=call, check_memory=False)
             seconds = time.perf_counter() - start
             for j, i in enumerate(call):
-                _write_atomic(out / "members" / f"{sweep.members[i].id}.csv", _member_csv({k: v[j] for k, v in result.metrics.items()}))
+                files.write_text(out / "members" / f"{sweep.members[i].id}.csv", _member_csv({k: v[j] for k, v in result.metrics.items()}))
             with (out / "calls.jsonl").open("a") as f:
                 f.write(json.dumps({"members": [sweep.members[i].id for i in call], "seconds": round(seconds, 2),
                                     "process": jax.process_index(), "devices": len(jax.local_devices())}) + "\n")
