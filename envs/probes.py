@@ -8,7 +8,7 @@
   truncation gives Q = 1 / (1 - gamma); treating the time limit as termination would give the
   much smaller truncated sum.
 * ``NanReward``: reward 1, except NaN on the ``NAN_STEP``-th step of a training episode; it
-  exists to test the non-finite guard (``zospi_jax.guards``).
+  exists to test the non-finite guard (``zospi_jax.core.guards``).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Optional diagnostics an env may offer, found by ``isinstance`` on these runtime Protocols.
 
-Generic code (``zospi_jax.diagnostics``, used by ``runner.train``) asks the raw env for each and
+Generic code (``zospi_jax.analysis.diagnostics``, used by ``runner.train``) asks the raw env for each and
 uses what it has; no code outside ``envs/`` tests an env's name. ``policy`` below is the
 greedy policy (obs [..., O] -> action [..., A]) and ``value`` the learned value of an action
 ((obs [N, O], action [N, A]) -> [N]).

@@ -2,7 +2,7 @@
 two-peak probe, several seeds each, with intervals.
 
 Every (task, algorithm) cell trains its seeds as one vmapped population
-(``zospi_jax.population.train_population``) and keeps each evaluation's mean greedy return.
+(``zospi_jax.run.population.train_population``) and keeps each evaluation's mean greedy return.
 
     python -m experiments.baselines --out docs/data/baselines                   # 3 tasks x 3 algos
     python -m experiments.baselines --out /tmp/b --tasks pendulum --seeds 2 --smoke   # seconds
@@ -28,8 +28,8 @@ import tyro
 
 from experiments.common import ScriptError, exit_on_script_error, markdown_table, run_missing_cells, write_versions
 from zospi_jax import Config
-from zospi_jax.population import train_population
-from zospi_jax.stats import improvement_interval, interval
+from zospi_jax.run.population import train_population
+from zospi_jax.analysis.stats import improvement_interval, interval
 
 TASKS = ("maze", "pendulum", "two_peak")
 PENDULUM = dict(env="gymnax/Pendulum-v1", total_steps=20_000, num_envs=4, eval_every=2000, start_steps=1000,
@@ -93,7 +93,7 @@ def read_cells(out: Path) -> list[dict]:
 
 
 def mean_interval(values: np.ndarray) -> tuple[float, float]:
-    """The 95% bootstrap interval of the mean of ``values`` (``zospi_jax.stats.interval``)."""
+    """The 95% bootstrap interval of the mean of ``values`` (``zospi_jax.analysis.stats.interval``)."""
     return interval(lambda draws: np.mean(draws[0], axis=1), [values])
 
 

@@ -17,7 +17,7 @@ Measures, side by side in one process:
    (``--profile-envs`` envs, ``--profile-updates`` updates per iteration, batch 256, 256x256
    networks, ``--profile-population`` seeds vmapped): bare env physics, acting + auto-reset +
    replay insert, the gradient updates, and replay sampling alone, each as its own compiled
-   scan on the same filled state (``zospi_jax.bench.time_parts``, as ``zospi bench`` times them) (best of two calls; the parts are separate programs, so their
+   scan on the same filled state (``zospi_jax.run.bench.time_parts``, as ``zospi bench`` times them) (best of two calls; the parts are separate programs, so their
    fractions need not add up to one exactly); printed as fractions of the full iteration, with the wall
    time that a 300k-step run at these settings would take (evaluation not included).
 Update throughput (ZOSPI vs TD3 updates/s) is ``experiments/bench_updates.py``.
@@ -41,8 +41,8 @@ from envs import BRAX_BACKENDS, env_names, make_env
 from experiments.common import ScriptError, exit_on_script_error, report_head, require_positive, timed, write_json
 from zospi_jax import Config
 from zospi_jax.algos import algorithm_names
-from zospi_jax.bench import best_time, time_parts
-from zospi_jax.training import make_train, make_trainer
+from zospi_jax.run.bench import best_time, time_parts
+from zospi_jax.core.training import make_train, make_trainer
 
 NETWORKS = dict(batch_size=256, actor_hidden=(256, 256), critic_hidden=(256, 256))
 SMALL_NETWORKS = dict(batch_size=16, actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=2)
@@ -163,14 +163,14 @@ def bare_step_time(env_name: str, backend: str, num_envs: int, iterations: int, 
 
 
 PROFILE_PARTS = {"step": "full", "collect": "no_updates", "learn": "updates", "sampling": "sampling"}
-"""``zospi_jax.bench.time_parts``' parts and this profile's names for them."""
+"""``zospi_jax.run.bench.time_parts``' parts and this profile's names for them."""
 
 
 def profile(env_name: str, backend: str, algo: str, num_envs: int, updates_per_step: int, population: int,
             iterations: int, sizes: dict = NETWORKS) -> dict:
     """Per-iteration time of the training step and of its parts, on one filled state.
 
-    ``zospi_jax.bench.time_parts`` (what ``zospi bench`` reports), best of two calls after a warm-up:
+    ``zospi_jax.run.bench.time_parts`` (what ``zospi bench`` reports), best of two calls after a warm-up:
     ``full`` (its ``step``: act, step, reset, insert, ``updates_per_step`` updates), ``no_updates``
     (``collect``: the same with learning switched off), ``updates`` (``learn``: the updates alone),
     ``sampling`` (replay sampling alone), and ``physics`` (bare ``vmap(env.step)`` on the same number

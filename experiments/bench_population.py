@@ -1,7 +1,7 @@
 """Agent-steps/s of maze training against population size, on whatever device JAX finds.
 
 Each size P times P seeds of the same maze config as ONE vmapped population with
-``zospi_jax.bench.measure_algo`` (what ``zospi bench --population P`` reports): the compile of the
+``zospi_jax.run.bench.measure_algo`` (what ``zospi bench --population P`` reports): the compile of the
 training chunk, and the training step (collect, then learn) as a compiled scan, the fastest of two
 calls after a warm-up. agent-steps/s = P * num_envs / step seconds; ``run_s`` is what
 ``total_steps`` env steps per agent take at that rate (training only: evaluation and the run
@@ -24,9 +24,9 @@ import jax
 import tyro
 
 from experiments.common import ScriptError, exit_on_script_error, report_head, require_positive, write_json
-from zospi_jax.bench import measure_algo
+from zospi_jax.run.bench import measure_algo
 from zospi_jax.config import Config, ConfigError
-from zospi_jax.population import estimate_memory
+from zospi_jax.run.population import estimate_memory
 
 PROG = "experiments.bench_population"
 

@@ -28,8 +28,8 @@ import tyro
 
 from experiments.common import (ScriptError, exit_on_script_error, markdown_table, report_head,
                                 require_positive, write_json)
-from zospi_jax.bench import best_time
-from zospi_jax.networks import Critic, init_critics, low_precision_hidden, score_candidates
+from zospi_jax.run.bench import best_time
+from zospi_jax.core.networks import Critic, init_critics, low_precision_hidden, score_candidates
 
 PROG = "experiments.bench_scoring"
 

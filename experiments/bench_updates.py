@@ -6,7 +6,7 @@ One run measures every setting on the same device, so the ratios are meaningful:
     python -m experiments.bench_updates --batch 25 256 1024 --candidates 11 101 1001 \
         --population 1 64 --precision default highest --out bench_updates.json
 
-For each (precision, population, batch, candidates) it times, through ``zospi_jax.bench.time_parts``
+For each (precision, population, batch, candidates) it times, through ``zospi_jax.run.bench.time_parts``
 (what ``zospi bench`` reports as ``learn``), a compiled ``lax.scan`` over ``updates`` gradient
 updates (ZOSPI: critic step + zeroth-order actor step every update; TD3: critic step every update,
 actor and targets every 2nd), the fastest of ``repeats`` calls after a warm-up call, on the maze's
@@ -29,7 +29,7 @@ import tyro
 
 from experiments.common import ScriptError, exit_on_script_error, report_head, require_positive, write_json
 from zospi_jax import Config
-from zospi_jax.bench import time_parts
+from zospi_jax.run.bench import time_parts
 
 PROG = "experiments.bench_updates"
 TARGET = 1.5
@@ -41,7 +41,7 @@ TARGET_SETTING = (1, 256, 101)
 def bench_config(algo: str, batch: int, candidates: int, hidden: int, score_dtype: str = "float32",
                  diagnostics: bool = True, updates: int = 50) -> Config:
     """The maze config of one setting: ``updates`` updates per vectorised step, so that one timed
-    iteration of ``zospi_jax.bench.time_parts`` is ``updates`` updates."""
+    iteration of ``zospi_jax.run.bench.time_parts`` is ``updates`` updates."""
     n_global = (candidates - 1) // 2
     return Config(algo=algo, batch_size=batch, n_local=candidates - 1 - n_global, n_global=n_global,
                   actor_hidden=(hidden, hidden), critic_hidden=(hidden, hidden), buffer_size=4096,

@@ -11,8 +11,8 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from zospi_jax import files
-from zospi_jax.provenance import provenance
+from zospi_jax.storage import files
+from zospi_jax.storage.provenance import provenance
 
 
 class ScriptError(ValueError):
@@ -64,7 +64,7 @@ def report_head(args: Any) -> dict[str, Any]:
 
 
 write_json = files.write_json
-"""Writes JSON atomically (``zospi_jax.files``): a call cut short never leaves half a file."""
+"""Writes JSON atomically (``zospi_jax.storage.files``): a call cut short never leaves half a file."""
 
 
 def write_versions(out: Path, args: Any, **extra: Any) -> Path:

@@ -32,8 +32,8 @@ import tyro
 from experiments.baselines import mean_interval
 from experiments.common import ScriptError, exit_on_script_error, markdown_table, run_missing_cells, write_versions
 from zospi_jax import Config
-from zospi_jax.population import train_population
-from zospi_jax.stats import improvement_interval
+from zospi_jax.run.population import train_population
+from zospi_jax.analysis.stats import improvement_interval
 
 ENVS = ("maze16", "idp")
 SETTINGS = {"b256x1": dict(batch_size=256, updates_per_interaction=1),

@@ -28,7 +28,7 @@ import numpy as np
 import tyro
 
 from experiments.common import exit_on_script_error, require_positive
-from zospi_jax.sampling import best_candidates, sample_candidates
+from zospi_jax.core.sampling import best_candidates, sample_candidates
 
 PROG = "experiments.fig1c_sampling_range"
 

@@ -3,7 +3,7 @@
 0.5, uniform 0.5, the default local+global ZOSPI, and TD3; 100k steps, 5 seeds), then this
 script draws its final returns beside the paper's::
 
-    python -m zospi_jax.sweep experiments/sweeps/fig3_local_range_walker2d.yaml --out results/fig3_walker2d
+    python -m zospi_jax.run.sweep experiments/sweeps/fig3_local_range_walker2d.yaml --out results/fig3_walker2d
     python -m experiments.fig3_walker2d --sweep results/fig3_walker2d
 
 Reads the sweep's ``results.csv`` and writes ``fig3.png`` (final return per variant: every seed
@@ -22,7 +22,7 @@ import numpy as np
 import tyro
 
 from experiments.common import ScriptError, exit_on_script_error
-from zospi_jax import stats
+from zospi_jax.analysis import stats
 
 # The paper's Figure 3: Walker2d at 100k interactions (gym MuJoCo -v2).
 PAPER = {"N(0.1)": 533, "N(0.3)": 554, "N(0.5)": 606, "U(0.5)": 570, "ZOSPI local+global": 681, "TD3": 342}

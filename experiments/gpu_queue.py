@@ -221,7 +221,7 @@ def best_ucb_setting(sweep: Path) -> dict[str, Any]:
 
 
 def sweep_cell(name: str, file: str, cost_s: float, description: str) -> Cell:
-    return Cell(name, description, ("zospi_jax.sweep", file, "--out", "{out}", "--no-progress"), cost_s,
+    return Cell(name, description, ("zospi_jax.run.sweep", file, "--out", "{out}", "--no-progress"), cost_s,
                 done=files_done("results.csv"), units=sweep_units)
 
 
@@ -421,7 +421,7 @@ def library_versions() -> dict[str, str]:
     """Python's and the libraries' versions, read without starting JAX (the cells use the card)."""
     from platform import python_version
 
-    from zospi_jax.provenance import LIBRARIES
+    from zospi_jax.storage.provenance import LIBRARIES
 
     out = {"python": python_version()}
     for name in LIBRARIES:
@@ -674,7 +674,7 @@ def attempt(cell: Cell, state: Path, q: dict[str, Any], args: "Args", *, clock: 
 
 
 def _commit() -> str:
-    from zospi_jax.provenance import git_commit
+    from zospi_jax.storage.provenance import git_commit
 
     return git_commit(ROOT) or "unknown (no git checkout here; pass --commit)"
 

@@ -1,7 +1,7 @@
 """The paper's MuJoCo table on Brax/MJX: ZOSPI and TD3 (this project), 300k steps, several seeds.
 
 Each (task, algorithm) trains all seeds as one vmapped population (seed i uses ``PRNGKey(i)``)
-through the run driver (``zospi_jax.driver.run``, in ``run``). Settings are the authors' adapted
+through the run driver (``zospi_jax.run.driver.run``, in ``run``). Settings are the authors' adapted
 to batched training and are identical for ZOSPI and TD3 except the policy-improvement rule (see
 ``SETTINGS``):
 
@@ -17,14 +17,14 @@ number; P(ZOSPI > TD3): ``tables``) and ``curves-<task>.png``. ``--algos td3-rej
 rejax's TD3 and brax's SAC on the same envs, budget and seeds (``experiments/peers.py``).
 Each run's driver folder ``runs/<task>-<algo>/`` holds its ``config.json`` and ``metrics.csv``;
 a finished run also saves its final policies there (every seed's actor parameters and observation
-statistics, one ``zospi_jax.policy`` folder under ``policies/``; ``zospi eval RUN --member SEED``). ``--reward-terms`` adds ``final_terms`` to a
+statistics, one ``zospi_jax.storage.policy`` folder under ``policies/``; ``zospi eval RUN --member SEED``). ``--reward-terms`` adds ``final_terms`` to a
 finished run's file: one more evaluation of the final policies taken apart into episode length,
 brax's reward terms and forward distance (is a return survival or progress?);
 ``--terms-from-policies`` computes them afterwards, on any machine, from the saved policies. Each run file records the versions and device it trained on; ``versions.json`` records the last
 training call's. ``--report-only`` rebuilds the report from ``runs/`` and leaves ``versions.json`` alone.
 
 Runs longer than one call: ``--checkpoint`` saves every seed's whole training state (replay buffer
-included) after each chunk in ``runs/<task>-<algo>/checkpoints/`` (zospi_jax.checkpointing, one
+included) after each chunk in ``runs/<task>-<algo>/checkpoints/`` (zospi_jax.storage.checkpointing, one
 kept, removed when the run finishes); ``--resume`` continues each unfinished run from there, exactly (the
 same chunks, keys and returns as an unbroken run), and skips finished ones; ``--max-chunks N``
 stops each run after N chunks of this call::
@@ -52,11 +52,14 @@ import tyro
 from experiments import peers
 from experiments.common import ScriptError, exit_on_script_error, progress_bar, write_json, write_versions
 from experiments.peers import PEERS
-from zospi_jax import Config, ConfigError, checkpointing, driver, policy, stats
+from zospi_jax import Config, ConfigError
+from zospi_jax.analysis import stats
+from zospi_jax.run import driver
+from zospi_jax.storage import checkpointing, policy
 from zospi_jax.config import preset_values
 from zospi_jax.algos import algorithm_names
-from zospi_jax.provenance import versions
-from zospi_jax.training import greedy_episode_terms, make_trainer
+from zospi_jax.storage.provenance import versions
+from zospi_jax.core.training import greedy_episode_terms, make_trainer
 
 TASKS = ("hopper", "walker2d", "halfcheetah", "ant", "humanoid")
 # The paper's returns at 300k interactions (gym MuJoCo -v2), read from its learning-curve figure.
@@ -206,7 +209,7 @@ def _print_terms(task: str, algo: str, terms: dict[str, list[float]]) -> None:
 def policy_dir(run_file: Path) -> Path | None:
     """Where a run file's final policies are: its driver folder ``runs/<task>-<algo>/`` (its
     newest ``policies/<env_steps>/``), or ``runs/<task>-<algo>-policy/`` (older runs); None if
-    neither exists. Both are read by ``zospi_jax.policy.read_policy``."""
+    neither exists. Both are read by ``zospi_jax.storage.policy.read_policy``."""
     run_dir = run_file.with_suffix("")
     if (run_dir / policy.POLICIES).is_dir():
         return run_dir
@@ -312,7 +315,7 @@ def tables(runs: list[dict]) -> str:
     """The report's tables. One row per (task, method) for every task with a run: the final
     return (mean +- std over seeds), the per-seed mean of the last three evaluations (mean +-
     std), and the interquartile mean of the final return with its 95% stratified-bootstrap
-    interval (zospi_jax.stats); then, per method, the IQM over all the tasks it finished, each
+    interval (zospi_jax.analysis.stats); then, per method, the IQM over all the tasks it finished, each
     final return divided by the paper's TD3 at 300k (the tasks' returns differ in scale). The
     second table: the probability that a ZOSPI seed beats a TD3 seed, and that this project's TD3
     beats rejax's, per task and averaged over the tasks where both finished, with intervals."""
@@ -379,7 +382,7 @@ def report(out: Path) -> str:
     table = tables(runs)
     (out / "table.md").write_text(table)
     try:
-        from zospi_jax.plotting import plot_curves
+        from zospi_jax.analysis.plotting import plot_curves
     except ImportError:
         return table
     for task in {r["task"] for r in runs if r["returns"]}:

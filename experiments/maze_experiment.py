@@ -1,7 +1,7 @@
 """Figure 2 of the paper: the methods on the Four-Solution-Maze, several seeds, one interaction count.
 
 ZOSPI, ZOSPI-UCB, TD3, DDPG and SAC (every registered algorithm) are this project's trainers; the seeds of each run as ONE
-vmapped population through the run driver (``zospi_jax.driver.run``; seed i uses
+vmapped population through the run driver (``zospi_jax.run.driver.run``; seed i uses
 ``PRNGKey(i)``, so member i equals ``zospi train --algo A --seed i`` with the same settings).
 sac-brax and ppo-brax are brax's own trainers (``brax.training.agents.sac`` / ``ppo``) run on this
 project's maze through its brax ``Env`` interface, one seed after another (their training
@@ -24,7 +24,7 @@ found there (``--report-only`` rebuilds it without training). Outputs in ``--out
 * ``table.md``: final return, nearest-region fraction (mean +- std over seeds), wall time;
 * ``versions.json``: the arguments, library versions, device and matmul precision;
 * ``runs/<method>-policy/`` (this project's methods): every seed's final policy, one
-  ``zospi_jax.policy`` folder (``zospi eval runs/zospi-policy --member SEED``).
+  ``zospi_jax.storage.policy`` folder (``zospi eval runs/zospi-policy --member SEED``).
 """
 
 from __future__ import annotations
@@ -49,12 +49,14 @@ import yaml
 from envs.maze import FourSolutionMaze
 from envs.maze_drawing import draw_policy
 from experiments.common import ScriptError, progress_bar
-from zospi_jax import Config, driver, outputs
+from zospi_jax import Config
+from zospi_jax.analysis import outputs
+from zospi_jax.run import driver
 from zospi_jax.algos import algorithm_names
 from zospi_jax.config import ConfigError, coerce_values
-from zospi_jax.brax_compat import install as install_brax_compat
-from zospi_jax.evaluation import greedy_policy, greedy_value
-from zospi_jax.provenance import versions
+from zospi_jax.run.brax_compat import install as install_brax_compat
+from zospi_jax.analysis.evaluation import greedy_policy, greedy_value
+from zospi_jax.storage.provenance import versions
 
 PROJECT_METHODS = algorithm_names()
 """This project's algorithms: every registered one (``zospi algos``)."""
@@ -378,7 +380,7 @@ def _write_figures(out: Path, runs: dict[str, dict[str, Any]], maze: FourSolutio
                    optimal: float) -> None:
     import matplotlib.pyplot as plt
 
-    from zospi_jax import plotting
+    from zospi_jax.analysis import plotting
 
     # brax evaluates at its own steps (SAC after its prefill too): interpolate every curve onto
     # one grid of evaluation points so that the methods share the x axis.

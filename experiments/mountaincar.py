@@ -3,7 +3,7 @@ out of the exploration trap that TD3 falls into?
 
 The car must swing back and forth to reach the flag (+100); every step costs 0.1 a^2, so a
 policy that never finds the flag learns to stand still (return about 0). Each algorithm trains
-its seeds as one vmapped population (``zospi_jax.population.train_population``); every
+its seeds as one vmapped population (``zospi_jax.run.population.train_population``); every
 evaluation is the mean greedy return of ``eval_episodes`` episodes.
 
     python experiments/mountaincar.py --out docs/data/mountaincar            # 3 seeds x 3 algorithms
@@ -31,8 +31,8 @@ import numpy as np
 import tyro
 
 from zospi_jax import Config
-from zospi_jax.population import member_metrics, train_population
-from zospi_jax.runner import versions
+from zospi_jax.run.population import member_metrics, train_population
+from zospi_jax.run.runner import versions
 
 ENV = "gymnax/MountainCarContinuous-v0"
 ALGOS = ("zospi", "zospi_ucb", "td3")

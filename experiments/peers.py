@@ -31,8 +31,9 @@ import numpy as np
 
 
 from envs import make_env
-from zospi_jax import brax_compat, checkpointing
-from zospi_jax.provenance import versions
+from zospi_jax.run import brax_compat
+from zospi_jax.storage import checkpointing
+from zospi_jax.storage.provenance import versions
 
 PEERS = ("td3-rejax", "sac-brax")
 # rejax's TD3 matched to this project's TD3 (experiments/locomotion.py's SETTINGS). At width W

@@ -45,9 +45,9 @@ from scipy.stats import binomtest
 
 from envs import make_env
 from zospi_jax import Config
-from zospi_jax.population import train_population
-from zospi_jax.runner import versions
-from zospi_jax.training import make_trainer
+from zospi_jax.run.population import train_population
+from zospi_jax.run.runner import versions
+from zospi_jax.core.training import make_trainer
 
 VARIANTS = {"zospi": ("maze", {}), "authors": ("authors", {}), "refine": ("refine", {}), "td3": ("maze", {"algo": "td3"})}
 """variant -> (preset, changes on top of it)."""

@@ -28,7 +28,7 @@ import tyro
 
 from experiments import locomotion
 from experiments.common import ScriptError, exit_on_script_error
-from zospi_jax import stats
+from zospi_jax.analysis import stats
 
 WIDTHS = (8, 40, 128, 512)
 STEPS, EVAL_EVERY = 307_200, 30_720

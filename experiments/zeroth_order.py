@@ -41,7 +41,7 @@ from scipy.stats import binomtest
 from experiments.baselines import mean_interval
 from experiments.common import ScriptError, exit_on_script_error, markdown_table, run_missing_cells, write_versions
 from zospi_jax import Config
-from zospi_jax.population import train_population
+from zospi_jax.run.population import train_population
 
 PROBE = "probe_two_peak"
 TOLERANCE = 0.05
@@ -114,7 +114,7 @@ def cell_config(cell: str, args: Args) -> Config:
 
 def run_cell(cell: str, args: Args) -> dict:
     from envs import make_env
-    from zospi_jax.training import make_trainer
+    from zospi_jax.core.training import make_trainer
 
     config = cell_config(cell, args)
     start = time.perf_counter()

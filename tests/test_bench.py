@@ -42,7 +42,7 @@ class FakeClock:
 
 def test_best_time_is_the_fastest_call_after_the_warm_up(monkeypatch):
     from experiments import common
-    from zospi_jax.bench import best_time
+    from zospi_jax.run.bench import best_time
 
     clock = FakeClock()
     costs = iter([1.0, 3.0, 2.0, 4.0])  # the warm-up (compile) call first: the fastest here, and not counted
@@ -86,7 +86,7 @@ OVERHEAD_MS = {8: dict(bare=1.0, autoreset=1.2, autoreset_refresh=1.3, train_ste
                1024: dict(bare=2.0, autoreset=2.05, autoreset_refresh=2.08, train_steps=2.1)}
 PROFILE_MS = dict(full=10.0, no_updates=4.0, updates=5.5, sampling=1.0, bare=2.0)  # per iteration
 PROFILE_PART = dict(step="full", collect="no_updates", learn="updates", sampling="sampling", bare="bare")
-"""zospi_jax.bench.time_parts' program names and the profile's."""
+"""zospi_jax.run.bench.time_parts' program names and the profile's."""
 POOL_DRAW_MS = 0.8
 
 
@@ -106,8 +106,8 @@ def test_training_step_benchmark_figures_from_known_costs(tmp_path, capsys, monk
     import importlib
 
     monkeypatch.setattr(bench, "best_time", fake_best_time(seconds))
-    # The profile's parts time in zospi_jax.bench (the module: the package's `bench` is the function).
-    monkeypatch.setattr(importlib.import_module("zospi_jax.bench"), "best_time", fake_best_time(seconds))
+    # The profile's parts time in zospi_jax.run.bench (the module: the package's `bench` is the function).
+    monkeypatch.setattr(importlib.import_module("zospi_jax.run.bench"), "best_time", fake_best_time(seconds))
     monkeypatch.setattr(bench, "OVERHEAD_TARGET_MIN_ENVS", 8)  # judged at both widths: one misses, one meets
     out = tmp_path / "bench.json"
     assert bench.main(["--envs", MAZE, "--num-envs", "8", "1024", "--iterations", str(iterations), "--skip", "e2e",
@@ -153,7 +153,7 @@ def test_training_step_benchmark_figures_from_known_costs(tmp_path, capsys, monk
 def test_overhead_parts_redraw_the_reset_pool_only_when_asked():
     from experiments import bench
     from zospi_jax import Config
-    from zospi_jax.training import make_trainer
+    from zospi_jax.core.training import make_trainer
 
     trainer = make_trainer(Config(env=MAZE, num_envs=4, reset_refresh=2, **bench.SMALL_NETWORKS))
     state = trainer.init(jax.random.PRNGKey(0), trainer.config.hyperparams())

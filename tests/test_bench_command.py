@@ -1,4 +1,4 @@
-"""zospi bench / zospi_jax.bench: the report's arithmetic on a fake clock, and the command's
+"""zospi bench / zospi_jax.run.bench: the report's arithmetic on a fake clock, and the command's
 checks and files. Timing assertions belong in benchmarks, not here."""
 
 import json
@@ -6,7 +6,7 @@ import json
 import pytest
 
 from zospi_jax import Config
-from zospi_jax.bench import bench
+from zospi_jax.run.bench import bench
 
 TINY = dict(total_steps=64, eval_every=32, num_envs=4, updates_per_step=8, batch_size=8, eval_episodes=2,
             env_kwargs={"size": 8}, actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=2)

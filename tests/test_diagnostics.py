@@ -10,7 +10,7 @@ import pytest
 
 from zospi_jax import Config, train
 from zospi_jax.algos import LearnerView, Networks, get_algorithm
-from zospi_jax.networks import Actor, Critic, init_critics
+from zospi_jax.core.networks import Actor, Critic, init_critics
 
 OBS, ACT, B = 3, 2, 64
 
@@ -118,7 +118,7 @@ def test_diagnostics_reach_metrics_csv_and_tensorboard(tmp_path, algo):
 
 
 def test_population_rows_carry_each_members_diagnostics_and_the_switch_removes_them():
-    from zospi_jax.population import train_population
+    from zospi_jax.run.population import train_population
 
     (result,) = train_population(Config(**SMALL), seeds=range(2))
     assert result.metrics["zo_improved"].shape == (2, 3)
@@ -138,7 +138,7 @@ def test_compare_draws_any_metrics_column_and_lists_them_for_an_unknown_name(tmp
     assert "final zo_from_global" in text and (tmp_path / "zo.png").stat().st_size > 0
     finals = [float(list(csv.DictReader((tmp_path / r / "metrics.csv").open()))[-1]["zo_from_global"]) for r in "ab"]
     assert f"{np.mean(finals):.2f} +- {np.std(finals):.2f}" in text
-    from zospi_jax.compare import CompareError, compare
+    from zospi_jax.analysis.compare import CompareError, compare
 
     with pytest.raises(CompareError, match="has no column 'nope'; its columns: eval_return, .*zo_improved"):
         compare([tmp_path / "a"], tmp_path / "x.png", "nope")

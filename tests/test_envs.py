@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from zospi_jax import Config
-from zospi_jax.training import make_trainer
+from zospi_jax.core.training import make_trainer
 
 
 def _collect(config: Config):
@@ -72,7 +72,7 @@ def test_brax_task_steps_inside_the_scan_and_bootstraps_through_the_time_limit(e
 
 
 def test_running_observation_statistics_match_numpy():
-    from zospi_jax.normalization import init_stats, normalize, update_stats
+    from zospi_jax.core.normalization import init_stats, normalize, update_stats
 
     data = np.random.default_rng(0).normal(3.0, 2.0, size=(5, 7, 3)).astype(np.float32)
     stats = init_stats(3)
@@ -118,7 +118,7 @@ class _Countdown:
 
 
 def test_evaluation_stops_with_the_last_episode_and_masks_rewards_after_each_end():
-    from zospi_jax.training import greedy_episodes
+    from zospi_jax.core.training import greedy_episodes
 
     env = _Countdown()
     run = jax.jit(lambda keys, cap: greedy_episodes(env, lambda obs: obs * 0.0, jax.vmap(env.reset)(keys), cap),

@@ -103,7 +103,7 @@ def test_queue_stops_archives_restores_and_finishes(tmp_path, capsys):
     assert len(list(csv.DictReader(results.splitlines()))) == 4  # 2 members x 2 evaluations
     provenance = json.loads((sweep_dir / "queue_provenance.json").read_text())
     assert provenance["finished"] and provenance["attempts"][0]["matmul_precision"] == "highest"
-    assert provenance["attempts"][0]["card"] and "zospi_jax.sweep" in provenance["attempts"][0]["command"]
+    assert provenance["attempts"][0]["card"] and "zospi_jax.run.sweep" in provenance["attempts"][0]["command"]
     assert "jax" in provenance["versions"]
     assert [p.name for p in sorted((gq.cell_dir(first, "small") / "chunks").glob("*"))] == ["0.txt", "1.txt"]
 
@@ -148,7 +148,7 @@ def test_queue_stops_archives_restores_and_finishes(tmp_path, capsys):
 def test_every_command_of_the_queue_parses(tmp_path):
     """Each cell's argv, filled in, is accepted by its script's own tyro arguments (the cells that
     need code not merged yet aside); the UCB cell takes the best setting of a finished sweep."""
-    modules = {"zospi_jax.sweep": "SweepArgs"}
+    modules = {"zospi_jax.run.sweep": "SweepArgs"}
     sweep = gq.cell_dir(tmp_path, "maze-ucb")
     sweep.mkdir(parents=True)
     plan = [dict(id=f"s{i:03d}-seed{s}", label=f"phi={p} ensemble_size=5", seed=s, swept=dict(phi=p, ensemble_size=5))
@@ -173,5 +173,5 @@ def test_every_command_of_the_queue_parses(tmp_path):
         if cell.name == "maze-zospi_ucb":
             assert parsed.ucb_settings == ("phi=2.0", "ensemble_size=5")
             module.check_args(parsed)
-    assert seen == {"zospi_jax.sweep", "experiments.maze_experiment", "experiments.locomotion",
+    assert seen == {"zospi_jax.run.sweep", "experiments.maze_experiment", "experiments.locomotion",
                     "experiments.width_study", "experiments.bench_updates", "experiments.bench"}

@@ -185,7 +185,8 @@ def test_a_run_stopped_between_chunks_resumes_exactly(tmp_path, monkeypatch, cap
     """--checkpoint / --max-chunks / --resume through the run driver, with a tiny maze standing in
     for the brax task (the loop, the saved state and the run file are what is tested)."""
     from experiments import locomotion
-    from zospi_jax import Config, driver
+    from zospi_jax import Config
+    from zospi_jax.run import driver
 
     def tiny(task, algo, args):
         return Config(env="four_solution_maze", algo=algo, env_kwargs={"size": 2}, num_envs=3, total_steps=args.steps,

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from experiments import maze_experiment as mx
-from zospi_jax import brax_compat
+from zospi_jax.run import brax_compat
 
 
 def test_device_put_replicated_stacks_on_a_new_leading_axis_that_pmap_accepts():
@@ -75,7 +75,7 @@ def test_smallest_setting_runs_every_method_and_writes_every_file(tmp_path):
     table = (args.out / "table.md").read_text()
     for label in mx.LABELS.values():
         assert f"| {label} | 2 |" in table
-    from zospi_jax.policy import read_policy
+    from zospi_jax.storage.policy import read_policy
 
     for method in mx.PROJECT_METHODS:  # every seed's final policy is saved, one folder per method
         saved = read_policy(args.out / "runs" / method, member=1)

@@ -4,8 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from zospi_jax.population import group_members
-from zospi_jax.sweep import load_sweep
+from zospi_jax.run.population import group_members
+from zospi_jax.run.sweep import load_sweep
 
 SWEEPS = Path(__file__).parents[1] / "experiments" / "sweeps"
 

@@ -10,8 +10,8 @@ import pytest
 from zospi_jax import Config, ConfigError, train
 from zospi_jax.algos import LearnerView, Networks, get_algorithm
 from zospi_jax.algos.zospi import PerturbedActor
-from zospi_jax.networks import MLP, Actor, Critic, apply_critics, init_critics
-from zospi_jax.sampling import global_samples, zeroth_order_search
+from zospi_jax.core.networks import MLP, Actor, Critic, apply_critics, init_critics
+from zospi_jax.core.sampling import global_samples, zeroth_order_search
 
 OBS, ACT, B = 3, 2, 16
 
@@ -120,7 +120,7 @@ def test_phi_zero_is_todays_zospi_bit_for_bit():
 
 
 def test_a_run_with_the_perturbation_network_acts_and_saves_through_it(tmp_path):
-    from zospi_jax.policy import read_policy
+    from zospi_jax.storage.policy import read_policy
 
     config = Config(algo_kwargs={"perturb_phi": 0.05}, **SMALL)
     result = train(config, run_dir=tmp_path / "run", progress=False)

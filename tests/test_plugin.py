@@ -16,8 +16,8 @@ from zospi_jax import Config, ConfigError, train
 from zospi_jax.algos import Algorithm, AlgorithmError, Schedule, algorithm_names, make_policy_next_value, \
     register_algorithm
 from zospi_jax.algos.zospi import scored_candidates
-from zospi_jax.networks import score_candidates
-from zospi_jax.sampling import sample_candidates
+from zospi_jax.core.networks import score_candidates
+from zospi_jax.core.sampling import sample_candidates
 
 
 @dataclass(frozen=True)
@@ -88,7 +88,7 @@ def test_a_users_algorithm_trains_on_a_probe_and_differs_from_zospi():
 
 
 def test_a_users_algorithm_runs_as_a_population():
-    from zospi_jax.population import train_population
+    from zospi_jax.run.population import train_population
 
     (result,) = train_population(Config(algo="top_k_zospi", **{**PROBE, "total_steps": 2000}), seeds=range(2))
     returns = np.asarray(result.metrics["eval_return"])

@@ -11,13 +11,14 @@ import jax
 import numpy as np
 import pytest
 
-from zospi_jax import Config, driver
+from zospi_jax import Config
+from zospi_jax.run import driver
 from zospi_jax.config import ConfigError
-from zospi_jax.population import (
+from zospi_jax.run.population import (
     STATIC_FIELDS, TRACED_FIELDS, PopulationMemoryError, device_capacity, estimate_memory, expand_members,
     group_members, train_group, train_population,
 )
-from zospi_jax.training import make_train, make_trainer
+from zospi_jax.core.training import make_train, make_trainer
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = dict(total_steps=1200, eval_every=400, start_steps=400, eval_episodes=4, env_kwargs={"size": 8}, batch_size=32,
@@ -92,9 +93,9 @@ SHARDED = """
 import dataclasses, json, jax, numpy as np
 from jax.sharding import PartitionSpec
 from zospi_jax import Config
-from zospi_jax import driver
-from zospi_jax.driver import POPULATION_AXIS
-from zospi_jax.training import make_train
+from zospi_jax.run import driver
+from zospi_jax.run.driver import POPULATION_AXIS
+from zospi_jax.core.training import make_train
 config = Config(**{small})
 assert jax.local_device_count() == 4
 members = [config.replace(seed=s, local_std=v) for v in (0.1, 0.5) for s in (0, 1, 2)]
@@ -127,7 +128,7 @@ def test_sharded_population_on_four_cpu_devices_equals_unsharded(tmp_path):
 
 
 def test_sweep_file_errors_name_the_problem(tmp_path):
-    from zospi_jax.sweep import load_sweep
+    from zospi_jax.run.sweep import load_sweep
 
     bad = tmp_path / "bad.yaml"
     bad.write_text("base: {env_kwargs: {size: 8}}\ngrid: {local_std: 0.3}\n")
@@ -152,7 +153,7 @@ def test_sweep_file_errors_name_the_problem(tmp_path):
 
 
 def test_fig3_sweep_files_group_into_one_call_per_static_setting():
-    from zospi_jax.sweep import load_sweep, plan_calls
+    from zospi_jax.run.sweep import load_sweep, plan_calls
 
     sweep = load_sweep(ROOT / "experiments/sweeps/fig3_local_range_maze.yaml")
     calls = plan_calls(sweep, list(range(len(sweep.members))))

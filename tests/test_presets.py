@@ -56,7 +56,7 @@ def test_locomotion_script_reads_its_settings_from_the_preset():
 
 def _cli_config(monkeypatch, args):
     """The config `zospi train ARGS` would train, without training."""
-    import zospi_jax.runner
+    import zospi_jax.run.runner
 
     seen = {}
 
@@ -64,7 +64,7 @@ def _cli_config(monkeypatch, args):
         seen["config"] = config
         raise SystemExit(0)
 
-    monkeypatch.setattr(zospi_jax.runner, "train", fake_train)
+    monkeypatch.setattr(zospi_jax.run.runner, "train", fake_train)
     with pytest.raises(SystemExit):
         main(["train", *args])
     return seen["config"]

@@ -11,7 +11,7 @@ import envs
 from envs import EnvError, env_names, make_env, register_env, wrap_env
 from zospi_jax import Config, ConfigError, train
 from zospi_jax.config import check_env
-from zospi_jax.training import make_trainer
+from zospi_jax.core.training import make_trainer
 
 LOW, HIGH = (-2.0, 0.0), (2.0, 1.0)
 BEST = np.array([1.5, 0.8])
@@ -89,7 +89,7 @@ def test_env_object_that_ends_its_episodes_stores_termination_and_its_actions_st
 
 
 def test_actor_outputs_span_the_box_on_each_axis():
-    from zospi_jax.networks import Actor
+    from zospi_jax.core.networks import Actor
 
     actor = Actor((8,), 2, LOW, HIGH)
     params = actor.init(jax.random.PRNGKey(0), jnp.ones(3))
@@ -101,8 +101,8 @@ def test_actor_outputs_span_the_box_on_each_axis():
 
 
 def test_sampler_and_target_actions_stay_in_a_per_dimension_box():
-    from zospi_jax.bootstrap import uniform_target_actions
-    from zospi_jax.sampling import sample_candidates
+    from zospi_jax.core.bootstrap import uniform_target_actions
+    from zospi_jax.core.sampling import sample_candidates
 
     low, high = jnp.asarray(LOW), jnp.asarray(HIGH)
     cand = np.asarray(sample_candidates(jax.random.PRNGKey(0), jnp.array([1.9, 0.95]), n_local=500, n_global=500,
@@ -160,7 +160,7 @@ def test_an_env_setting_must_have_the_type_of_its_default():
 def test_env_kwargs_are_canonical_hashable_and_round_trip_through_json_and_tyro():
     import tyro
 
-    from zospi_jax.population import group_members
+    from zospi_jax.run.population import group_members
 
     a = Config(env_kwargs={"step_penalty": 0.5, "size": 16})
     b = Config(env_kwargs=("size=16", "step_penalty=0.5"))
@@ -176,7 +176,7 @@ def test_env_kwargs_are_canonical_hashable_and_round_trip_through_json_and_tyro(
 
 def test_maze_diagnostics_come_from_the_env_and_a_plain_env_offers_none():
     from envs.protocols import KnownOptimum, PolicyFigure, PolicyScores
-    from zospi_jax import diagnostics
+    from zospi_jax.analysis import diagnostics
 
     maze = make_env(envs.MAZE, env_kwargs={"size": 4}).raw
     assert isinstance(maze, KnownOptimum) and isinstance(maze, PolicyScores) and isinstance(maze, PolicyFigure)
@@ -234,7 +234,7 @@ def test_zospi_envs_builds_an_env_given_by_name_and_refuses_an_unknown_one(capsy
 
 
 def test_a_population_trains_on_an_env_object():
-    from zospi_jax.population import member_metrics, train_population
+    from zospi_jax.run.population import member_metrics, train_population
 
     config = Config(**{**TINY, "algo": "td3", "total_steps": 160, "eval_every": 80, "start_steps": 80,
                        "updates_per_step": 1, "batch_size": 16})

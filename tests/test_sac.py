@@ -17,7 +17,7 @@ import pytest
 from zospi_jax import Config, ConfigError, train
 from zospi_jax.algos import LearnerView, Networks, Transition, get_algorithm, make_critic_loss
 from zospi_jax.algos.sac import SquashedGaussianActor, make_temperature
-from zospi_jax.networks import Critic, apply_critics, init_critics
+from zospi_jax.core.networks import Critic, apply_critics, init_critics
 
 OBS, ACT, B = 3, 2, 16
 
@@ -139,7 +139,7 @@ def test_sac_learns_the_soft_value_of_the_constant_probe_and_its_saved_policy_ac
     # policy that is the same in every state the soft Q is (1 + gamma * alpha * H) / (1 - gamma),
     # H = E[-log pi]: 13.9 at the run's final alpha (0.63) and entropy (0.68), measured 14.06 (seed
     # 0). Without the entropy term it would be 10; with a time limit taken as termination, about 4-6.
-    from zospi_jax.policy import read_policy
+    from zospi_jax.storage.policy import read_policy
 
     config = Config(algo="sac", env="probe_constant", gamma=0.9, tau=0.05, num_envs=8, total_steps=4000,
                     eval_every=1000, start_steps=1000, batch_size=64, updates_per_step=4, eval_episodes=4,

@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from zospi_jax.networks import Critic, apply_critics, init_critics
-from zospi_jax.sampling import best_candidates, sample_candidates, zeroth_order_targets
+from zospi_jax.core.networks import Critic, apply_critics, init_critics
+from zospi_jax.core.sampling import best_candidates, sample_candidates, zeroth_order_targets
 
 
 @pytest.mark.parametrize("dist", ["gaussian", "uniform"])
@@ -92,8 +92,8 @@ def test_best_candidates_shapes_and_gradient_stopped():
 def test_bfloat16_scoring_keeps_float32_output_layer_and_picks_near_best():
     """score_dtype=bfloat16: hidden layers cast, output layer float32, a+ nearly as good as float32's."""
     from zospi_jax import Config
-    from zospi_jax.networks import low_precision_hidden, score_candidates
-    from zospi_jax.training import make_trainer
+    from zospi_jax.core.networks import low_precision_hidden, score_candidates
+    from zospi_jax.core.training import make_trainer
 
     config = Config(batch_size=64, n_local=20, n_global=20, actor_hidden=(32, 32), critic_hidden=(32, 32),
                     score_dtype="bfloat16")
@@ -143,7 +143,7 @@ def test_bfloat16_scoring_keeps_float32_output_layer_and_picks_near_best():
 def test_candidate_scoring_is_the_critic_on_each_state_candidate_pair(hidden):
     """score_candidates splits the first layer (state half once per state); the values must be the
     critic's own on every (state, candidate) pair, for every member, in float32 and bfloat16."""
-    from zospi_jax.networks import low_precision_hidden, score_candidates
+    from zospi_jax.core.networks import low_precision_hidden, score_candidates
 
     critic = Critic(hidden)
     obs_size, action_size, batch, num = 5, 3, 6, 9

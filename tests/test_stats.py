@@ -1,9 +1,9 @@
-"""zospi_jax.stats: known answers, and the same numbers as rliable 1.2.0 where rliable can take the data."""
+"""zospi_jax.analysis.stats: known answers, and the same numbers as rliable 1.2.0 where rliable can take the data."""
 
 import numpy as np
 import pytest
 
-from zospi_jax import stats
+from zospi_jax.analysis import stats
 
 
 def test_interquartile_mean_of_known_arrays():

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import zospi_jax.population as population
-from zospi_jax.sweep import load_sweep, run_sweep
+import zospi_jax.run.population as population
+from zospi_jax.run.sweep import load_sweep, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = """
@@ -95,7 +95,7 @@ def test_two_processes_share_a_sweep_through_jax_distributed(sweep_file, full_ru
         port = s.getsockname()[1]
     out = tmp_path / "out"
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(ROOT)}
-    procs = [subprocess.Popen([sys.executable, "-m", "zospi_jax.sweep", str(sweep_file), "--out", str(out),
+    procs = [subprocess.Popen([sys.executable, "-m", "zospi_jax.run.sweep", str(sweep_file), "--out", str(out),
                                "--no-progress", "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2",
                                "--process-id", str(i)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                               text=True) for i in range(2)]
@@ -125,7 +125,7 @@ def test_a_sweep_that_cannot_fit_is_refused_before_anything_compiles(tmp_path, m
      "--process-id must be in 0..1 and --num-processes >= 1; got --process-id 2 --num-processes 2"),
 ])
 def test_sweep_command_refuses_incomplete_multi_host_flags(sweep_file, flags, message, capsys, tmp_path):
-    from zospi_jax.sweep import main
+    from zospi_jax.run.sweep import main
 
     assert main([str(sweep_file), "--out", str(tmp_path / "out"), "--no-progress", *flags]) == 2
     assert capsys.readouterr().err.strip().splitlines() == [f"zospi: error: {message}"]
@@ -167,7 +167,7 @@ def test_population_benchmark_agent_steps_per_second_from_known_step_times(tmp_p
     populations 1 and 4, so 8 envs / 0.05 s = 160 agent-steps/s against 8 x 4 / 0.1 = 320, a ratio of
     2, and 800 steps / 8 envs x 0.05 s = 5 s of training against 10 s."""
     from experiments import bench_population
-    from zospi_jax.bench import AlgoCost
+    from zospi_jax.run.bench import AlgoCost
 
     def measure(config, population, iterations):
         step = {1: 0.05, 4: 0.1}[population]

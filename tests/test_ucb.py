@@ -15,9 +15,9 @@ from zospi_jax import Config, ConfigError
 from zospi_jax.algos import LearnerView, Networks, Transition, get_algorithm, make_critic_loss
 from zospi_jax.algos.zospi import make_actor_loss as make_zospi_actor_loss
 from zospi_jax.algos.zospi_ucb import make_ucb_actor_loss
-from zospi_jax.bootstrap import (draw_masks, masked_ensemble_loss, sampled_max_next_value, uniform_target_actions,
+from zospi_jax.core.bootstrap import (draw_masks, masked_ensemble_loss, sampled_max_next_value, uniform_target_actions,
                                  upper_confidence_bound)
-from zospi_jax.networks import Actor, Critic, apply_critics, init_critics
+from zospi_jax.core.networks import Actor, Critic, apply_critics, init_critics
 
 K, B, N_SAMPLES, OBS, ACT = 4, 6, 5, 2, 2
 
@@ -253,8 +253,8 @@ def test_zospi_ucb_learns_the_maze(optimised):
     result = optimised(f"""
 import json
 from zospi_jax import Config
-from zospi_jax.population import member_metrics, train_population
-from zospi_jax.training import make_trainer
+from zospi_jax.run.population import member_metrics, train_population
+from zospi_jax.core.training import make_trainer
 config = Config(**{settings!r})
 metrics = member_metrics(train_population(config, seeds=[0, 1]))
 print(json.dumps(dict(returns=[m["eval_return"].tolist() for m in metrics.values()],

@@ -16,7 +16,7 @@ import pytest
 
 from zospi_jax import Config
 from zospi_jax.cli import main as cli
-from zospi_jax.policy import PolicyError, load_policy, read_policy, save_population_policies
+from zospi_jax.storage.policy import PolicyError, load_policy, read_policy, save_population_policies
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = dict(total_steps=1200, eval_every=400, checkpoint_every=400, start_steps=400, env_kwargs={"size": 8}, batch_size=32,
@@ -27,7 +27,7 @@ TINY = dict(total_steps=1200, eval_every=400, checkpoint_every=400, start_steps=
 @pytest.fixture(scope="module")
 def maze_run(tmp_path_factory):
     """A finished tiny maze run (observations normalised), the rows its log_fn got, and the result."""
-    from zospi_jax.runner import train
+    from zospi_jax.run.runner import train
 
     run_dir = tmp_path_factory.mktemp("use") / "run"
     rows = []
@@ -42,7 +42,7 @@ def _csv(run_dir):
 def test_log_fn_gets_each_chunk_row_and_tensorboard_events_equal_the_csv(maze_run):
     from tbparse import SummaryReader
 
-    from zospi_jax.tb_logger import STEPS_PER_S, TAGS
+    from zospi_jax.storage.tb_logger import STEPS_PER_S, TAGS
 
     run_dir, rows, _ = maze_run
     table = _csv(run_dir)
@@ -69,7 +69,7 @@ def test_no_tensorboard_and_a_resume_that_replaces_the_stale_events_after_its_ch
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
     from tensorboardX import SummaryWriter
 
-    from zospi_jax.runner import train
+    from zospi_jax.run.runner import train
 
     run_dir = tmp_path / "run"
     config = Config(**{**TINY, "total_steps": 800, "checkpoint_every": 0, "buffer_size": 1200})
@@ -87,8 +87,8 @@ def test_no_tensorboard_and_a_resume_that_replaces_the_stale_events_after_its_ch
 
 
 def test_train_saves_a_policy_with_every_checkpoint_that_acts_like_the_trainer(maze_run):
-    from zospi_jax.policy import policy_steps
-    from zospi_jax.training import make_trainer
+    from zospi_jax.storage.policy import policy_steps
+    from zospi_jax.core.training import make_trainer
 
     run_dir, _, result = maze_run
     assert policy_steps(run_dir) == [400, 800, 1200]
@@ -107,8 +107,8 @@ def test_train_saves_a_policy_with_every_checkpoint_that_acts_like_the_trainer(m
 
 
 def test_population_policy_round_trip_per_member(maze_run, tmp_path):
-    from zospi_jax.runner import versions
-    from zospi_jax.training import make_trainer
+    from zospi_jax.run.runner import versions
+    from zospi_jax.core.training import make_trainer
 
     _, _, result = maze_run
     s = result.state
@@ -157,7 +157,7 @@ def test_older_layouts_load_or_say_why_not(maze_run, tmp_path):
     (old / "config.json").write_text(json.dumps(saved_config))
     act, config = load_policy(old)
     obs = jnp.array([[0.5, 0.5]])
-    from zospi_jax.networks import Actor
+    from zospi_jax.core.networks import Actor
 
     np.testing.assert_allclose(act(obs), Actor((16,), 2).apply(s.actor_params, obs), rtol=1e-6)
     # experiments/locomotion.py's former layout: orbax arrays stacked over seeds, the run file beside them.
@@ -206,7 +206,7 @@ def _not_blank(frame):
 def test_render_maze_draws_trajectories_to_mp4_and_gif(maze_run, tmp_path):
     import imageio.v3 as iio
 
-    from zospi_jax.render import render_frames, write_video
+    from zospi_jax.analysis.render import render_frames, write_video
 
     run_dir, _, _ = maze_run
     frames, fps = render_frames(run_dir, episodes=9, steps=4, width=96, height=80)
@@ -221,10 +221,10 @@ def test_render_maze_draws_trajectories_to_mp4_and_gif(maze_run, tmp_path):
 
 @pytest.mark.slow
 def test_render_hopper_with_mujoco(tmp_path):
-    from zospi_jax.networks import Actor
-    from zospi_jax.normalization import init_stats
-    from zospi_jax.policy import save_policy
-    from zospi_jax.render import render_frames
+    from zospi_jax.core.networks import Actor
+    from zospi_jax.core.normalization import init_stats
+    from zospi_jax.storage.policy import save_policy
+    from zospi_jax.analysis.render import render_frames
 
     config = Config(env="hopper", actor_hidden=(8,), critic_hidden=(8,), num_envs=2, eval_every=16, total_steps=32,
                     buffer_size=64, batch_size=8, start_steps=8, n_local=2, n_global=2)
@@ -237,7 +237,7 @@ def test_render_hopper_with_mujoco(tmp_path):
 
 
 def test_render_without_gl_says_what_to_install():
-    code = ("import mujoco\nfrom zospi_jax.render import RenderError, open_renderer\n"
+    code = ("import mujoco\nfrom zospi_jax.analysis.render import RenderError, open_renderer\n"
             "model = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size=\".1\"/></worldbody></mujoco>')\n"
             "try:\n    open_renderer(model, 32, 32)\nexcept RenderError as err:\n    print(err)\n")
     env = dict(os.environ, MUJOCO_GL="osmesa")  # a backend whose library is not installed here
@@ -283,7 +283,7 @@ def test_compare_groups_seeds_and_writes_figure_and_table(tmp_path, capsys):
 
 
 def test_the_committed_compare_table_rebuilds_from_its_runs(tmp_path):
-    from zospi_jax.compare import compare
+    from zospi_jax.analysis.compare import compare
 
     runs = sorted((ROOT / "docs/data/maze-compare/runs").iterdir())
     _, _, text = compare(runs, tmp_path / "compare.png")

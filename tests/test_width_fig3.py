@@ -62,7 +62,7 @@ def test_fig3_table_and_figure_from_a_sweep_results_file(tmp_path):
 
 
 def test_the_fig3_sweep_file_loads_with_one_update_per_interaction():
-    from zospi_jax.sweep import load_sweep, plan_calls
+    from zospi_jax.run.sweep import load_sweep, plan_calls
 
     root = width_study.Path(__file__).parents[1]
     sweep = load_sweep(root / "experiments" / "sweeps" / "fig3_local_range_walker2d.yaml")
@@ -74,7 +74,7 @@ def test_the_fig3_sweep_file_loads_with_one_update_per_interaction():
 
 def test_a_sweep_without_matplotlib_still_writes_its_results(tmp_path, monkeypatch):
     """The GPU machine has no matplotlib: the sweep's results.csv (all fig3_walker2d.py needs) is written anyway."""
-    from zospi_jax import sweep as sweeps
+    from zospi_jax.run import sweep as sweeps
 
     path = tmp_path / "s.yaml"
     path.write_text("base: {env_kwargs: {size: 2}}\nseeds: 1\nvariants:\n  - {label: zospi}\n  - {label: TD3, algo: td3}\n")

@@ -89,7 +89,7 @@ def _train(argv: list[str]) -> int:
                       "--preset, --config-file or --overwrite (change total_steps, checkpoint_every or "
                       "keep_checkpoints with flags)")
 
-    from zospi_jax.checkpointing import CheckpointError, run_config
+    from zospi_jax.storage.checkpointing import CheckpointError, run_config
 
     try:
         if opts.resume:
@@ -116,8 +116,8 @@ def _train(argv: list[str]) -> int:
                 return _error(f"--overwrite refuses to delete {str(run_dir)!r}: it is not a zospi run folder")
             shutil.rmtree(run_dir)
 
-    from zospi_jax.guards import NonFiniteError
-    from zospi_jax.runner import train
+    from zospi_jax.core.guards import NonFiniteError
+    from zospi_jax.run.runner import train
 
     verb = "resuming" if opts.resume else "training"
     print(f"zospi: {verb} {config.algo} on {config.env} for {config.total_steps} steps -> {run_dir}",
@@ -189,8 +189,8 @@ def _bench(argv: list[str]) -> int:
     except ConfigError as err:
         return _error(str(err))
 
-    from zospi_jax.bench import bench
-    from zospi_jax.provenance import provenance
+    from zospi_jax.run.bench import bench
+    from zospi_jax.storage.provenance import provenance
 
     def say(line: str) -> None:
         if not opts.no_progress:
@@ -227,8 +227,8 @@ def _eval(argv: list[str]) -> int:
                                                     "(default: the run's)")
     parser.add_argument("--out", default=None, help="the JSON file (default: RUN_DIR/eval.json)")
     opts = parser.parse_args(argv)
-    from zospi_jax.evaluate_saved import evaluate_saved
-    from zospi_jax.policy import PolicyError
+    from zospi_jax.analysis.evaluate_saved import evaluate_saved
+    from zospi_jax.storage.policy import PolicyError
 
     try:
         r = evaluate_saved(opts.run_dir, episodes=opts.episodes, seed=opts.seed, step=opts.checkpoint,
@@ -253,8 +253,8 @@ def _render(argv: list[str]) -> int:
     parser.add_argument("--width", type=int, default=480)
     parser.add_argument("--height", type=int, default=360)
     opts = parser.parse_args(argv)
-    from zospi_jax.policy import PolicyError
-    from zospi_jax.render import RenderError, render_policy
+    from zospi_jax.storage.policy import PolicyError
+    from zospi_jax.analysis.render import RenderError, render_policy
 
     try:
         out = render_policy(opts.run_dir, opts.out, episodes=opts.episodes, steps=opts.steps, step=opts.checkpoint,
@@ -274,7 +274,7 @@ def _compare(argv: list[str]) -> int:
     parser.add_argument("--metric", default="eval_return",
                         help="the metrics.csv column to draw (default eval_return; e.g. zo_from_global, q_gap, alpha)")
     opts = parser.parse_args(argv)
-    from zospi_jax.compare import CompareError, compare
+    from zospi_jax.analysis.compare import CompareError, compare
 
     try:
         figure, table_file, text = compare(opts.runs, opts.out, opts.metric)
@@ -360,7 +360,7 @@ def main(argv: list[str] | None = None) -> int:
     if command == "bench":
         return _bench(rest)
     if command == "sweep":
-        from zospi_jax.sweep import main as sweep_main
+        from zospi_jax.run.sweep import main as sweep_main
 
         return sweep_main(rest)
     commands = {"eval": _eval, "render": _render, "compare": _compare}

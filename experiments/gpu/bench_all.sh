@@ -65,7 +65,7 @@ for part in $parts; do
     fig3)
       # Figure 3's Walker2d ablation (4 compiled groups, 30 members); a call cut short keeps the
       # finished members (members/<id>.csv) and the same line again trains the rest.
-      timeout $(cap ${FIG3_TIMEOUT:-560}) python3 -m zospi_jax.sweep experiments/sweeps/fig3_local_range_walker2d.yaml \
+      timeout $(cap ${FIG3_TIMEOUT:-560}) python3 -m zospi_jax.run.sweep experiments/sweeps/fig3_local_range_walker2d.yaml \
         --out results/fig3_walker2d > "$OUT/fig3.log" 2>&1
       pack results/fig3_walker2d fig3
       tail -n 8 "$OUT/fig3.log" ;;

@@ -2,7 +2,7 @@
 learner's state that losses read, the shared critic loss and the deterministic-policy pieces.
 
 An algorithm (``zospi_jax.algos.registry.Algorithm``) supplies closures over ``Networks`` and the
-run's config; the trainer (``zospi_jax.training``) calls them inside one jitted update:
+run's config; the trainer (``zospi_jax.core.training``) calls them inside one jitted update:
 
 * ``next_value(view, next_obs, key, hp) -> [B] or [K, B]``: what the critic target bootstraps
   from (one value shared by all critics, or one per critic);
@@ -23,8 +23,8 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from zospi_jax.bootstrap import masked_ensemble_loss
-from zospi_jax.networks import Actor, Critic, Params, apply_critics
+from zospi_jax.core.bootstrap import masked_ensemble_loss
+from zospi_jax.core.networks import Actor, Critic, Params, apply_critics
 
 RunConfig = Any
 """A ``zospi_jax.config.Config`` (algorithms only read its fields)."""

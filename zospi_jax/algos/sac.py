@@ -32,7 +32,7 @@ import optax
 
 from zospi_jax.algos.base import LearnerView, Networks, RunConfig, Schedule
 from zospi_jax.algos.registry import Algorithm, ExtraState, register_algorithm
-from zospi_jax.networks import apply_critics, as_box
+from zospi_jax.core.networks import apply_critics, as_box
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 """The range log std is squashed into (a tanh rescaled, as cleanrl's SAC does)."""

@@ -4,7 +4,7 @@ scored by the critic (Eq. 2).
 Twin critics with TD3's clipped target smoothing; the actor steps on every update (the authors'
 code) and the targets every ``policy_delay`` updates. The switches ``zo_critic``, ``zo_center``,
 ``zo_mask``, ``global_range``, ``clip_candidates`` and ``zo_search`` (the paper's Algorithm 3
-with ``refine``) choose how a+ is found and which states count; ``zospi_jax.sampling`` holds
+with ``refine``) choose how a+ is found and which states count; ``zospi_jax.core.sampling`` holds
 the search itself. ``make_zeroth_order_actor_loss`` is shared with ZOSPI-UCB, which ranks the
 candidates by an upper bound instead.
 
@@ -30,8 +30,8 @@ import jax.numpy as jnp
 from zospi_jax.algos.base import (ActorLoss, LearnerView, Networks, RunConfig, Schedule, deterministic_actor,
                                   make_policy_next_value)
 from zospi_jax.algos.registry import Algorithm, register_algorithm
-from zospi_jax.networks import MLP, as_box, score_candidates
-from zospi_jax.sampling import global_samples, zeroth_order_search
+from zospi_jax.core.networks import MLP, as_box, score_candidates
+from zospi_jax.core.sampling import global_samples, zeroth_order_search
 
 PERTURB_HIDDEN = "400x300"
 """The perturbation network's hidden layers, as the authors' PHI_NET (ReLU)."""

@@ -2,7 +2,7 @@
 Q+ = mean_k Q_k + phi * std_k Q_k of K bootstrapped critics.
 
 Each critic learns from the transitions its Bernoulli(mask_prob) bootstrap mask keeps
-(``zospi_jax.bootstrap``), towards its own target max_i Q'_k(s', a_i) over
+(``zospi_jax.core.bootstrap``), towards its own target max_i Q'_k(s', a_i) over
 ``config.target_samples`` uniform actions; no target smoothing; the actor and the targets step
 on every update.
 """
@@ -15,7 +15,7 @@ import jax.numpy as jnp
 
 from zospi_jax.algos.zospi import (ZEROTH_ORDER_DIAGNOSTICS, make_zeroth_order_actor_loss, scored_candidates,
                                    validate_zeroth_order)
-from zospi_jax.bootstrap import sampled_max_next_value, uniform_target_actions, upper_confidence_bound
+from zospi_jax.core.bootstrap import sampled_max_next_value, uniform_target_actions, upper_confidence_bound
 
 
 def make_sampled_max_next_value(nets: Networks, config: RunConfig) -> NextValue:

@@ -1,4 +1,4 @@
-"""Policy layouts written before the policy format (``zospi_jax.policy``), read in one place:
+"""Policy layouts written before the policy format (``zospi_jax.storage.policy``), read in one place:
 
 * ``params/`` of a run folder beside its ``config.json`` (actor, critics and targets; no
   observation statistics);
@@ -48,7 +48,7 @@ def read_old_layout(path: Path, *, restore: Callable[[Path, str], dict],
 
 
 def _params(run_dir: Path, restore) -> OldPolicy:
-    from zospi_jax.checkpointing import CheckpointError, run_config
+    from zospi_jax.storage.checkpointing import CheckpointError, run_config
 
     try:
         config = run_config(run_dir)

@@ -42,12 +42,13 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from zospi_jax import checkpointing, guards, policy, tb_logger
+from zospi_jax.core import guards
+from zospi_jax.storage import checkpointing, policy, tb_logger
 from zospi_jax.algos import get_algorithm
 from zospi_jax.config import Config, ConfigError
-from zospi_jax.members import check_static, stack_inputs
-from zospi_jax.provenance import versions
-from zospi_jax.training import ChunkMetrics, Trainer, TrainState, make_trainer, population_axes
+from zospi_jax.run.members import check_static, stack_inputs
+from zospi_jax.storage.provenance import versions
+from zospi_jax.core.training import ChunkMetrics, Trainer, TrainState, make_trainer, population_axes
 
 METRIC_FIELDS = tuple(f.name for f in dataclasses.fields(ChunkMetrics) if f.name != "diagnostics")
 """The metrics every run reports; the algorithm's diagnostics follow them (``diagnostic_names``)."""
@@ -368,7 +369,7 @@ def _loop(program: Program, state, point, run_dir: Path | None, *, progress, log
     result = RunResult(members, program.unpad(state), _stack_history(history, len(members), population), program,
                        run_dir, compile_s, train_s, complete, resumes, nonfinite)
     if run_dir is not None and write_outputs and complete and history["wall_time"]:
-        from zospi_jax import outputs
+        from zospi_jax.analysis import outputs
 
         result.summary = outputs.write_run_outputs(result)
     return result
@@ -376,7 +377,7 @@ def _loop(program: Program, state, point, run_dir: Path | None, *, progress, log
 
 def save_policy(run_dir: Path, program: Program, state) -> Path:
     """The policy (or a population's policies) of ``state`` as ``run_dir/policies/<env_steps>/``
-    (``zospi_jax.policy``'s format, read back by ``policy.load_policy``)."""
+    (``zospi_jax.storage.policy``'s format, read back by ``policy.load_policy``)."""
     steps = int(np.asarray(state.env_steps).reshape(-1)[0])
     path = Path(run_dir) / policy.POLICIES / str(steps)
     if program.population:

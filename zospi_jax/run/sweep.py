@@ -1,4 +1,4 @@
-"""Sweeps from a YAML file: ``zospi sweep FILE`` (or ``python -m zospi_jax.sweep FILE``).
+"""Sweeps from a YAML file: ``zospi sweep FILE`` (or ``python -m zospi_jax.run.sweep FILE``).
 
 A sweep file names a base config, the settings to vary and the seeds::
 
@@ -51,7 +51,7 @@ from typing import Annotated, Any
 import numpy as np
 import tyro
 
-from zospi_jax import files
+from zospi_jax.storage import files
 from zospi_jax.config import Config, ConfigError, check_env
 
 SWEEP_KEYS = ("name", "base", "base_file", "seeds", "grid", "random", "variants", "max_population")
@@ -224,7 +224,7 @@ def write_results(sweep: Sweep, out: Path) -> Path:
 
 
 def _plot(sweep: Sweep, out: Path) -> None:
-    from zospi_jax import plotting
+    from zospi_jax.analysis import plotting
 
     curves: dict[str, list[np.ndarray]] = {}
     finals: dict[str, list[float]] = {}
@@ -294,7 +294,7 @@ def plan_calls(sweep: Sweep, owned: list[int]) -> list[list[int]]:
     Planned over every owned member, done or not, so that a resumed sweep runs the missing
     calls with the same members as the first run would have (same batch, same floats).
     """
-    from zospi_jax.population import group_members
+    from zospi_jax.run.population import group_members
 
     configs = [sweep.members[i].config for i in owned]
     calls = []
@@ -320,7 +320,7 @@ def run_sweep(path: str | Path, out: str | Path | None = None, *, progress: bool
     import jax
     from tqdm.auto import tqdm
 
-    from zospi_jax.population import PopulationMemoryError, estimate_memory, owned_by_this_process, train_group
+    from zospi_jax.run.population import PopulationMemoryError, estimate_memory, owned_by_this_process, train_group
 
     sweep = load_sweep(path)
     out = Path(out) if out is not None else Path("sweeps") / sweep.name
@@ -415,7 +415,7 @@ def main(argv: list[str] | None = None) -> int:
 
         jax.distributed.initialize(coordinator_address=args.coordinator, num_processes=args.num_processes,
                                    process_id=args.process_id)
-    from zospi_jax.population import PopulationMemoryError
+    from zospi_jax.run.population import PopulationMemoryError
 
     try:
         out = run_sweep(args.file, args.out, progress=args.progress)

@@ -9,7 +9,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from zospi_jax import diagnostics
+from zospi_jax.analysis import diagnostics
 
 
 def summary(result) -> dict[str, Any]:
@@ -46,7 +46,7 @@ def first_member(result):
 def write_run_outputs(result) -> dict[str, Any]:
     """Writes ``learning_curve.png``, the env's own figures (the maze: ``policy.png``) and
     ``summary.json`` into ``result.run_dir``; returns the summary."""
-    from zospi_jax import plotting
+    from zospi_jax.analysis import plotting
 
     config, run_dir = result.members[0], result.run_dir
     info = summary(result)

@@ -1,4 +1,4 @@
-"""``zospi bench`` and ``zospi_jax.bench(config)``: what one training config costs on this machine.
+"""``zospi bench`` and ``zospi_jax.run.bench(config)``: what one training config costs on this machine.
 
 For the exact training program of ``config`` (and, side by side in the same process, the same
 config with each algorithm of ``against``) it measures:
@@ -32,9 +32,9 @@ import jax
 import jax.numpy as jnp
 
 from zospi_jax.config import Config
-from zospi_jax.population import device_capacity, estimate_memory
-from zospi_jax.replay import make_replay
-from zospi_jax.training import make_trainer, trainer_population_axes
+from zospi_jax.run.population import device_capacity, estimate_memory
+from zospi_jax.core.replay import make_replay
+from zospi_jax.core.training import make_trainer, trainer_population_axes
 
 PARTS = ("step", "collect", "learn", "scoring")
 """What ``zospi bench`` reports (``scoring`` only for algorithms with a zeroth-order step)."""

@@ -157,7 +157,7 @@ def plot(settings: list[Setting], path: Path, title: str, metric: str = "eval_re
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from zospi_jax import plotting
+    from zospi_jax.analysis import plotting
 
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     for s in settings:

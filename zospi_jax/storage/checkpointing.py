@@ -30,7 +30,7 @@ from typing import Any
 
 import jax
 
-from zospi_jax import files
+from zospi_jax.storage import files
 from zospi_jax.config import Config, ConfigError
 
 FORMAT_VERSION = 1

@@ -15,10 +15,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from zospi_jax import checkpointing, driver, outputs
+from zospi_jax.analysis import outputs
+from zospi_jax.run import driver
+from zospi_jax.storage import checkpointing
 from zospi_jax.config import Config
-from zospi_jax.provenance import versions  # noqa: F401  (re-exported: scripts record it)
-from zospi_jax.training import TrainState
+from zospi_jax.storage.provenance import versions  # noqa: F401  (re-exported: scripts record it)
+from zospi_jax.core.training import TrainState
 
 METRIC_FIELDS = driver.METRIC_FIELDS
 
@@ -47,7 +49,7 @@ def train(config: Config, *, run_dir: str | Path | None = None, progress: bool =
         run_dir: if given, a new or empty folder (created if missing) that receives
             ``config.json``, ``metrics.csv``, full-state checkpoints under ``checkpoints/``,
             ``learning_curve.png``, on the maze ``policy.png``, a saved policy with every
-            checkpoint under ``policies/<env_steps>/`` (``zospi_jax.policy``), TensorBoard
+            checkpoint under ``policies/<env_steps>/`` (``zospi_jax.storage.policy``), TensorBoard
             event files and ``summary.json``.
         progress: show a progress bar (steps, return, steps/s, time left) on stderr.
         resume_from: a run folder to continue from its newest complete checkpoint (from the

@@ -1,6 +1,6 @@
 """What the members of one compiled program share: the static fields, their check, and the
 stacked keys and hyper-parameters that a population's vmap takes. Used by the run driver and by
-populations alike (``zospi_jax.population`` re-exports them)."""
+populations alike (``zospi_jax.run.population`` re-exports them)."""
 
 from __future__ import annotations
 

@@ -10,7 +10,7 @@ import jax
 import numpy as np
 
 from envs import EnvError, EnvInfo, make_env
-from zospi_jax.policy import PolicyError, SavedPolicy, read_policy
+from zospi_jax.storage.policy import PolicyError, SavedPolicy, read_policy
 
 
 def env_for(saved: SavedPolicy, name: str | None = None) -> EnvInfo:
@@ -37,7 +37,7 @@ def evaluate_saved(path: str | Path, *, episodes: int = 64, seed: int = 0, step:
     ``path`` and writes the result as JSON.
 
     Args:
-        path: a run or policy folder (``zospi_jax.policy.load_policy``).
+        path: a run or policy folder (``zospi_jax.storage.policy.load_policy``).
         episodes: how many episodes, run in parallel.
         seed: seed of the reset keys.
         step: the checkpoint step of the policy (default: the newest).
@@ -57,7 +57,7 @@ def evaluate_saved(path: str | Path, *, episodes: int = 64, seed: int = 0, step:
     saved = read_policy(path, step=step, member=member)
     info = env_for(saved, env)
     act = saved.act_fn()
-    from zospi_jax.training import greedy_episode_terms
+    from zospi_jax.core.training import greedy_episode_terms
 
     @jax.jit
     def run(key):
@@ -66,7 +66,7 @@ def evaluate_saved(path: str | Path, *, episodes: int = 64, seed: int = 0, step:
         return terms["return"], terms["length"]
 
     returns, lengths = (np.asarray(x, dtype=float) for x in run(jax.random.PRNGKey(seed)))
-    from zospi_jax.runner import versions
+    from zospi_jax.storage.provenance import versions
 
     result = {
         "policy": str(saved.path), "layout": saved.layout, "env": env or saved.config.env,

@@ -10,8 +10,8 @@ A policy folder holds what acting needs and nothing else:
 
 A run folder of ``runner.train`` holds one policy per checkpoint in ``policies/<env_steps>/``
 (the newest is the final one). ``load_policy`` also reads a run's full-state checkpoints
-``checkpoints/<step>/`` (``zospi_jax.checkpointing``), and the layouts written before this format
-through ``zospi_jax.legacy``.
+``checkpoints/<step>/`` (``zospi_jax.storage.checkpointing``), and the layouts written before this format
+through ``zospi_jax.storage.legacy``.
 
 Nothing is unpickled: arrays are read as orbax saved them and checked against the shapes the
 config implies before they are used.
@@ -28,11 +28,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from zospi_jax import files, legacy
+from zospi_jax.storage import files, legacy
 from zospi_jax.algos import get_algorithm
 from zospi_jax.config import Config, ConfigError
-from zospi_jax.networks import Params
-from zospi_jax.normalization import RunningStats, normalize
+from zospi_jax.core.networks import Params
+from zospi_jax.core.normalization import RunningStats, normalize
 
 FORMAT = "zospi-policy"
 FORMAT_VERSION = 1
@@ -274,8 +274,8 @@ def _read_policy_folder(path: Path) -> SavedPolicy:
 def _read_checkpoint(run_dir: Path, step: int) -> SavedPolicy:
     """The actor and statistics of a full-state checkpoint. Its shapes come from ``config.json``:
     a resume may change only fields that keep them (``checkpointing.SAFE_FIELDS``)."""
-    from zospi_jax import checkpointing
-    from zospi_jax.training import make_trainer
+    from zospi_jax.storage import checkpointing
+    from zospi_jax.core.training import make_trainer
 
     try:
         trainer = make_trainer(checkpointing.run_config(run_dir))

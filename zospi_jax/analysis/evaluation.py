@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from zospi_jax.networks import apply_critics
-from zospi_jax.normalization import normalize
+from zospi_jax.core.networks import apply_critics
+from zospi_jax.core.normalization import normalize
 
 
 def greedy_policy(trainer, state):

@@ -22,8 +22,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from envs.protocols import RendersFrames
-from zospi_jax.evaluate_saved import env_for
-from zospi_jax.policy import PolicyError, read_policy
+from zospi_jax.analysis.evaluate_saved import env_for
+from zospi_jax.storage.policy import PolicyError, read_policy
 
 GL_PACKAGES = "libegl1 libgl1-mesa-dri libegl-mesa0"
 VIDEO_FPS = 30
@@ -40,7 +40,7 @@ def render_policy(path: str | Path, out: str | Path, *, episodes: int | None = N
     """Renders the greedy policy saved in ``path`` to a video file.
 
     Args:
-        path: a run or policy folder (``zospi_jax.policy.load_policy``).
+        path: a run or policy folder (``zospi_jax.storage.policy.load_policy``).
         out: the video file; ``.gif`` asks for a GIF, anything else for MP4 (written as
             ``.gif`` beside it where no ffmpeg is present).
         episodes: Brax tasks: episodes one after another (default 1); the maze: starts on a grid

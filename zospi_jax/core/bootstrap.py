@@ -19,7 +19,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from zospi_jax.networks import Params, candidates_q
+from zospi_jax.core.networks import Params, candidates_q
 
 
 def draw_masks(key: jax.Array, mask_prob: jax.Array, num: int, ensemble_size: int) -> jax.Array:

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from envs.protocols import KnownOptimum, PolicyFigure, PolicyScores
-from zospi_jax.evaluation import greedy_policy, greedy_value
+from zospi_jax.analysis.evaluation import greedy_policy, greedy_value
 
 
 def summary(trainer, state) -> dict[str, Any]:

@@ -36,10 +36,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from zospi_jax import driver
+from zospi_jax.run import driver
 from zospi_jax.config import Config, ConfigError, HyperParams
-from zospi_jax.members import STATIC_FIELDS, TRACED_FIELDS, check_static, stack_inputs, static_key
-from zospi_jax.training import TrainState, make_trainer
+from zospi_jax.run.members import STATIC_FIELDS, TRACED_FIELDS, check_static, stack_inputs, static_key
+from zospi_jax.core.training import TrainState, make_trainer
 
 
 class PopulationMemoryError(MemoryError):

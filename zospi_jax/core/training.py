@@ -17,7 +17,7 @@ optimiser, replay) once.
 
 ``make_train(config)`` composes them into ``train(key, hp) -> (state, metrics)``, one
 function that ``jax.jit`` compiles whole and ``jax.vmap`` batches over seeds and over the
-traced hyper-parameters. ``zospi_jax.driver.run`` runs the same ``train_chunk`` from one Python
+traced hyper-parameters. ``zospi_jax.run.driver.run`` runs the same ``train_chunk`` from one Python
 loop to show progress and save files between chunks.
 """
 
@@ -33,13 +33,13 @@ from brax.envs.base import Env
 
 from envs import EnvInfo
 from envs.mjx_options import apply_mjx_options
-from zospi_jax import guards
+from zospi_jax.core import guards
 from zospi_jax.algos import Algorithm, LearnerView, Networks, Schedule, Transition, get_algorithm, make_critic_loss
-from zospi_jax.bootstrap import draw_masks
-from zospi_jax.normalization import RunningStats, init_stats, normalize, update_stats
+from zospi_jax.core.bootstrap import draw_masks
+from zospi_jax.core.normalization import RunningStats, init_stats, normalize, update_stats
 from zospi_jax.config import Config, HyperParams, resolve_env
-from zospi_jax.networks import Critic, Params, as_box, init_critics
-from zospi_jax.replay import make_replay
+from zospi_jax.core.networks import Critic, Params, as_box, init_critics
+from zospi_jax.core.replay import make_replay
 
 
 @flax.struct.dataclass

@@ -1,0 +1,1 @@
+"""The pure jitted core: networks, candidate sampling, replay, observation normalisation, bootstrap masks, the non-finite guard and the training step (one scanned program). Nothing here does Python I/O."""
