@@ -1,6 +1,6 @@
 """Environments: every env the trainer runs, behind brax's ``Env`` interface, by name or as an object.
 
-The names come from a registry (``envs.registry``) that users extend with ``register_env``;
+The names come from a registry (``zospi_jax.envs.registry``) that users extend with ``register_env``;
 this module registers the built-in ones the same way: the Four-Solution-Maze and the probe
 envs (source zospi_jax), brax's locomotion tasks (brax) and, when gymnax is installed
 (``pip install -e '.[gymnax]'``), its continuous-action classic-control tasks as
@@ -8,7 +8,11 @@ envs (source zospi_jax), brax's locomotion tasks (brax) and, when gymnax is inst
 wraps any brax ``Env`` object: both return an ``EnvInfo`` whose env sits in brax's
 ``EpisodeWrapper`` (time limit as truncation); the trainer does its own auto-reset so that it
 can keep the true final observation. Optional diagnostics an env may offer are described in
-``envs.protocols``.
+``zospi_jax.envs.protocols``.
+
+This folder installs as ``zospi_jax.envs`` (pyproject.toml's ``package-dir``), so its modules import
+one another relatively; run from a checkout that is not installed, ``zospi_jax`` maps the name to
+this folder itself.
 """
 
 from __future__ import annotations
@@ -16,13 +20,13 @@ from __future__ import annotations
 import importlib.util
 import inspect
 
-from envs import quiet
+from . import quiet
 
 quiet.install()  # before brax and MuJoCo are first imported: their known import and deprecation messages
 
-from envs.maze import FourSolutionMaze  # noqa: E402
-from envs.probes import ConstantReward, NanReward, OneStepBandit  # noqa: E402
-from envs.registry import (  # noqa: E402
+from .maze import FourSolutionMaze  # noqa: E402
+from .probes import ConstantReward, NanReward, OneStepBandit  # noqa: E402
+from .registry import (  # noqa: E402
     DEFAULT_EPISODE_LENGTH, EnvError, EnvFacts, EnvInfo, EnvSpec, check_env_kwargs, describe, env_names, get_spec,
     make_env, register_env, wrap_env,
 )
@@ -96,7 +100,7 @@ for _name in BRAX_ENVS:
     register_env(_name, _brax_factory(_name), episode_length=BRAX_EPISODE_LENGTH, source="brax",
                  facts=EnvFacts(*BRAX_SIZES[_name]), settings=_brax_settings(_name))
 if importlib.util.find_spec("gymnax") is not None:
-    from envs.gymnax_adapter import GYMNAX_ENVS, register_gymnax
+    from .gymnax_adapter import GYMNAX_ENVS, register_gymnax
 
     for _name in GYMNAX_ENVS:
         register_gymnax(_name)

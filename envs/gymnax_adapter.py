@@ -101,7 +101,7 @@ def register_gymnax(name: str, **register_kwargs) -> None:
     The time limit and action box are read from the built env (its params), so a setting such
     as ``max_steps_in_episode`` or ``max_torque`` changes them too.
     """
-    from envs.registry import EnvFacts, register_env
+    from .registry import EnvFacts, register_env
 
     def factory(**params):
         return GymnaxEnv(name, **params)

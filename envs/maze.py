@@ -172,7 +172,7 @@ class FourSolutionMaze(Env):
 
         return float(jax.jit(score)(starts))
 
-    # --- diagnostics (envs.protocols) --------------------------------------------------------
+    # --- diagnostics (zospi_jax.envs.protocols) --------------------------------------------------------
     def policy_scores(self, policy: Callable[[jax.Array], jax.Array]) -> dict[str, float]:
         """``nearest_region_fraction`` of the greedy ``policy`` on a 16 x 16 start grid."""
         return {"nearest_region_fraction": self.nearest_region_fraction(policy)}
@@ -199,12 +199,12 @@ class FourSolutionMaze(Env):
     def policy_figure(self, path: Path, policy: Callable[[jax.Array], jax.Array],
                       value: Callable[[jax.Array, jax.Array], jax.Array], title: str) -> None:
         """The greedy policy's arrows over its value on a 16 x 16 grid (``maze_drawing.policy_figure``)."""
-        from envs import maze_drawing
+        from . import maze_drawing
 
         maze_drawing.policy_figure(self, path, policy, value, title)
 
     def render_frames(self, act, starts: int, steps: int, width: int, height: int) -> list[np.ndarray]:
         """Frames of the greedy trajectories from ``starts`` grid starts (``maze_drawing.render_frames``)."""
-        from envs import maze_drawing
+        from . import maze_drawing
 
         return maze_drawing.render_frames(self, act, starts, steps, width, height)

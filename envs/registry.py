@@ -44,7 +44,7 @@ class EnvInfo:
     env: Env
     """The env wrapped in ``EpisodeWrapper`` (time limit as truncation)."""
     raw: Env
-    """The unwrapped env: it answers the optional diagnostics (``envs.protocols``)."""
+    """The unwrapped env: it answers the optional diagnostics (``zospi_jax.envs.protocols``)."""
     episode_length: int
     """Steps of an evaluation episode (the training time limit too, unless the raw env has a
     ``train_episode_length``)."""

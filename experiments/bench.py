@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import tyro
 
-from envs import BRAX_BACKENDS, env_names, make_env
+from zospi_jax.envs import BRAX_BACKENDS, env_names, make_env
 from experiments.common import ScriptError, exit_on_script_error, report_head, require_positive, timed, write_json
 from zospi_jax import Config
 from zospi_jax.algos import algorithm_names

@@ -46,8 +46,8 @@ import numpy as np
 import tyro
 import yaml
 
-from envs.maze import FourSolutionMaze
-from envs.maze_drawing import draw_policy
+from zospi_jax.envs.maze import FourSolutionMaze
+from zospi_jax.envs.maze_drawing import draw_policy
 from experiments.common import ScriptError, progress_bar
 from zospi_jax import Config
 from zospi_jax.analysis import outputs

@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 
-from envs import make_env
+from zospi_jax.envs import make_env
 from zospi_jax.run import brax_compat
 from zospi_jax.storage import checkpointing
 from zospi_jax.storage.provenance import versions

@@ -43,7 +43,7 @@ import numpy as np
 import tyro
 from scipy.stats import binomtest
 
-from envs import make_env
+from zospi_jax.envs import make_env
 from zospi_jax import Config
 from zospi_jax.run.population import train_population
 from zospi_jax.run.runner import versions

@@ -113,7 +113,7 @@ def cell_config(cell: str, args: Args) -> Config:
 
 
 def run_cell(cell: str, args: Args) -> dict:
-    from envs import make_env
+    from zospi_jax.envs import make_env
     from zospi_jax.core.training import make_trainer
 
     config = cell_config(cell, args)

@@ -58,7 +58,7 @@ def test_best_time_is_the_fastest_call_after_the_warm_up(monkeypatch):
 
 
 def test_training_step_benchmark_runs_every_part_on_the_maze(tmp_path, capsys):
-    from envs import make_env
+    from zospi_jax.envs import make_env
     from experiments import bench
 
     out = tmp_path / "bench.json"

@@ -32,7 +32,7 @@ def test_zospi_envs_and_train_help_print_no_third_party_messages(tmp_path):
     assert_quiet(proc)
     assert proc.stdout.splitlines()[1].split()[:3] == ["halfcheetah", "17", "6"]
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()  # MuJoCo's log of its settotalmass warning
-    import envs
+    import zospi_jax.envs as envs
 
     proc = zospi(["envs"], tmp_path)
     assert_quiet(proc)

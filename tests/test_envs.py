@@ -162,7 +162,7 @@ def test_trainer_evaluation_equals_a_fixed_length_rollout_of_the_greedy_policy()
 def test_env_info_observation_size_is_the_one_brax_reports():
     # EnvInfo traces reset for the size; brax's property runs one. Same answer (cheap envs here;
     # the brax tasks' observations are checked against it in test_locomotion.py).
-    from envs import MAZE, PROBE_ENVS, make_env
+    from zospi_jax.envs import MAZE, PROBE_ENVS, make_env
 
     for name in (MAZE, *PROBE_ENVS):
         info = make_env(name)

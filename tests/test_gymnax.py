@@ -8,7 +8,7 @@ import pytest
 
 gymnax = pytest.importorskip("gymnax")
 
-from envs import make_env  # noqa: E402
+from zospi_jax.envs import make_env  # noqa: E402
 from zospi_jax import Config, ConfigError  # noqa: E402
 from zospi_jax.core.training import make_trainer  # noqa: E402
 

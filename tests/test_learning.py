@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from envs import make_env
+from zospi_jax.envs import make_env
 from zospi_jax import Config, train
 from zospi_jax.run.population import train_population
 from zospi_jax.core.networks import apply_critics
@@ -69,7 +69,7 @@ MAZE = dict(total_steps=16_000, eval_every=4000, start_steps=4000, eval_episodes
 def test_zospi_learns_the_maze(optimised):
     result = optimised(f"""
 import json
-from envs import make_env
+from zospi_jax.envs import make_env
 from zospi_jax import Config, train
 from zospi_jax.run.population import train_population
 result = train(Config(algo="zospi", **{MAZE!r}), progress=False)

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from envs import BRAX_ENVS, make_env
+from zospi_jax.envs import BRAX_ENVS, make_env
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -65,7 +65,7 @@ def test_locomotion_script_smallest_setting(tmp_path):
     assert np.all((terms["length"] >= 1) & (terms["length"] <= 8)) and np.all(terms["reward_ctrl"] <= 0)
     assert "final   reward_healthy per seed" in proc.stdout
     # Forward reward is weight 1 x velocity, so its sum times dt is the distance (up to the reset noise).
-    from envs import make_env
+    from zospi_jax.envs import make_env
 
     np.testing.assert_allclose(terms["reward_forward"] * make_env("hopper").raw.dt, terms["x_distance"], atol=0.02)
     assert np.asarray(run["returns"]).shape == (2, 2) and run["steps"] == [16, 32]

@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from envs import make_env
-from envs.maze import REGION_REWARD, FourSolutionMaze
+from zospi_jax.envs import make_env
+from zospi_jax.envs.maze import REGION_REWARD, FourSolutionMaze
 
 
 def test_regions_sit_at_edge_midpoints_and_reward_inside():

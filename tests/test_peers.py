@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import envs
+import zospi_jax.envs as envs
 from experiments import locomotion, peers
 
 

@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from envs import PROBE_ENVS, make_env
-from envs.probes import OneStepBandit, multi_peak_6d_reward, narrow_far_reward
+from zospi_jax.envs import PROBE_ENVS, make_env
+from zospi_jax.envs.probes import OneStepBandit, multi_peak_6d_reward, narrow_far_reward
 
 
 def _ascend(f, a, steps=3000, lr=0.01):

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from brax.envs.base import Env, State
 
-import envs
-from envs import EnvError, env_names, make_env, register_env, wrap_env
+import zospi_jax.envs as envs
+from zospi_jax.envs import EnvError, env_names, make_env, register_env, wrap_env
 from zospi_jax import Config, ConfigError, train
 from zospi_jax.config import check_env
 from zospi_jax.core.training import make_trainer
@@ -175,7 +175,7 @@ def test_env_kwargs_are_canonical_hashable_and_round_trip_through_json_and_tyro(
 
 
 def test_maze_diagnostics_come_from_the_env_and_a_plain_env_offers_none():
-    from envs.protocols import KnownOptimum, PolicyFigure, PolicyScores
+    from zospi_jax.envs.protocols import KnownOptimum, PolicyFigure, PolicyScores
     from zospi_jax.analysis import diagnostics
 
     maze = make_env(envs.MAZE, env_kwargs={"size": 4}).raw

@@ -324,7 +324,7 @@ def _envs(argv: list[str]) -> int:
     parser.add_argument("--env", action="append", default=None, metavar="NAME",
                         help="only this env (repeatable), built to check it and to trace its sizes")
     opts = parser.parse_args(argv)
-    from envs import EnvError, describe, env_names
+    from zospi_jax.envs import EnvError, describe, env_names
 
     try:
         rows = [describe(name, build=True) for name in opts.env] if opts.env else [describe(n) for n in env_names()]

@@ -30,7 +30,7 @@ from typing import Any, Literal
 import flax.struct
 import jax.numpy as jnp
 
-from envs import BRAX_BACKENDS, DEFAULT_ENV, EnvError, EnvInfo, check_env_kwargs, get_spec, make_env, wrap_env
+from zospi_jax.envs import BRAX_BACKENDS, DEFAULT_ENV, EnvError, EnvInfo, check_env_kwargs, get_spec, make_env, wrap_env
 from zospi_jax.algos import AlgorithmError, get_algorithm
 from zospi_jax.presets import PresetError, load_preset
 

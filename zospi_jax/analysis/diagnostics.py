@@ -1,7 +1,7 @@
-"""What a run reports beyond its returns, asked of the env (``envs.protocols``), never by name.
+"""What a run reports beyond its returns, asked of the env (``zospi_jax.envs.protocols``), never by name.
 
 An env that knows its optimal return, scores a policy in its own terms or draws a policy
-figure offers the methods of ``envs.protocols``; ``summary`` and ``write_figures`` use the
+figure offers the methods of ``zospi_jax.envs.protocols``; ``summary`` and ``write_figures`` use the
 ones the trained env has and skip the rest.
 """
 
@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from envs.protocols import KnownOptimum, PolicyFigure, PolicyScores
+from zospi_jax.envs.protocols import KnownOptimum, PolicyFigure, PolicyScores
 from zospi_jax.analysis.evaluation import greedy_policy, greedy_value
 
 

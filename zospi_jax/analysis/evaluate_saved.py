@@ -9,7 +9,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from envs import EnvError, EnvInfo, make_env
+from zospi_jax.envs import EnvError, EnvInfo, make_env
 from zospi_jax.storage.policy import PolicyError, SavedPolicy, read_policy
 
 

@@ -1,5 +1,5 @@
 """Figures of a run: the learning curve, and several methods' curves (env-specific figures
-come from the env itself, ``envs.protocols.PolicyFigure``)."""
+come from the env itself, ``zospi_jax.envs.protocols.PolicyFigure``)."""
 
 from __future__ import annotations
 

@@ -6,7 +6,7 @@ jit, MuJoCo's own ``mujoco.Renderer`` draws them on the env's ``MjModel`` throug
 model's tracking camera. Headless, MuJoCo needs an EGL context (``MUJOCO_GL=egl``, which
 ``zospi_jax`` sets when no display is present) and, on Debian/Ubuntu, Mesa's software
 renderer (``GL_PACKAGES``). An env without physics may draw its own frames
-(``envs.protocols.RendersFrames``): the maze plots the trajectories from a grid of starts over
+(``zospi_jax.envs.protocols.RendersFrames``): the maze plots the trajectories from a grid of starts over
 its four reward regions, one frame per step.
 
 Videos are MP4 (H.264) where an ffmpeg binary is present (imageio-ffmpeg bundles one),
@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs.protocols import RendersFrames
+from zospi_jax.envs.protocols import RendersFrames
 from zospi_jax.analysis.evaluate_saved import env_for
 from zospi_jax.storage.policy import PolicyError, read_policy
 
@@ -79,7 +79,7 @@ def render_frames(path: str | Path, *, episodes: int | None = None, steps: int |
         return info.raw.render_frames(act, episodes or 64, steps, width, height), info.raw.render_fps
     if not hasattr(info.raw, "sys"):
         raise PolicyError(f"env {saved.config.env!r} has nothing to draw (neither a MuJoCo model nor frames "
-                          "of its own, envs.protocols.RendersFrames)")
+                          "of its own, zospi_jax.envs.protocols.RendersFrames)")
     return brax_frames(info, act, episodes or 1, steps, seed, width, height)
 
 

@@ -31,8 +31,8 @@ import jax.numpy as jnp
 import optax
 from brax.envs.base import Env
 
-from envs import EnvInfo
-from envs.mjx_options import apply_mjx_options
+from zospi_jax.envs import EnvInfo
+from zospi_jax.envs.mjx_options import apply_mjx_options
 from zospi_jax.core import guards
 from zospi_jax.algos import Algorithm, LearnerView, Networks, Schedule, Transition, get_algorithm, make_critic_loss
 from zospi_jax.core.bootstrap import draw_masks
