@@ -1,8 +1,9 @@
 """The run driver: the one chunked training loop behind every entry point.
 
-``run(members, ...)`` trains one or more members (configs that share every static field) chunk
-by chunk: ``config.eval_every`` env steps of the jitted ``train_chunk`` (collect, learn, then
-one greedy evaluation), then back to Python. Between chunks, and only there, it
+``run(members, options)`` trains one or more members (configs that share every static field)
+chunk by chunk: ``config.eval_every`` env steps of the jitted ``train_chunk`` (collect, learn,
+then one greedy evaluation), then back to Python. ``options`` is one ``RunOptions`` (or its fields
+as keywords). Between chunks, and only there, it calls its per-chunk pieces in turn (``_pieces``):
 
 * shows one progress bar over the run (steps, evaluation return, time left);
 * appends one metrics row per member to ``metrics.csv`` (flushed at once) and hands the row
@@ -17,8 +18,10 @@ Who calls it: ``runner.train`` (``zospi train``, ``train(config)``), ``populatio
 (``train_population``, ``zospi sweep``), ``experiments/locomotion.py`` and
 ``experiments/maze_experiment.py``. None of them has a loop, a saver or resume logic of its own.
 
-Members: one member is compiled as the plain ``jit(train_chunk)`` on one device, so that a run
-of one costs what it costs alone. Several are ``jit(vmap(train_chunk))`` with the step counters
+Members: ``prepare`` is the one place where a single run and a population differ: it compiles
+them differently and gives the program its ``MemberRules`` (the member column, TensorBoard, what
+a non-finite member does), which the pieces read. One member is compiled as the plain
+``jit(train_chunk)`` on one device, so that a run of one costs what it costs alone. Several are ``jit(vmap(train_chunk))`` with the step counters
 shared (``training.population_axes``), the member axis sharded over the local devices and
 padded with copies of member 0 to a multiple of the device count (the copies never leave the
 driver: checkpoints, metrics and results hold the real members only).
@@ -81,6 +84,8 @@ class Program:
     """``in_axes`` of the state (``population_axes``), or None for a single run."""
     state_sharding: Any
     """Where the state's leaves live (per member, or shared for the step counters)."""
+    rules: "MemberRules" = None
+    """What a single run and a population do differently between chunks (``prepare`` sets it)."""
 
     @property
     def size(self) -> int:
@@ -129,7 +134,7 @@ def prepare(members: Sequence[Config], *, devices: Sequence[jax.Device] | None =
     if len(members) == 1:
         keys, hp = jax.device_put((keys[0], jax.tree.map(lambda x: x[0], hp)), devices[0])
         return Program(trainer, members, hp, keys, jax.jit(trainer.init), jax.jit(trainer.train_chunk, donate_argnums=0),
-                       False, 1, devices[:1], None, jax.sharding.SingleDeviceSharding(devices[0]))
+                       False, 1, devices[:1], None, jax.sharding.SingleDeviceSharding(devices[0]), SINGLE)
     used = devices[:min(len(members), len(devices))]
     padded = math.ceil(len(members) / len(used)) * len(used)
     keys, hp = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[:1], padded - len(members), axis=0)]),
@@ -144,7 +149,69 @@ def prepare(members: Sequence[Config], *, devices: Sequence[jax.Device] | None =
     init = jax.jit(jax.vmap(trainer.init, out_axes=axes), out_shardings=state_sharding)
     chunk = jax.jit(jax.vmap(trainer.train_chunk, in_axes=(axes, 0), out_axes=(axes, 0)),
                     out_shardings=(state_sharding, per_member), donate_argnums=0)
-    return Program(trainer, members, hp, keys, init, chunk, True, padded, used, axes, state_sharding)
+    return Program(trainer, members, hp, keys, init, chunk, True, padded, used, axes, state_sharding, POPULATION)
+
+
+@dataclass(frozen=True)
+class MemberRules:
+    """Everything a single run and a population do differently around the compiled chunk (which
+    ``prepare`` compiles as ``jit`` or as a sharded ``jit(vmap)``)."""
+
+    member_column: bool
+    """Metrics rows say which member they are."""
+    tensorboard: bool
+    """TensorBoard events (one run's curves; a population's rows are in ``metrics.csv``)."""
+    stop_when_nonfinite: bool
+    """Stop the run when it goes non-finite (a population records the member and goes on)."""
+
+
+SINGLE = MemberRules(member_column=False, tensorboard=True, stop_when_nonfinite=True)
+POPULATION = MemberRules(member_column=True, tensorboard=False, stop_when_nonfinite=False)
+
+
+# --- options ------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RunOptions:
+    """What ``run`` does around the training: where it writes, what it reports, when it stops.
+    ``run(members, options, **changes)`` takes these as one object, as keywords, or both."""
+
+    run_dir: str | Path | None = None
+    """The run folder: a new or empty folder (created if missing) or, with ``resume``, a run
+    folder to continue. None: nothing is written."""
+    resume: bool = False
+    """Continue ``run_dir`` from its newest checkpoint (from the start if it has none); the
+    members may differ from the saved ones only in ``checkpointing.SAFE_FIELDS``."""
+    progress: bool = True
+    """One progress bar on stderr."""
+    log_fn: Callable[[dict], None] | None = None
+    """Called with every metrics row (one per member and chunk; a population's rows carry ``member``)."""
+    on_chunk: Callable[["ChunkReport"], None] | None = None
+    """Called with a ``ChunkReport`` after every chunk."""
+    max_chunks: int = 0
+    """Stop after this many chunks of this call (0: run to the end); a later ``resume`` goes on
+    from the last checkpoint."""
+    checkpoint: bool | None = None
+    """Write full-state checkpoints (default: whenever there is a run folder)."""
+    checkpoint_every: int | None = None
+    """Env steps between checkpoints (default ``config.checkpoint_every``; 0: only at the end of the call)."""
+    keep_checkpoints: int | None = None
+    """How many to keep (default ``config.keep_checkpoints``)."""
+    remove_checkpoints_when_done: bool = False
+    """Delete the checkpoints once the run is complete (a run that will not be continued need not
+    keep its replay buffer on disk)."""
+    write_outputs: bool = True
+    """At the end, write the saved policy, figures and ``summary.json``."""
+    tensorboard: bool = True
+    """With a run folder, also write TensorBoard event files into it (one run)."""
+    devices: Sequence[jax.Device] | None = None
+    """Devices to shard a population over."""
+    trainer: Trainer | None = None
+    """A trainer for ``members[0]`` (default: built from it)."""
+    env: Any = None
+    """A brax ``Env`` object to train on (``config.env`` is then only a label, recorded in
+    ``config.json`` with the env's class name)."""
+    desc: str | None = None
+    """The progress bar's label."""
 
 
 # --- results ------------------------------------------------------------------------------------
@@ -162,7 +229,7 @@ class ChunkReport:
     """Seconds in training chunks so far, over every call of a resumed run."""
     complete: bool
     state: TrainState
-    history: dict[str, np.ndarray]
+    history: dict[str, np.ndarray] | None
     """Every evaluation so far (earlier calls of a resumed run included), as ``RunResult.metrics``."""
 
 
@@ -189,41 +256,13 @@ class RunResult:
 
 
 # --- the loop -----------------------------------------------------------------------------------
-def run(members: Sequence[Config], *, run_dir: str | Path | None = None, resume: bool = False,
-        progress: bool = True, log_fn: Callable[[dict], None] | None = None,
-        on_chunk: Callable[[ChunkReport], None] | None = None, max_chunks: int = 0,
-        checkpoint: bool | None = None, checkpoint_every: int | None = None, keep_checkpoints: int | None = None,
-        remove_checkpoints_when_done: bool = False, write_outputs: bool = True, tensorboard: bool = True,
-        devices: Sequence[jax.Device] | None = None, trainer: Trainer | None = None, env: Any = None,
-        desc: str | None = None) -> RunResult:
+def run(members: Sequence[Config], options: RunOptions | None = None, **changes) -> RunResult:
     """Trains ``members`` chunk by chunk (see the module docstring).
 
     Args:
         members: one config, or several sharing every static field (a population).
-        run_dir: the run folder: a new or empty folder (created if missing) or, with
-            ``resume``, a run folder to continue. None: nothing is written.
-        resume: continue ``run_dir`` from its newest checkpoint (from the start if it has none);
-            the members may differ from the saved ones only in ``checkpointing.SAFE_FIELDS``.
-        progress: one progress bar on stderr.
-        log_fn: called with every metrics row (one per member and chunk; a population's rows
-            carry ``member``).
-        on_chunk: called with a ``ChunkReport`` after every chunk.
-        max_chunks: stop after this many chunks of this call (0: run to the end); a later
-            ``resume`` goes on from the last checkpoint.
-        checkpoint: write full-state checkpoints (default: whenever there is a run folder).
-        checkpoint_every: env steps between checkpoints (default ``config.checkpoint_every``;
-            0: only at the end of the call).
-        keep_checkpoints: how many to keep (default ``config.keep_checkpoints``).
-        remove_checkpoints_when_done: delete the checkpoints once the run is complete (a run
-            that will not be continued need not keep its replay buffer on disk).
-        write_outputs: at the end, write the saved policy, figures and ``summary.json``.
-        tensorboard: with a run folder, also write TensorBoard event files into it (one run;
-            a population's rows are in ``metrics.csv``).
-        devices: devices to shard a population over.
-        trainer: a trainer for ``members[0]`` (default: built from it).
-        env: a brax ``Env`` object to train on (``config.env`` is then only a label, recorded
-            in ``config.json`` with the env's class name).
-        desc: the progress bar's label.
+        options: a ``RunOptions`` (default: its defaults).
+        **changes: ``RunOptions`` fields set on top of ``options``.
 
     Raises:
         checkpointing.CheckpointError: ``run_dir`` holds another run, or the resume is refused
@@ -231,28 +270,29 @@ def run(members: Sequence[Config], *, run_dir: str | Path | None = None, resume:
         guards.NonFiniteError: a single run went non-finite (the message names what, when, and
             the last good checkpoint).
     """
+    try:
+        options = dataclasses.replace(options or RunOptions(), **changes)
+    except TypeError as err:
+        raise ConfigError(f"driver.run: {err}") from None
     members = list(members)
     if not members:
         raise ConfigError("a run needs at least one member")
-    if max_chunks < 0:
-        raise ConfigError(f"max_chunks must be >= 0, got {max_chunks}")
-    run_dir = Path(run_dir) if run_dir is not None else None
-    if resume and run_dir is None:
+    if options.max_chunks < 0:
+        raise ConfigError(f"max_chunks must be >= 0, got {options.max_chunks}")
+    run_dir = Path(options.run_dir) if options.run_dir is not None else None
+    if options.resume and run_dir is None:
         raise checkpointing.CheckpointError("resume needs the run folder to continue")
     precision = members[0].matmul_precision
     with contextlib.nullcontext() if precision == "default" else jax.default_matmul_precision(precision):
-        program = prepare(members, devices=devices, trainer=trainer, env=env)
-        point, state = _start(program, run_dir, resume)
-        return _loop(program, state, point, run_dir, progress=progress, log_fn=log_fn, on_chunk=on_chunk,
-                     max_chunks=max_chunks, checkpoint=checkpoint, checkpoint_every=checkpoint_every,
-                     keep_checkpoints=keep_checkpoints, remove_checkpoints_when_done=remove_checkpoints_when_done,
-                     write_outputs=write_outputs, tensorboard=tensorboard, desc=desc)
+        program = prepare(members, devices=options.devices, trainer=options.trainer, env=options.env)
+        point, state = _start(program, run_dir, options.resume)
+        return _loop(program, state, point, run_dir, options)
 
 
 def _fields(program: Program) -> tuple[str, ...]:
     """The metrics columns: a population's rows say which member they are."""
-    return (("member",) if program.population else ()) + (*METRIC_FIELDS, *diagnostic_names(program.members[0]),
-                                                          "wall_time")
+    return (("member",) if program.rules.member_column else ()) + (
+        *METRIC_FIELDS, *diagnostic_names(program.members[0]), "wall_time")
 
 
 def _start(program: Program, run_dir: Path | None, resume: bool):
@@ -269,11 +309,166 @@ def _start(program: Program, run_dir: Path | None, resume: bool):
     return point, program.init(program.keys, program.hp)
 
 
-def _loop(program: Program, state, point, run_dir: Path | None, *, progress, log_fn, on_chunk, max_chunks,
-          checkpoint, checkpoint_every, keep_checkpoints, remove_checkpoints_when_done, write_outputs,
-          tensorboard, desc) -> RunResult:
-    """The chunk loop of ``run`` (its arguments), from ``state`` and the resume ``point``."""
-    members, config, population = program.members, program.members[0], program.population
+@dataclass
+class _Run:
+    """What the loop and its per-chunk pieces share: the state and the record so far."""
+
+    program: Program
+    options: RunOptions
+    run_dir: Path | None
+    state: Any
+    history: dict[str, list]
+    resumes: list
+    train_s: float
+    steps: int
+    last_checkpoint: Path | None
+    nonfinite: list
+    done: int = 0
+
+
+class _Piece:
+    """One thing the driver does between chunks; the loop calls every piece in turn."""
+
+    def rows(self, run: _Run, rows: list[dict]) -> None:
+        """The chunk's metrics rows (one per member)."""
+
+    def after_chunk(self, run: _Run, report: ChunkReport, previous_steps: int) -> None:
+        """After the rows: the chunk as a whole."""
+
+    def finish(self, run: _Run, first: int) -> None:
+        """After the last chunk of this call (not after an error)."""
+
+    def close(self) -> None:
+        """Always, last."""
+
+
+class _MetricsCsv(_Piece):
+    """``metrics.csv``: one row per member and evaluation, flushed at once (rewritten to the
+    checkpoint's rows on a resume)."""
+
+    def __init__(self, run: _Run, fields, resumed: bool):
+        if resumed:
+            checkpointing.rewrite_metrics(run.run_dir / "metrics.csv", run.history)
+        self.log = MetricsLog(run.run_dir / "metrics.csv", fields)
+
+    def rows(self, run, rows):
+        for row in rows:
+            self.log.append(row)
+
+    def close(self):
+        self.log.close()
+
+
+class _TensorBoard(_Piece):
+    def __init__(self, run: _Run, resumed: bool):
+        self.board = tb_logger.for_run(run.run_dir, run.program.members[0].to_dict(), run.history, resumed=resumed)
+
+    def rows(self, run, rows):
+        for row in rows:
+            self.board.log(row)
+
+    def close(self):
+        self.board.close()
+
+
+class _LogFn(_Piece):
+    def __init__(self, fn):
+        self.fn = fn
+
+    def rows(self, run, rows):
+        for row in rows:
+            self.fn(row)
+
+
+class _NonFiniteGuard(_Piece):
+    """A single run that went non-finite stops (naming the last good checkpoint); a population
+    records the member and goes on."""
+
+    def after_chunk(self, run, report, previous_steps):
+        _check_finite(run.state, run.program, run.nonfinite, run.last_checkpoint)
+
+
+class _Checkpoints(_Piece):
+    """Full-state checkpoints every ``checkpoint_every`` env steps and at the end of the call, each
+    with its saved policy."""
+
+    def __init__(self, run: _Run):
+        config = run.program.members[0]
+        self.store = checkpointing.Checkpointer(run.run_dir, run.options.keep_checkpoints or config.keep_checkpoints)
+        self.every = config.checkpoint_every if run.options.checkpoint_every is None else run.options.checkpoint_every
+
+    def save(self, run: _Run) -> Path:
+        program, history = run.program, run.history
+        meta = {"config": program.members[0].to_dict(),
+                "members": [m.to_dict() for m in program.members] if program.population else None,
+                "versions": versions(), "metrics": history, "train_s": run.train_s,
+                "wall_time": history["wall_time"][-1] if history["wall_time"] else 0.0, "resumes": run.resumes}
+        saved = self.store.save(program.unpad(run.state), meta)
+        save_policy(run.run_dir, program, program.unpad(run.state))
+        return saved
+
+    def after_chunk(self, run, report, previous_steps):
+        if not report.complete and checkpointing.due(previous_steps, run.steps, self.every):
+            run.last_checkpoint = self.save(run)
+
+    def finish(self, run, first):
+        complete = run.done == run.program.members[0].num_chunks
+        final_wanted = not (complete and run.options.remove_checkpoints_when_done)
+        if run.done > first and final_wanted and (
+                run.last_checkpoint is None or run.last_checkpoint.name != str(run.steps)):
+            run.last_checkpoint = self.save(run)
+
+    def close(self):
+        self.store.close()
+
+
+class _OnChunk(_Piece):
+    def __init__(self, fn):
+        self.fn = fn
+
+    def after_chunk(self, run, report, previous_steps):
+        report.history = _stack_history(run.history, run.program.size, run.program.population)
+        self.fn(report)
+
+
+class _Progress(_Piece):
+    def __init__(self, run: _Run):
+        config = run.program.members[0]
+        self.chunk_steps = config.iterations_per_chunk * config.num_envs
+        self.bar = _progress(config.num_chunks * self.chunk_steps, run.options.progress, run.options.desc)
+        self.bar.update(run.steps)
+
+    def after_chunk(self, run, report, previous_steps):
+        self.bar.set_postfix(eval_return=f"{np.mean(report.metrics['eval_return']):.1f}", refresh=False)
+        self.bar.update(self.chunk_steps)
+
+    def close(self):
+        self.bar.close()
+
+
+def _pieces(run: _Run, fields, resumed: bool) -> list[_Piece]:
+    """The per-chunk pieces of this run, in the order they are called."""
+    options, rules = run.options, run.program.rules
+    pieces: list[_Piece] = []
+    if run.run_dir is not None:
+        pieces.append(_MetricsCsv(run, fields, resumed))
+        if options.tensorboard and rules.tensorboard:
+            pieces.append(_TensorBoard(run, resumed))
+    if options.log_fn is not None:
+        pieces.append(_LogFn(options.log_fn))
+    pieces.append(_NonFiniteGuard())
+    if run.run_dir is not None and (options.checkpoint is None or options.checkpoint):
+        pieces.append(_Checkpoints(run))
+    if options.on_chunk is not None:
+        pieces.append(_OnChunk(options.on_chunk))
+    pieces.append(_Progress(run))
+    return pieces
+
+
+def _loop(program: Program, state, point, run_dir: Path | None, options: RunOptions) -> RunResult:
+    """The chunk loop of ``run``, from ``state`` and the resume ``point``: the compiled chunk, then
+    every per-chunk piece in turn."""
+    members, config = program.members, program.members[0]
     fields = _fields(program)
     wall_start = time.perf_counter() - (point.wall_time if point is not None else 0.0)
     chunk_fn = program.chunk.lower(state, program.hp).compile()
@@ -282,93 +477,57 @@ def _loop(program: Program, state, point, run_dir: Path | None, *, progress, log
     history = point.history if point is not None else {k: [] for k in fields}
     rows = len(history.get("env_steps", []))  # a run from before a column existed: nan in its rows
     history = {k: history.get(k, [math.nan] * rows) for k in fields}
-    resumes = point.resumes if point is not None else []
-    train_s = point.train_s if point is not None else 0.0
-    checkpoint = run_dir is not None if checkpoint is None else checkpoint
-    every = config.checkpoint_every if checkpoint_every is None else checkpoint_every
-    log = store = board = None
+    run = _Run(program, options, run_dir, state, history, point.resumes if point is not None else [],
+               point.train_s if point is not None else 0.0, int(state.env_steps),
+               point.checkpoint if point is not None else None, [None] * len(members))
     if run_dir is not None:
         run_dir.mkdir(parents=True, exist_ok=True)
-        checkpointing.write_run_config(run_dir, members, versions(), resumes,
+        checkpointing.write_run_config(run_dir, members, versions(), run.resumes,
                                        env_class=type(program.trainer.env_info.raw).__name__)
-        if point is not None:
-            checkpointing.rewrite_metrics(run_dir / "metrics.csv", history)
-        log = MetricsLog(run_dir / "metrics.csv", fields)
-        if checkpoint:
-            store = checkpointing.Checkpointer(run_dir, keep_checkpoints or config.keep_checkpoints)
-        if tensorboard and not population:
-            board = tb_logger.for_run(run_dir, config.to_dict(), history, resumed=point is not None)
-    last_checkpoint = point.checkpoint if point is not None else None
-    nonfinite: list[str | None] = [None] * len(members)
-
-    def save_checkpoint():
-        meta = {"config": config.to_dict(), "members": [m.to_dict() for m in members] if population else None,
-                "versions": versions(), "metrics": history, "train_s": train_s,
-                "wall_time": history["wall_time"][-1] if history["wall_time"] else 0.0, "resumes": resumes}
-        saved = store.save(program.unpad(state), meta)
-        save_policy(run_dir, program, program.unpad(state))
-        return saved
-
-    chunk_steps = config.iterations_per_chunk * config.num_envs
-    steps = int(state.env_steps)
-    first = steps // chunk_steps
-    bar = _progress(config.num_chunks * chunk_steps, progress, desc)
-    bar.update(steps)
-    done = first
+    first = run.steps // (config.iterations_per_chunk * config.num_envs)
+    run.done = first
+    pieces: list[_Piece] = []
     try:
+        pieces = _pieces(run, fields, resumed=point is not None)
         for i in range(first, config.num_chunks):
-            if max_chunks and i - first >= max_chunks:
+            if options.max_chunks and i - first >= options.max_chunks:
                 break
             chunk_start = time.perf_counter()
-            state, chunk_metrics = jax.block_until_ready(chunk_fn(state, program.hp))
+            run.state, chunk_metrics = jax.block_until_ready(chunk_fn(run.state, program.hp))
             chunk_s = time.perf_counter() - chunk_start
-            train_s += chunk_s
-            done = i + 1
+            run.train_s += chunk_s
+            run.done = i + 1
             per_member = _member_metrics(chunk_metrics, program)
             wall = time.perf_counter() - wall_start
+            chunk_rows = []
             for m in range(len(members)):
-                row = ({"member": m} if population else {}) | {k: float(v[m]) for k, v in per_member.items()}
+                row = ({"member": m} if program.rules.member_column else {}) | {k: float(v[m])
+                                                                                 for k, v in per_member.items()}
                 row["wall_time"] = wall
                 for k, v in row.items():
-                    history[k].append(v)
-                if log is not None:
-                    log.append(row)
-                if board is not None:
-                    board.log(row)
-                if log_fn is not None:
-                    log_fn(row)
-            _check_finite(state, program, nonfinite, last_checkpoint)
-            previous, steps = steps, int(state.env_steps)
-            complete = done == config.num_chunks
-            if store is not None and not complete and checkpointing.due(previous, steps, every):
-                last_checkpoint = save_checkpoint()
-            if on_chunk is not None:
-                on_chunk(ChunkReport(i, steps, per_member, chunk_s, train_s, complete, state,
-                                     _stack_history(history, len(members), population)))
-            bar.set_postfix(eval_return=f"{np.mean(per_member['eval_return']):.1f}", refresh=False)
-            bar.update(chunk_steps)
-        complete = done == config.num_chunks
-        final_wanted = not (complete and remove_checkpoints_when_done)
-        if store is not None and done > first and final_wanted and (
-                last_checkpoint is None or last_checkpoint.name != str(steps)):
-            last_checkpoint = save_checkpoint()
+                    run.history[k].append(v)
+                chunk_rows.append(row)
+            for piece in pieces:
+                piece.rows(run, chunk_rows)
+            previous, run.steps = run.steps, int(run.state.env_steps)
+            report = ChunkReport(i, run.steps, per_member, chunk_s, run.train_s, run.done == config.num_chunks,
+                                 run.state, None)
+            for piece in pieces:
+                piece.after_chunk(run, report, previous)
+        for piece in pieces:
+            piece.finish(run, first)
     finally:
-        bar.close()
-        if log is not None:
-            log.close()
-        if store is not None:
-            store.close()
-        if board is not None:
-            board.close()
-    complete = done == config.num_chunks
+        for piece in pieces:
+            piece.close()
+    complete = run.done == config.num_chunks
     if complete and run_dir is not None:
-        if not (run_dir / policy.POLICIES / str(steps)).is_dir():  # a checkpoint there wrote it already
-            save_policy(run_dir, program, program.unpad(state))
-        if remove_checkpoints_when_done:
+        if not (run_dir / policy.POLICIES / str(run.steps)).is_dir():  # a checkpoint there wrote it already
+            save_policy(run_dir, program, program.unpad(run.state))
+        if options.remove_checkpoints_when_done:
             shutil.rmtree(run_dir / checkpointing.CHECKPOINTS, ignore_errors=True)
-    result = RunResult(members, program.unpad(state), _stack_history(history, len(members), population), program,
-                       run_dir, compile_s, train_s, complete, resumes, nonfinite)
-    if run_dir is not None and write_outputs and complete and history["wall_time"]:
+    result = RunResult(members, program.unpad(run.state), _stack_history(run.history, len(members), program.population),
+                       program, run_dir, compile_s, run.train_s, complete, run.resumes, run.nonfinite)
+    if run_dir is not None and options.write_outputs and complete and run.history["wall_time"]:
         from zospi_jax.analysis import outputs
 
         result.summary = outputs.write_run_outputs(result)
@@ -396,7 +555,7 @@ def _member_metrics(chunk_metrics: ChunkMetrics, program: Program) -> dict[str, 
 def _check_finite(state, program: Program, nonfinite: list, last_checkpoint) -> None:
     flags = np.atleast_1d(np.asarray(state.nonfinite))[:program.size]
     steps = np.atleast_1d(np.asarray(state.nonfinite_step))[:program.size]
-    if not program.population:
+    if program.rules.stop_when_nonfinite:
         if flags[0]:
             where = (f"last good checkpoint: {last_checkpoint}" if last_checkpoint is not None
                      else "no checkpoint was written before it")
