@@ -63,6 +63,8 @@ def test_perturb_hidden_sets_the_residual_widths_and_bad_text_is_one_clear_error
                                _xi_by_hand(params, obs, actions, 0.1, hidden=(8, 4)), rtol=1e-5, atol=1e-6)
     with pytest.raises(ConfigError, match="perturb_hidden must be positive widths joined by x"):
         Config(algo_kwargs={"perturb_phi": 0.1, "perturb_hidden": "8,4"})
+    # One width reads as a number on the command line (perturb_hidden=64): still the text "64".
+    assert Config(algo_kwargs=["perturb_phi=0.1", "perturb_hidden=64"]).algo_settings.perturb_layers == (64,)
 
 
 def test_actor_loss_is_the_regression_onto_the_perturbed_winner_plus_the_perturbation_loss():

@@ -102,6 +102,8 @@ class Algorithm:
 
 
 def _check_setting(algo: str, name: str, value: Any, hint: Any) -> Any:
+    if hint is str and isinstance(value, (int, float)) and not isinstance(value, bool):
+        value = str(value)  # text that reads as a number (``--algo-kwargs widths=64``)
     wanted = {bool: "true or false", int: "an integer", float: "a number", str: "text"}.get(hint)
     ok = (isinstance(value, bool) if hint is bool else
           isinstance(value, int) and not isinstance(value, bool) if hint is int else
