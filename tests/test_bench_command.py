@@ -1,4 +1,4 @@
-"""zospi bench / zospi_jax.run.bench: the report's arithmetic on a fake clock, and the command's
+"""zospi bench / zospi_jax.bench: the report's arithmetic on a fake clock, and the command's
 checks and files. Timing assertions belong in benchmarks, not here."""
 
 import json

@@ -24,15 +24,15 @@ def test_the_wheel_installs_envs_as_zospi_jax_envs_and_no_top_level_envs(tmp_pat
     site = tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(site), str(wheel)],
                    check=True, capture_output=True)
-    code = ("import importlib.util, zospi_jax, zospi_jax.envs as e; print(zospi_jax.__file__); print(e.__file__); "
-            "print(e.make_env('four_solution_maze').env.observation_size); "
-            "print(importlib.util.find_spec('envs') is None)")
+    assert not (site / "envs").exists() and (site / "zospi_jax" / "envs" / "maze.py").is_file()
+    code = ("import zospi_jax, zospi_jax.envs as e; print(zospi_jax.__file__); print(e.__file__); "
+            "print(e.make_env('four_solution_maze').env.observation_size)")
     env = {**os.environ, "PYTHONPATH": str(site), "JAX_PLATFORMS": "cpu"}
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
                          check=True).stdout.split()
     assert out[0] == str(site / "zospi_jax" / "__init__.py")
     assert out[1] == str(site / "zospi_jax" / "envs" / "__init__.py")
-    assert out[2:] == ["2", "True"]  # the maze's 2-D observation; no top-level `envs` to import
+    assert out[2:] == ["2"]  # the maze's 2-D observation, from the installed copy
 
 
 def test_a_checkout_on_the_path_finds_zospi_jax_envs_in_envs(tmp_path):

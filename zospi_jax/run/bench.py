@@ -1,4 +1,4 @@
-"""``zospi bench`` and ``zospi_jax.run.bench(config)``: what one training config costs on this machine.
+"""``zospi bench`` and ``zospi_jax.bench(config)``: what one training config costs on this machine.
 
 For the exact training program of ``config`` (and, side by side in the same process, the same
 config with each algorithm of ``against``) it measures:
