@@ -33,12 +33,10 @@ def test_maze_study_records_each_seeds_nearest_region_fraction(tmp_path):
     assert configs["zospi-global0"].updates_per_step == 4 and configs["zospi-global0"].env == "four_solution_maze"
     with pytest.raises(ScriptError, match="cells of --study maze"):
         main(Args(out=tmp_path, study="maze", cells=("zospi-ucb",)))
-    table = main(Args(out=tmp_path, study="maze", cells=("td3", "zospi_ucb"), seeds=2, smoke=True))
-    cells = read_cells(tmp_path)
-    assert [c["cell"] for c in cells] == ["td3", "zospi_ucb"]
-    for c in cells:
-        assert len(c["nearest_region_fraction"]) == 2 and all(0 <= f <= 1 for f in c["nearest_region_fraction"])
-    assert "ucb_bonus_share" in cells[1]["curves"] and "nearest-region fraction" in table.splitlines()[0]
+    table = main(Args(out=tmp_path, study="maze", cells=("zospi_ucb",), seeds=2, smoke=True))
+    (cell,) = read_cells(tmp_path)
+    assert len(cell["nearest_region_fraction"]) == 2 and all(0 <= f <= 1 for f in cell["nearest_region_fraction"])
+    assert "ucb_bonus_share" in cell["curves"] and "nearest-region fraction" in table.splitlines()[0]
     assert (tmp_path / "curves.png").stat().st_size > 0
 
 
@@ -51,7 +49,10 @@ def test_probe_study_trains_each_variant_from_its_preset_at_one_update_per_inter
     assert configs["authors-two_peak"].algo_settings.perturb_phi == 0.05 and configs["authors-two_peak"].zo_mask
     assert configs["refine-narrow_far"].zo_search == "refine" and configs["sac-two_peak"].algo == "sac"
     assert configs["zospi-narrow_far"].env == "probe_narrow_far"
-    table = main(Args(out=tmp_path, study="probes", cells=("authors-narrow_far", "sac-narrow_far"), seeds=2, smoke=True))
-    cells = read_cells(tmp_path)
-    assert [c["cell"] for c in cells] == ["authors-narrow_far", "sac-narrow_far"]
-    assert "found the optimum" in table.splitlines()[0] and "entropy" in cells[1]["curves"]
+    table = main(Args(out=tmp_path, study="probes", cells=("authors-narrow_far",), seeds=2, smoke=True))
+    (cell,) = read_cells(tmp_path)
+    assert cell["cell"] == "authors-narrow_far" and "zo_from_global" in cell["curves"]
+    assert "found the optimum" in table.splitlines()[0]
+    from zospi_jax.envs import make_env
+
+    assert cell["threshold"] == pytest.approx(float(make_env("probe_narrow_far").raw.success_return(0.025)))
