@@ -9,7 +9,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).parent.parent
 KNOWN_NOISE = ("Failed to import warp", "Failed to import mujoco_warp", "not actively being maintained",
-               "settotalmass")
+               "settotalmass", "NaN or Inf found")
 
 
 def zospi(args, cwd):
@@ -41,6 +41,20 @@ def test_zospi_envs_and_train_help_print_no_third_party_messages(tmp_path):
     proc = zospi(["train", "--help"], tmp_path)
     assert_quiet(proc)
     assert proc.stdout.startswith("usage: zospi train")
+
+
+def test_a_short_training_run_prints_its_own_lines_only(tmp_path):
+    """The first chunk is random warm-up: its diagnostics are NaN in metrics.csv and are left out of
+    TensorBoard, which would otherwise warn about them on standard error."""
+    proc = zospi(["train", "--total-steps", "64", "--eval-every", "32", "--start-steps", "32", "--num-envs", "4",
+                  "--batch-size", "8", "--env-kwargs", "size=8", "--actor-hidden", "8", "--critic-hidden", "8",
+                  "--n-local", "2", "--n-global", "2", "--eval-episodes", "2", "--no-progress", "--run-dir", "run"],
+                 tmp_path)
+    assert_quiet(proc)
+    assert not [line for line in proc.stderr.splitlines() if "Warning" in line or "WARNING" in line], proc.stderr
+    rows = (tmp_path / "run" / "metrics.csv").read_text().splitlines()
+    header, first = rows[0].split(","), rows[1].split(",")
+    assert first[header.index("zo_from_global")] == "nan" and len(rows) == 3
 
 
 def test_an_env_setting_of_the_wrong_type_is_one_error_line_before_anything_is_announced_or_written(tmp_path):

@@ -59,10 +59,14 @@ class TensorBoardLogger:
             writer.add_summary(summary)
 
     def log(self, row: Mapping[str, float]) -> None:
-        """Writes one metrics row (``runner.train``'s, with ``env_steps`` and ``wall_time``)."""
+        """Writes one metrics row (``runner.train``'s, with ``env_steps`` and ``wall_time``). A value
+        that is not finite is left out (``metrics.csv`` keeps it): a diagnostic is NaN in a chunk
+        without an actor step, such as the random warm-up, and a run that goes non-finite stops
+        with its own message."""
         step = int(row["env_steps"])
         for column, value in row.items():
-            if column not in ("env_steps", "member"):  # the algorithm's own columns as diagnostics/<name>
+            if column not in ("env_steps", "member") and math.isfinite(float(value)):
+                # the algorithm's own columns as diagnostics/<name>
                 self._writer.add_scalar(TAGS.get(column, f"diagnostics/{column}"), float(value), step)
         steps, wall = float(row["env_steps"]), float(row["wall_time"])
         if wall > self._last[1]:
