@@ -1,7 +1,7 @@
 """Robustness on known answers: how often each ZOSPI variant and TD3 find a bandit's global optimum.
 
 Each variant trains with its own preset (no per-probe tuning) on the one-step bandits of
-``envs/probes.py``, 16 seeds per cell as one vmapped population (``train_population``), and the
+``zospi_jax/envs/probes.py``, 16 seeds per cell as one vmapped population (``train_population``), and the
 script reports, per cell, the fraction of seeds whose greedy action is within ``TOLERANCE`` of the
 global optimum at 2k, 5k, 10k and 20k steps with a Wilson 95% interval, and the median number of
 steps after which the policy stays there::

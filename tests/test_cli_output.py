@@ -1,5 +1,5 @@
 """What the ``zospi`` commands print: their own output only, none of the messages brax and MuJoCo
-print when imported or when they load a model (``envs/quiet.py``); and for an env setting of the
+print when imported or when they load a model (``zospi_jax/envs/quiet.py``); and for an env setting of the
 wrong type, one error line before anything is announced, compiled or written."""
 
 import os

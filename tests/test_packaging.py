@@ -1,6 +1,6 @@
 """The installed package: a wheel built from this checkout holds every subpackage, installs the
-top-level envs/ folder as zospi_jax.envs and no top-level `envs`, and works from where it was
-installed."""
+envs as zospi_jax.envs and no top-level `envs` (the repository's envs/ is a link to
+zospi_jax/envs), and works from where it was installed."""
 
 import os
 import subprocess
@@ -41,4 +41,5 @@ def test_a_checkout_on_the_path_finds_zospi_jax_envs_in_envs(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu"}
     out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
                          check=True).stdout.split()
-    assert out == [str(ROOT / "envs" / "__init__.py"), "zospi_jax.envs.maze"]
+    assert out == [str(ROOT / "zospi_jax" / "envs" / "__init__.py"), "zospi_jax.envs.maze"]
+    assert (ROOT / "envs").resolve() == (ROOT / "zospi_jax" / "envs").resolve()  # the top-level folder

@@ -10,9 +10,9 @@ wraps any brax ``Env`` object: both return an ``EnvInfo`` whose env sits in brax
 can keep the true final observation. Optional diagnostics an env may offer are described in
 ``zospi_jax.envs.protocols``.
 
-This folder installs as ``zospi_jax.envs`` (pyproject.toml's ``package-dir``), so its modules import
-one another relatively; run from a checkout that is not installed, ``zospi_jax`` maps the name to
-this folder itself.
+The repository's top-level ``envs/`` is a link to this folder; the package is ``zospi_jax.envs``
+(a top-level package named ``envs`` could be any project's), and its modules import one another
+relatively.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 ``register_env(name, factory, ...)`` makes ``Config(env=name)`` and ``zospi train --env name``
 build ``factory(**env_kwargs)``; the built-in envs register themselves the same way (in
-``envs/__init__.py``). ``wrap_env`` turns any brax ``Env`` object into the ``EnvInfo`` the
+``zospi_jax/envs/__init__.py``). ``wrap_env`` turns any brax ``Env`` object into the ``EnvInfo`` the
 trainer runs: the env inside brax's ``EpisodeWrapper``, which counts steps and marks the time
 limit in ``state.info["truncation"]`` separately from ``state.done``; the trainer does its own
 auto-reset so that it can keep the true final observation.

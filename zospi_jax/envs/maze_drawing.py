@@ -1,4 +1,4 @@
-"""Drawings of the Four-Solution-Maze (``envs/maze.py`` keeps the dynamics): a policy's arrows over
+"""Drawings of the Four-Solution-Maze (``zospi_jax/envs/maze.py`` keeps the dynamics): a policy's arrows over
 its value, and the frames of its greedy trajectories. Each function takes the maze object."""
 
 from __future__ import annotations

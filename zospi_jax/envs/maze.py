@@ -195,7 +195,7 @@ class FourSolutionMaze(Env):
         actions, values = grid(positions)
         return np.asarray(positions), np.asarray(actions), np.asarray(values)
 
-    # --- drawing: envs/maze_drawing.py (matplotlib, imported only when a figure is asked for) ---
+    # --- drawing: zospi_jax/envs/maze_drawing.py (matplotlib, imported only when a figure is asked for) ---
     def policy_figure(self, path: Path, policy: Callable[[jax.Array], jax.Array],
                       value: Callable[[jax.Array, jax.Array], jax.Array], title: str) -> None:
         """The greedy policy's arrows over its value on a 16 x 16 grid (``maze_drawing.policy_figure``)."""
