@@ -143,6 +143,14 @@ def read_cells(out: Path) -> list[dict]:
     return [cells[c] for c in order if c in cells]
 
 
+def global_wins(curves: dict) -> np.ndarray | None:
+    """Per seed and evaluation, the share of a+ that came from the global samples: the global samples
+    themselves, or (``zo_search=refine``) the points refined from them; None without a zeroth-order step."""
+    if "zo_from_global" not in curves:
+        return None
+    return np.asarray(curves["zo_from_global"]) + np.asarray(curves.get("zo_from_refined", 0.0))
+
+
 def _share(values: np.ndarray) -> float:
     """Mean over seeds of one chunk's global-winner share (nan chunks, before any update, skipped)."""
     return float(np.nanmean(values)) if np.any(np.isfinite(values)) else float("nan")
@@ -165,7 +173,8 @@ def report(out: Path) -> str:
             ci = binomtest(int(found.sum()), found.size).proportion_ci(method="wilson")
             outcome = f"{int(found.sum())}/{found.size} [{ci.low:.2f}, {ci.high:.2f}]"
         low, high = mean_interval(returns[:, -1])
-        wins = np.asarray(c["curves"].get("zo_from_global", np.full_like(returns, np.nan)))
+        wins = global_wins(c["curves"])
+        wins = np.full_like(returns, np.nan) if wins is None else wins
         learned = [i for i in range(wins.shape[1]) if np.any(np.isfinite(wins[:, i]))]
         first = f"{_share(wins[:, learned[0]]):.2f}" if learned else "-"
         last = f"{_share(wins[:, learned[-1]]):.2f}" if learned else "-"
@@ -196,10 +205,10 @@ def _figure(out: Path, cells: list[dict]) -> None:
         returns = np.asarray(c["curves"]["eval_return"])
         ax_found.plot(steps, returns.mean(axis=0) if maze else np.mean(returns >= c["threshold"], axis=0),
                       label=c["cell"], color=color)
-        if "zo_from_global" in c["curves"]:
-            wins = np.asarray(c["curves"]["zo_from_global"])
+        wins = global_wins(c["curves"])
+        if wins is not None:
             ax_global.plot(steps, [_share(wins[:, i]) for i in range(wins.shape[1])], label=c["cell"], color=color)
-    ax_found.set_ylabel("greedy return, mean over seeds" if maze else "share of seeds at the high peak")
+    ax_found.set_ylabel("greedy return, mean over seeds" if maze else "share of seeds at the optimum")
     ax_global.set_ylabel("share of a+ that were global samples")
     for ax in (ax_found, ax_global):
         ax.set_xlabel("env steps")
