@@ -11,8 +11,8 @@ zeroth-order diagnostics of the chunk (where a+ came from; ``zospi_jax.algos.zos
     python -m experiments.zeroth_order --out /tmp/z --seeds 2 --smoke      # seconds
 
 ``--study maze`` runs the same dose and response on the Four-Solution-Maze (N=32, the ``Config``
-defaults: 8 envs, batch 128, 4 updates per vectorised step, 64x64 networks, 50 local samples) at
-100k steps, with ZOSPI-UCB and TD3 beside it: the greedy return and the diagnostics every 5k steps,
+defaults: 8 envs, batch 128, 64x64 networks, 50 local samples, but 2 updates per vectorised step
+in place of 4, so that the six cells of 8 seeds fit about two hours of a 2-core CPU) at 100k steps, with ZOSPI-UCB and TD3 beside it: the greedy return and the diagnostics every 5k steps,
 and at 100k each seed's nearest-region fraction (the share of a 16x16 grid of starts whose greedy
 rollout ends in the region nearest to the start).
 
@@ -52,7 +52,9 @@ BASE = dict(env=PROBE, num_envs=20, updates_per_step=20, batch_size=32, start_st
 MAZE_CELLS = {"td3": dict(algo="td3"), **{f"zospi-global{n}": dict(algo="zospi", n_global=n) for n in (0, 10, 50, 200)},
               "zospi_ucb": dict(algo="zospi_ucb")}
 """zospi-global50 is ZOSPI at the Config defaults; zospi_ucb runs them too (K=5, phi=1, 50 + 50)."""
-MAZE_BASE = dict(env="four_solution_maze", n_local=50, total_steps=100_000, eval_every=5000)
+MAZE_BASE = dict(env="four_solution_maze", n_local=50, total_steps=100_000, eval_every=5000, updates_per_step=2)
+"""25k updates per seed (the default job's 24k at 48k steps): half the Config's updates per
+interaction, which keeps each cell of 8 seeds within about 25 minutes on 2 cores."""
 MAZE_GRID = 16
 """Start grid side of the nearest-region fraction (as the maze page)."""
 PROBE_VARIANTS = {"zospi": ("maze", {}), "refine": ("refine", {}), "authors": ("authors", {}),
