@@ -172,14 +172,10 @@ def needs_sac(script: Literal["maze", "locomotion"]) -> Callable[[], str | None]
     def check() -> str | None:
         if "sac" not in algo_choices():
             return "needs algo 'sac' registered (zospi algos)"
-        if script == "maze":
+        if script == "maze":  # locomotion's --algos are every registered algorithm
             from experiments import maze_experiment
             if "sac" not in maze_experiment.PROJECT_METHODS:
                 return "needs 'sac' among maze_experiment.PROJECT_METHODS (its 'sac' is brax's until then)"
-        else:
-            from experiments import locomotion
-            if "sac" not in locomotion.ALGO_SETTINGS:
-                return "needs 'sac' in locomotion.ALGO_SETTINGS"
         return None
     return check
 

@@ -72,13 +72,16 @@ PAPER = {"hopper": (2784, 2317), "walker2d": (3776, 1679), "halfcheetah": (8334,
 # authors' code) + 50 global candidates, eps_uniform 0.1 as in their code. TD3 keeps its
 # defaults (no uniform exploration).
 # The values live in the "locomotion" preset (zospi_jax/presets/locomotion.yaml); the run sets
-# env, algo, total_steps and eval_every itself, and TD3 gets the shared values only.
+# env, algo, total_steps and eval_every itself. The preset's ZOSPI settings (n_local, ...) reach
+# only the algorithms that declare them (Config drops the others' settings).
 _PRESET = preset_values("locomotion")
-_ZOSPI_ONLY = ("n_local", "n_global", "local_dist", "local_std", "eps_uniform")
-SETTINGS = {k: v for k, v in _PRESET.items() if k not in (*_ZOSPI_ONLY, "env", "algo", "total_steps", "eval_every")}
-ALGO_SETTINGS = {name: {k: _PRESET[k] for k in _ZOSPI_ONLY} if name == "zospi" else {} for name in algorithm_names()}
-"""Every registered algorithm (``zospi algos``) gets SETTINGS; ZOSPI also the zeroth-order values and
-eps_uniform (the table's other algorithms explore with Gaussian noise alone)."""
+_RUN_OWN = ("env", "algo", "total_steps", "eval_every")
+SETTINGS = {k: v for k, v in _PRESET.items() if k not in _RUN_OWN}
+"""What every algorithm of the table gets (the algorithm's own settings among them are kept by
+the algorithms that declare them)."""
+UNIFORM_EXPLORATION = ("zospi",)
+"""The algorithms that keep the preset's eps_uniform (the authors' uniform exploration); the
+others explore with their own noise alone (eps_uniform 0, TD3's default)."""
 SMOKE = dict(num_envs=2, updates_per_step=1, batch_size=16, actor_hidden=(8,), critic_hidden=(8,), start_steps=16,
              buffer_size=256, eval_episodes=1, n_local=2, n_global=2, episode_length=8)
 
@@ -91,7 +94,7 @@ class Args:
     """Results folder: runs/, returns.csv, table.md, curves-<task>.png, versions.json."""
     tasks: tuple[Literal[TASKS], ...] = TASKS
     """Brax tasks to train."""
-    algos: tuple[Literal[tuple(ALGO_SETTINGS) + PEERS], ...] = ("zospi", "td3")
+    algos: tuple[Literal[algorithm_names() + PEERS], ...] = ("zospi", "td3")
     """Methods to train: zospi, td3 (this project's); td3-rejax, sac-brax (peers on the same envs,
     experiments/peers.py)."""
     steps: int = 300_000
@@ -109,8 +112,9 @@ class Args:
     e.g. --num-envs 8 --updates-per-step 80 makes 10 updates per interaction. zospi and td3 only."""
     preset: str | None = None
     """A named preset (zospi presets) over SETTINGS, before --smoke, --num-envs and
-    --updates-per-step: ZOSPI takes all its values, TD3 the ones SETTINGS gives TD3 (e.g.
-    --preset authors: batch 25, 10 updates per interaction, 25k random steps). zospi and td3 only."""
+    --updates-per-step, for every algorithm alike (e.g. --preset authors: batch 25, 10 updates
+    per interaction, 25k random steps; its ZOSPI settings reach ZOSPI alone, and its eps_uniform
+    the UNIFORM_EXPLORATION algorithms). zospi and td3 only."""
     smoke: bool = False
     """Tiny networks and 8-step episodes (tests)."""
     reward_terms: bool = False
@@ -133,11 +137,12 @@ class Args:
 
 
 def config_for(task: str, algo: str, args) -> Config:
-    settings = {**SETTINGS, **ALGO_SETTINGS[algo]}
+    settings = dict(SETTINGS)
     preset = getattr(args, "preset", None)
-    if preset:  # ZOSPI takes every value of the preset, TD3 the ones it shares with SETTINGS
-        values = {k: v for k, v in preset_values(preset).items() if k not in ("env", "algo", "total_steps", "eval_every")}
-        settings.update(values if algo == "zospi" else {k: v for k, v in values.items() if k in SETTINGS})
+    if preset:
+        settings.update({k: v for k, v in preset_values(preset).items() if k not in _RUN_OWN})
+    if algo not in UNIFORM_EXPLORATION:
+        settings["eps_uniform"] = 0.0
     if args.smoke:
         settings.update(SMOKE)
     if args.num_envs:  # one update per interaction at any width: num_envs updates per vectorised step

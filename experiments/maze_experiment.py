@@ -103,7 +103,7 @@ class Args:
     """Draw the two figures (needs matplotlib); --no-figures writes the CSV and the table only,
     and a later --report-only run where matplotlib is installed draws them from runs/."""
     ucb_settings: tuple[str, ...] = ()
-    """Config fields for zospi_ucb as FIELD=VALUE (e.g. phi=2.0 ensemble_size=10 mask_prob=0.5,
+    """Config fields or zospi_ucb's settings as FIELD=VALUE (e.g. phi=2.0 ensemble_size=10 mask_prob=0.5,
     the best setting of experiments/sweeps/maze_ucb.yaml); the other methods keep the defaults."""
     matmul_precision: str = "highest"
     """jax_default_matmul_precision for every method (float32 matmuls, no TF32 on GPUs)."""
@@ -148,9 +148,11 @@ def ucb_settings(args: Args) -> dict[str, Any]:
             raise ArgsError(f"--ucb-settings: {item!r} is not FIELD=VALUE")
         values[field] = yaml.safe_load(value)
     try:
-        return coerce_values(values)
+        checked = coerce_values({"algo": "zospi_ucb", **values})  # zospi_ucb's own settings fold into algo_kwargs
     except ConfigError as err:
         raise ArgsError(f"--ucb-settings: {err}") from None
+    checked.pop("algo")
+    return checked
 
 
 def project_config(args: Args, algo: str) -> Config:

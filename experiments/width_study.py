@@ -28,6 +28,7 @@ import tyro
 
 from experiments import locomotion
 from experiments.common import ScriptError, exit_on_script_error
+from zospi_jax.algos import algorithm_names
 from zospi_jax.analysis import stats
 
 WIDTHS = (8, 40, 128, 512)
@@ -133,7 +134,7 @@ class Args:
     """The brax task."""
     widths: tuple[int, ...] = WIDTHS
     """Envs per agent (each with as many updates per vectorised step)."""
-    algos: tuple[Literal[tuple(locomotion.ALGO_SETTINGS)], ...] = ("zospi", "td3")
+    algos: tuple[Literal[algorithm_names()], ...] = ("zospi", "td3")
     """Methods to train."""
     steps: int = STEPS
     """Environment interactions per seed."""

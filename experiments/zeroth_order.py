@@ -101,9 +101,8 @@ def cell_config(cell: str, args: Args) -> Config:
     if args.study == "probes":
         preset, changes = PROBE_VARIANTS[cells[cell]["variant"]]
         values = {**Config.from_preset(preset).to_dict(), **changes, **base, "env": cells[cell]["env"]}
-        if values.get("algo_kwargs") and cells[cell]["variant"] == "authors":  # xi as wide as the actor
-            values["algo_kwargs"] = {**dict(kv.split("=") for kv in values["algo_kwargs"]),
-                                     "perturb_hidden": "x".join(map(str, base["actor_hidden"]))}
+        if cells[cell]["variant"] == "authors":  # xi as wide as the actor
+            values["perturb_hidden"] = "x".join(map(str, base["actor_hidden"]))
     else:
         values = {**base, **cells[cell]}
     if args.smoke:

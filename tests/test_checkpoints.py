@@ -288,7 +288,7 @@ RESUME_BAD = [
     (["--resume", "run", "--seed", "1"], _no_change, "with a different seed: these change shapes or results"),
     (["--resume", "run", "--actor-hidden", "32"], _no_change, "with a different actor_hidden"),
     (["--resume", "run", "--eval-every", "320"], _no_change, "with a different eval_every"),
-    (["--resume", "run", "--algo", "td3", "--num-envs", "8"], _no_change, "with a different algo, num_envs"),
+    (["--resume", "run", "--algo", "td3", "--num-envs", "8"], _no_change, "with a different algo, algo_kwargs, num_envs"),
     (["--resume", "run", "--total-steps", "320"], _no_change, "total_steps (320) is below the checkpoint's 640"),
     (["--resume", "run", "--checkpoint-every", "-5"], _no_change, "checkpoint_every must be >= 0"),
     (["--resume", "run", "--run-dir", "other"], _no_change, "--resume continues RUN_DIR with its saved config"),
@@ -333,3 +333,38 @@ def test_python_api_rejects_a_used_run_folder_and_a_second_folder_for_a_resume(r
     with pytest.raises(checkpointing.CheckpointError, match="continues in its own folder"):
         train(Config(**TINY), run_dir=tmp_path / "elsewhere", resume_from=reference[0], progress=False)
     assert (used / "metrics.csv").read_text() == "keep me" and not (tmp_path / "elsewhere").exists()
+
+
+OLD_RUN_CONFIG = Path(__file__).resolve().parents[1] / "docs" / "data" / "maze-default-job" / "config.json"
+"""A run folder's config.json as an earlier version wrote it: every ZOSPI and ZOSPI-UCB setting a
+flat field, no algo_kwargs."""
+
+
+def _in_the_old_form(values: dict) -> dict:
+    """``values`` (a ``Config.to_dict``) spelled as the earlier version spelled its fields."""
+    config = Config.from_dict(values)
+    old_keys = json.loads(OLD_RUN_CONFIG.read_text())["config"]
+    return {key: values[key] if key in values else getattr(config, key, default) for key, default in old_keys.items()}
+
+
+def test_a_run_folder_of_an_earlier_version_loads_resumes_and_evaluates(reference, tmp_path, capsys):
+    ref_dir, _ = reference
+    old_keys = json.loads(OLD_RUN_CONFIG.read_text())["config"]
+    assert "n_global" in old_keys and "ensemble_size" in old_keys and "algo_kwargs" not in old_keys
+    assert Config.from_dict(old_keys) == Config()  # the default job's config, read today
+    run = tmp_path / "old"
+    train(Config(**{**TINY, "total_steps": 320}), run_dir=run, progress=False)
+    record = json.loads((run / "config.json").read_text())
+    record["config"] = _in_the_old_form(record["config"])
+    assert record["config"]["n_local"] == 4 and "algo_kwargs" not in record["config"]
+    (run / "config.json").write_text(json.dumps(record))
+    for meta_file in (run / "checkpoints").glob("*/meta/metadata"):
+        meta = json.loads(meta_file.read_text())
+        meta["config"] = _in_the_old_form(meta["config"])
+        meta_file.write_text(json.dumps(meta))
+    assert checkpointing.run_config(run) == Config(**{**TINY, "total_steps": 320})
+    assert cli.main(["train", "--resume", str(run), "--total-steps", "640", "--no-progress"]) == 0
+    _assert_same_state(_final(run)[0], _final(ref_dir)[0])  # as the uninterrupted run of today
+    assert _rows(run) == _rows(ref_dir)
+    assert cli.main(["eval", str(run), "--episodes", "4"]) == 0
+    assert "return" in capsys.readouterr().out

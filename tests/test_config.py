@@ -75,8 +75,12 @@ def test_file_round_trip_and_hyperparams_are_traced_floats(tmp_path):
     path.write_text(json.dumps(config.to_dict()))
     assert Config.from_file(path) == config
     hp = config.hyperparams()
-    assert set(HyperParams.field_names()) >= {"actor_lr", "critic_lr", "gamma", "tau", "local_std"}
+    assert set(HyperParams.field_names()) >= {"actor_lr", "critic_lr", "gamma", "tau"}
     assert all(getattr(hp, n).dtype.name == "float32" for n in HyperParams.field_names())
+    assert hp.algo == {}  # td3 declares no traced settings
+    ucb = Config(algo="zospi_ucb", local_std=0.2, phi=2.0).hyperparams()
+    assert set(ucb.algo) == {"local_std", "mask_prob", "phi"}
+    assert float(ucb.algo["phi"]) == 2.0 and ucb.algo["local_std"].dtype.name == "float32"
 
 
 def _tree_hash(root: Path) -> dict:
@@ -121,3 +125,34 @@ def test_cli_bad_input_exits_2_without_traceback_or_changes(tmp_path, args, mess
         assert message in proc.stderr
     assert _tree_hash(tmp_path) == before
     assert not (tmp_path / "runs").exists()
+
+
+def _stored_configs(node):
+    """Every mapping under a "config" key or in a "members" list of a JSON document."""
+    if isinstance(node, dict):
+        for key, value in node.items():
+            if key == "config" and isinstance(value, dict) and {"env", "algo", "total_steps"} <= set(value):
+                yield value
+            elif key == "members" and isinstance(value, list):
+                yield from (v for v in value if isinstance(v, dict) and "algo" in v)
+            else:
+                yield from _stored_configs(value)
+    elif isinstance(node, list):
+        for value in node:
+            yield from _stored_configs(value)
+
+
+def test_every_config_the_repository_stores_still_loads():
+    # Run folders and result files written by earlier versions (the algorithms' settings as
+    # flat fields, retired fields, the maze's settings as fields) read as today's configs.
+    root = Path(__file__).resolve().parents[1] / "docs" / "data"
+    loaded, flat = 0, 0
+    for path in sorted(root.rglob("*.json")):
+        for values in _stored_configs(json.loads(path.read_text())):
+            config = Config.from_dict(values)
+            loaded += 1
+            flat += "n_global" in values
+            assert config.algo == values["algo"] and config.total_steps == values["total_steps"], path
+            if "n_global" in values and config.algo_settings is not None and hasattr(config.algo_settings, "n_global"):
+                assert config.n_global == values["n_global"], path
+    assert loaded >= 50 and flat >= 50, (loaded, flat)

@@ -78,7 +78,7 @@ def test_actor_loss_is_the_regression_onto_the_perturbed_winner_plus_the_perturb
 
     first = jax.tree.map(lambda p: p[0], critics)
     score = lambda o, c: nets.critic.apply(first, jnp.broadcast_to(o[:, None], c.shape[:2] + o.shape[-1:]), c)  # noqa: E731
-    found = zeroth_order_search(key, obs, base(target, obs), score, n_local=4, n_global=6, local_std=hp.local_std,
+    found = zeroth_order_search(key, obs, base(target, obs), score, n_local=4, n_global=6, local_std=hp.algo["local_std"],
                                 local_dist="gaussian", action_low=-1.0, action_high=1.0,
                                 transform=lambda o, c: _xi_by_hand(
                                     target, jnp.broadcast_to(o[:, None], c.shape[:2] + o.shape[-1:]), c, 0.05))
@@ -141,5 +141,7 @@ def test_the_authors_preset_turns_it_on_and_bad_values_are_refused():
     assert Config.from_preset("authors").algo_settings.perturb_phi == 0.05
     with pytest.raises(ConfigError, match=r"setting perturb_phi must be in \[0, 1\]"):
         Config(algo_kwargs={"perturb_phi": -0.1})
-    with pytest.raises(ConfigError, match="algo zospi_ucb takes no algo_kwargs"):
-        Config(algo="zospi_ucb", algo_kwargs={"perturb_phi": 0.05})
+    # zospi_ucb has no perturbation network: zospi's setting is dropped, a name nobody declares refused.
+    assert Config(algo="zospi_ucb", algo_kwargs={"perturb_phi": 0.05}).algo_kwargs == ()
+    with pytest.raises(ConfigError, match="algo zospi has no setting 'perturb_ph'"):
+        Config(algo_kwargs={"perturb_ph": 0.05})

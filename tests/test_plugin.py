@@ -15,30 +15,34 @@ import pytest
 from zospi_jax import Config, ConfigError, train
 from zospi_jax.algos import Algorithm, AlgorithmError, Schedule, algorithm_names, make_policy_next_value, \
     register_algorithm
-from zospi_jax.algos.zospi import scored_candidates
+from zospi_jax.algos.zospi import ZerothOrderSettings, scored_candidates
 from zospi_jax.core.networks import score_candidates
 from zospi_jax.core.sampling import sample_candidates
 
 
 @dataclass(frozen=True)
-class TopKSettings:
+class TopKSettings(ZerothOrderSettings):
+    """ZOSPI's search settings (n_local, n_global, local_std, ...), and k."""
+
     k: int = 4
     """How many of the best candidates pi(s) is regressed onto (their mean)."""
 
     def __post_init__(self):
+        super().__post_init__()
         if self.k < 1:
             raise ValueError(f"setting k must be >= 1, got {self.k}")
 
 
 def make_top_k_actor_loss(nets, config):
-    k = config.algo_settings.k
+    settings = config.algo_settings
+    k = settings.k
 
     def top_k_actor_loss(actor_params, view, obs, key, hp):
         current = nets.actor.apply(actor_params, obs)
         keys = jax.random.split(key, obs.shape[0])
         candidates = jax.vmap(lambda kk, a: sample_candidates(
-            kk, a, n_local=config.n_local, n_global=config.n_global, local_std=hp.local_std,
-            local_dist=config.local_dist, action_low=nets.action_low, action_high=nets.action_high))(
+            kk, a, n_local=settings.n_local, n_global=settings.n_global, local_std=hp.algo["local_std"],
+            local_dist=settings.local_dist, action_low=nets.action_low, action_high=nets.action_high))(
             keys, jax.lax.stop_gradient(current))                                    # [B, C, A]
         q = score_candidates(jnp.float32, view.critic, obs, candidates)[0]            # first critic: [B, C]
         top_q, top = jax.lax.top_k(q, k)                                              # [B, k]
@@ -55,6 +59,7 @@ TOP_K = Algorithm(
     make_actor_loss=make_top_k_actor_loss,
     make_next_value=lambda nets, config: make_policy_next_value(nets, smoothing=True),
     settings=TopKSettings,
+    traced=("local_std",),  # swept inside one compiled call, like ZOSPI's
     scored_actions=scored_candidates,
 )
 register_algorithm(TOP_K, replace=True)  # replace: a second import of this file registers it again
@@ -67,6 +72,7 @@ PROBE = dict(env="probe_quadratic", num_envs=8, total_steps=4000, eval_every=100
 def test_a_registered_algorithm_is_listed_validated_and_refuses_a_clash():
     assert "top_k_zospi" in algorithm_names()
     assert Config(algo="top_k_zospi", algo_kwargs={"k": 2}).algo_settings == TopKSettings(k=2)
+    assert Config(algo="top_k_zospi", k=2, n_global=8).algo_settings == TopKSettings(k=2, n_global=8)
     with pytest.raises(ConfigError, match="setting k must be >= 1"):
         Config(algo="top_k_zospi", algo_kwargs={"k": 0})
     with pytest.raises(ConfigError, match="did you mean top_k_zospi"):
@@ -93,3 +99,14 @@ def test_a_users_algorithm_runs_as_a_population():
     (result,) = train_population(Config(algo="top_k_zospi", **{**PROBE, "total_steps": 2000}), seeds=range(2))
     returns = np.asarray(result.metrics["eval_return"])
     assert returns.shape == (2, 2) and not np.allclose(returns[0], returns[1])
+
+
+def test_the_design_page_shows_this_code():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    page = (root / "docs" / "design.md").read_text()
+    block = page.split("A whole example, from `tests/test_plugin.py`", 1)[1].split("```python", 1)[1].split("```", 1)[0]
+    here = Path(__file__).read_text()
+    missing = [line for line in block.splitlines() if line.strip() and line.rstrip() not in here]
+    assert not missing, f"docs/design.md's example differs from tests/test_plugin.py: {missing[:3]}"

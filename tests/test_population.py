@@ -16,7 +16,7 @@ from zospi_jax.run import driver
 from zospi_jax.config import ConfigError
 from zospi_jax.run.population import (
     STATIC_FIELDS, TRACED_FIELDS, PopulationMemoryError, device_capacity, estimate_memory, expand_members,
-    group_members, train_group, train_population,
+    group_members, static_key, train_group, train_population,
 )
 from zospi_jax.core.training import make_train, make_trainer
 
@@ -59,7 +59,10 @@ def test_a_population_of_one_is_the_plain_jitted_run():
 
 def test_members_are_grouped_by_static_fields():
     assert "seed" not in STATIC_FIELDS and not set(STATIC_FIELDS) & set(TRACED_FIELDS)
-    assert {"batch_size", "n_local", "num_envs", "actor_hidden", "algo", "env", "local_dist"} <= set(STATIC_FIELDS)
+    assert {"batch_size", "num_envs", "actor_hidden", "algo", "env", "algo_kwargs"} <= set(STATIC_FIELDS)
+    # The algorithm's static settings are part of the key, its traced ones (local_std) are not.
+    key = dict(static_key(Config(**SMALL)))
+    assert key["n_local"] == SMALL["n_local"] and key["local_dist"] == "gaussian" and "local_std" not in key
     members = expand_members(Config(**SMALL), seeds=[0, 1],
                              sweep={"local_std": [0.1, 0.3], "n_local": [4, 8], "actor_lr": [1e-3, 3e-4]})
     assert len(members) == 16

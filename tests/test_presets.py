@@ -41,17 +41,25 @@ def test_from_preset_overrides_and_unknown_name():
 
 
 def test_locomotion_script_reads_its_settings_from_the_preset():
-    from experiments.locomotion import ALGO_SETTINGS, SETTINGS
+    from types import SimpleNamespace
 
-    # The values experiments/locomotion.py held before the preset existed.
-    assert SETTINGS == dict(num_envs=40, updates_per_step=40, batch_size=256, actor_hidden=(256, 256),
-                            critic_hidden=(256, 256), actor_lr=3e-4, critic_lr=3e-4, start_steps=10_000,
-                            buffer_size=1_000_000, eval_episodes=16, backend="mjx")
-    settings = dict(ALGO_SETTINGS)
-    assert settings.pop("zospi") == dict(n_local=50, n_global=50, local_dist="uniform", local_std=0.25,
-                                              eps_uniform=0.1)
-    assert settings["td3"] == {} and set(settings) >= {"td3", "sac"}  # every registered algorithm, td3 as before
-    assert all(v == {} for v in settings.values())
+    from experiments.locomotion import config_for
+
+    # The values experiments/locomotion.py held before the preset existed: every algorithm gets
+    # the shared ones, ZOSPI also its zeroth-order values and eps_uniform.
+    shared = dict(num_envs=40, updates_per_step=40, batch_size=256, actor_hidden=(256, 256),
+                  critic_hidden=(256, 256), actor_lr=3e-4, critic_lr=3e-4, start_steps=10_000,
+                  buffer_size=1_000_000, eval_episodes=16, backend="mjx")
+    args = SimpleNamespace(steps=300_000, eval_every=0, smoke=False, num_envs=0, updates_per_step=0, preset=None)
+    run = dict(env="hopper", total_steps=300_000, eval_every=30_000)
+    assert config_for("hopper", "zospi", args) == Config(
+        algo="zospi", **run, **shared, n_local=50, n_global=50, local_dist="uniform", local_std=0.25, eps_uniform=0.1)
+    for algo in ("td3", "sac", "ddpg"):  # no zospi settings, no uniform exploration
+        assert config_for("hopper", algo, args) == Config(algo=algo, **run, **shared)
+    # The authors preset: TD3 gets its shared values (batch 25, 10 updates per interaction, 25k
+    # random steps) and none of its ZOSPI settings or its perturbation network.
+    authors = config_for("hopper", "td3", SimpleNamespace(**{**vars(args), "preset": "authors"}))
+    assert (authors.batch_size, authors.start_steps, authors.eps_uniform, authors.algo_kwargs) == (25, 25_000, 0.0, ())
 
 
 def _cli_config(monkeypatch, args):

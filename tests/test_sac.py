@@ -131,7 +131,8 @@ def test_bad_sac_settings_are_refused_before_anything_compiles(kwargs, message):
     with pytest.raises(ConfigError, match=message):
         Config(algo="sac", algo_kwargs=kwargs)
     with pytest.raises(ConfigError, match="algo td3 takes no algo_kwargs"):
-        Config(algo="td3", algo_kwargs={"alpha": 0.1})
+        Config(algo="td3", algo_kwargs={"not_a_setting": 0.1})
+    assert Config(algo="td3", algo_kwargs={"alpha": 0.1}).algo_kwargs == ()  # sac's own: td3 drops it
 
 
 def test_sac_learns_the_soft_value_of_the_constant_probe_and_its_saved_policy_acts_greedily(tmp_path):

@@ -122,7 +122,7 @@ def test_bfloat16_scoring_keeps_float32_output_layer_and_picks_near_best():
     # better than float32's argmax and within a small fraction of the candidates' spread of it.
     critic = trainer.nets.critic
     current = trainer.nets.actor.apply(state.actor_params, obs)
-    kwargs = dict(n_local=20, n_global=20, local_std=hp.local_std, local_dist="gaussian",
+    kwargs = dict(n_local=20, n_global=20, local_std=hp.algo["local_std"], local_dist="gaussian",
                   action_low=-1.0, action_high=1.0)
     first = jax.tree.map(lambda p: p[:1], state.critic_params)
     q32 = lambda o, candidates: score_candidates(jnp.float32, first, o, candidates)[0]

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import zospi_jax.run.population as population
+from zospi_jax import Config
 from zospi_jax.run.sweep import load_sweep, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -78,7 +79,8 @@ def test_an_interrupted_sweep_resumes_without_redoing_members(sweep_file, full_r
         ("s000-seed0", "four-local local_std=0.2", "4", 400.0), ("s000-seed0", "four-local local_std=0.2", "4", 800.0)]
     assert {r["seed"] for r in rows} == {"0", "1"}
     saved = json.loads((out / "configs" / "s001-seed1.json").read_text())
-    assert saved["n_local"] == 2 and saved["seed"] == 1 and saved["local_std"] == 0.2
+    assert saved["seed"] == 1 and {"n_local=2", "local_std=0.2"} <= set(saved["algo_kwargs"])
+    assert Config.from_dict(saved).n_local == 2
     for name in ("summary.png", "curves.png", "sweep.yaml", "plan.json", "calls.jsonl"):
         assert (out / name).stat().st_size > 0, name
 

@@ -161,44 +161,46 @@ def test_actor_step_ranks_candidates_by_the_upper_bound():
     actor_params = nets.actor.init(jax.random.PRNGKey(10), jnp.zeros(OBS))
     obs, key = jax.random.normal(jax.random.PRNGKey(11), (B, OBS)), jax.random.PRNGKey(12)
     ucb = jax.jit(make_ucb_actor_loss(nets, config))
-    mean = jax.jit(make_zospi_actor_loss(nets, config.replace(zo_score="mean")))
+    mean = jax.jit(make_zospi_actor_loss(nets, config.replace(algo="zospi", zo_score="mean")))
     hp = config.hyperparams()
     params = _ensemble(13)
     # phi = 0: Q+ is the ensemble mean, so the same candidates win as with zo_score=mean.
     view = LearnerView(actor_params, actor_params, params, params, None)
-    zero = ucb(actor_params, view, obs, key, hp.replace(phi=jnp.float32(0.0)))
+    zero = ucb(actor_params, view, obs, key, hp.replace(algo={**hp.algo, "phi": jnp.float32(0.0)}))
     by_mean = mean(actor_params, view, obs, key, hp)
     chex.assert_trees_all_close((zero[0], zero[1]["q"], zero[1]["zo_gain"]),
                                 (by_mean[0], by_mean[1]["q"], by_mean[1]["zo_gain"]), rtol=1e-6)
     # phi > 0: the best score is the max over candidates of mean + phi * std >= the best mean.
-    assert float(ucb(actor_params, view, obs, key, hp.replace(phi=jnp.float32(3.0)))[1]["q"]) > float(zero[1]["q"])
+    assert float(ucb(actor_params, view, obs, key, hp.replace(algo={**hp.algo, "phi": jnp.float32(3.0)}))[1]["q"]) > float(zero[1]["q"])
 
 
 BAD_UCB = [
-    (dict(algo="zospi_ucb", ensemble_size=1), "ensemble_size must be >= 2"),
-    (dict(ensemble_size=0), "ensemble_size must be a positive"),
+    (dict(ensemble_size=1), "ensemble_size must be >= 2"),
+    (dict(ensemble_size=0), "ensemble_size must be >= 2"),
     (dict(mask_prob=0.0), "mask_prob must be in (0, 1]"),
     (dict(mask_prob=1.5), "mask_prob must be in (0, 1]"),
     (dict(phi=-1.0), "phi must be a finite number >= 0"),
     (dict(phi=float("inf")), "phi must be a finite number >= 0"),
     (dict(n_target_samples=-1), "n_target_samples must be >= 0"),
-    (dict(algo="zospi_ucb", n_global=0, n_local=4), "n_target_samples must be >= 1"),
-    (dict(algo="zospi_ucb", n_global=0, n_local=0), "zero candidates"),
+    (dict(n_global=0, n_local=4), "n_target_samples must be >= 1"),
+    (dict(n_global=0, n_local=0), "zero candidates"),
 ]
 
 
 @pytest.mark.parametrize("values,message", BAD_UCB)
 def test_bad_ucb_settings_are_refused(values, message):
     with pytest.raises(ConfigError) as err:
-        Config(**values)
+        Config(algo="zospi_ucb", **values)
     assert message in str(err.value)
+    # They are zospi_ucb's own settings: another algorithm never reads them, and drops them.
+    assert Config(algo="td3", **values).algo_kwargs == ()
 
 
 def test_ucb_fields_static_and_traced():
     config = Config(algo="zospi_ucb", ensemble_size=3, n_global=7)
     assert config.target_samples == 7 and config.replace(n_target_samples=11).target_samples == 11
     hp = config.hyperparams()
-    assert hp.phi.dtype == jnp.float32 and hp.mask_prob.dtype == jnp.float32
+    assert hp.algo["phi"].dtype == jnp.float32 and hp.algo["mask_prob"].dtype == jnp.float32
     schedule = get_algorithm("zospi_ucb").schedule(config)
     assert schedule.num_critics == 3 and schedule.bootstrap_masks
     assert not get_algorithm("zospi").schedule(config.replace(algo="zospi")).bootstrap_masks
@@ -214,7 +216,7 @@ def test_ucb_chunk_traces_once_and_stores_a_mask_per_transition(chunk_traced_onc
     for _ in range(3):
         state, metrics = chunk(state, hp)
     # A new phi is a new traced value, not a new program.
-    state, _ = chunk(state, hp.replace(phi=jnp.float32(2.5)))
+    state, _ = chunk(state, hp.replace(algo={**hp.algo, "phi": jnp.float32(2.5)}))
     assert int(state.env_steps) == 1600 and int(state.update_steps) > 0
     assert jax.tree.leaves(state.critic_params)[0].shape[0] == 3
     masks = np.asarray(state.replay.experience.mask[0, :1200])

@@ -51,6 +51,8 @@ RUN_OPTIONS = """run options (besides the config fields below):
   --overwrite          delete an existing run folder given by --run-dir and start afresh
   --no-progress        no progress bar
   --no-tensorboard     no TensorBoard event files in the run folder
+the algorithm's own settings (zospi algos lists them): --algo-kwargs NAME=VALUE ..., or each
+by name like a field (--n-global 10, --zo-mask, --no-clip-candidates)
 """
 
 
@@ -67,6 +69,61 @@ def _new_run_dir(root: Path, env: str, algo: str) -> Path:
         n += 1
         candidate = root / f"{env}-{algo}-{stamp}-{n}"
     return candidate
+
+
+def _setting_flags(argv: list[str]) -> tuple[list[str], dict]:
+    """Takes the algorithms' settings out of ``argv``, given by name (``--n-global 10``,
+    ``--n-global=10``, ``--zo-mask``, ``--no-zo-mask``) or as ``--algo-kwargs NAME=VALUE ...``:
+    what tyro should parse, and the settings (for ``Config.replace``, which folds them into
+    ``algo_kwargs`` over the preset's and the file's, entry by entry)."""
+    import dataclasses
+    import typing
+
+    from zospi_jax.algos import algorithm_names, get_algorithm
+    from zospi_jax.config import Config, ConfigError, parse_setting_value
+
+    kinds: dict[str, object] = {}
+    for name in algorithm_names():
+        settings = get_algorithm(name).settings
+        if settings is not None:
+            kinds.update(typing.get_type_hints(settings))
+    fields = {f.name for f in dataclasses.fields(Config)}
+    rest, found, i = [], {}, 0
+    while i < len(argv):
+        token = argv[i]
+        if token == "--":
+            rest.extend(argv[i:])
+            break
+        if token == "--algo-kwargs" or token.startswith("--algo-kwargs="):  # merged with the preset's, the file's
+            words = [token.partition("=")[2]] if "=" in token else []
+            while i + 1 < len(argv) and not argv[i + 1].startswith("--") and "=" not in token:
+                words.append(argv[i + 1])
+                i += 1
+            for word in words:
+                key, eq, text = word.partition("=")
+                if not eq or not key.isidentifier():
+                    raise ConfigError(f"--algo-kwargs entries read NAME=VALUE, got {word!r}")
+                found[key] = parse_setting_value(text)
+            i += 1
+            continue
+        key, eq, text = token[2:].partition("=") if token.startswith("--") else ("", "", "")
+        name = key.replace("-", "_")
+        if name.startswith("no_") and kinds.get(name[3:]) is bool and not eq and name[3:] not in fields:
+            found[name[3:]] = False
+        elif name in kinds and name not in fields:
+            if eq:
+                found[name] = parse_setting_value(text)
+            elif kinds[name] is bool:
+                found[name] = True
+            elif i + 1 < len(argv):
+                found[name] = parse_setting_value(argv[i + 1])
+                i += 1
+            else:
+                raise ConfigError(f"--{key} needs a value")
+        else:
+            rest.append(token)
+        i += 1
+    return rest, found
 
 
 def _train(argv: list[str]) -> int:
@@ -98,8 +155,10 @@ def _train(argv: list[str]) -> int:
             # Precedence: preset < config file < flags.
             values = read_config_file(opts.config_file) if opts.config_file else {}
             base = Config.from_preset(opts.preset, **values) if opts.preset else Config.from_dict(values)
+        rest, settings = _setting_flags(rest)
         config = tyro.cli(Config, args=rest, default=base, prog="zospi train",
                           description=f"Train one agent.\n\n{RUN_OPTIONS}")
+        config = config.replace(**settings) if settings else config
         check_env(config)
     except (ConfigError, CheckpointError) as err:
         return _error(str(err))
@@ -181,11 +240,13 @@ def _bench(argv: list[str]) -> int:
     try:
         values = read_config_file(opts.config_file) if opts.config_file else {}
         base = Config.from_preset(opts.preset, **values) if opts.preset else Config.from_dict(values)
+        rest, settings = _setting_flags(rest)
         config = tyro.cli(Config, args=rest, default=base, prog="zospi bench",
                           description=f"Measure what training a config costs on this machine.\n\n{BENCH_OPTIONS}")
+        config = config.replace(**settings) if settings else config
         check_env(config)
         for algo in opts.against:  # every variant checked before anything compiles
-            Config.from_dict({**config.to_dict(), "algo": algo, "algo_kwargs": []})
+            config.replace(algo=algo)
     except ConfigError as err:
         return _error(str(err))
 
@@ -301,16 +362,22 @@ def _algos(argv: list[str]) -> int:
     if argv:
         return _error(f"zospi algos takes no arguments, got {' '.join(argv)}")
     import dataclasses
+    import typing
 
     from zospi_jax.algos import algorithm_names, get_algorithm
 
     names = algorithm_names()
     width = max(map(len, names))
+    print("each algorithm's own settings: --algo-kwargs NAME=VALUE, or --NAME VALUE (a YAML key NAME)")
     for name in names:
         algorithm = get_algorithm(name)
         print(f"{name:<{width}}  {algorithm.summary}")
+        hints = typing.get_type_hints(algorithm.settings) if algorithm.settings else {}
         for f in dataclasses.fields(algorithm.settings) if algorithm.settings else ():
-            print(f"{'':<{width}}    --algo-kwargs {f.name}={f.default}")
+            hint = hints[f.name]
+            kind = "|".join(map(str, typing.get_args(hint))) if typing.get_origin(hint) is typing.Literal else hint.__name__
+            traced = ", traced" if f.name in algorithm.traced else ""
+            print(f"{'':<{width}}    {f.name}={f.default}  ({kind}{traced})")
     return 0
 
 

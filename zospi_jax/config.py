@@ -2,16 +2,25 @@
 
 Every field is documented where it is declared (tyro turns these docstrings into ``--help``).
 The fields come in five groups, in this order: what to run (env, algo, seed), the run length
-(steps, evaluations, checkpoints), the algorithm (replay, updates, networks, exploration, the
-zeroth-order step, ZOSPI-UCB), the env's settings, and performance (how the same computation
-is run: scoring dtype, reset pool, matmul precision).
+(steps, evaluations, checkpoints), the learner every algorithm shares (replay, updates,
+networks, exploration, target smoothing), the env's settings, and performance (how the same
+computation is run: scoring dtype, reset pool, matmul precision).
+
+The algorithm's own settings (ZOSPI's candidate counts, say) are not fields here: they are its
+module's settings dataclass (``zospi_jax.algos``; ``zospi algos`` lists them), held as
+``algo_kwargs``. Every spelling of older versions still works: ``Config(n_global=10)``,
+``config.replace(n_global=10)``, a YAML key ``n_global: 10``, ``--n-global 10`` on the command
+line and the config.json of an older run folder all set the chosen algorithm's setting, and
+``config.n_global`` reads it. A setting that only another algorithm declares changes nothing and
+is dropped (a preset written for one algorithm may run another).
+
 Fields split in two kinds (after rejax's ``algorithm.py``):
 
 * static fields fix shapes or control flow (sizes, counts, widths, algorithm, env): they are
   part of the compiled program, and changing one recompiles;
-* traced fields (``HyperParams.FIELDS``: learning rates, gamma, tau, noise scales,
-  ``local_std``, ZOSPI-UCB's ``phi`` and ``mask_prob``) are float leaves of a pytree passed into the jitted functions, so that
-  ``jax.vmap`` can sweep them inside one compiled call.
+* traced fields (``HyperParams``: learning rates, gamma, tau, noise scales, and the settings an
+  algorithm declares ``traced``, in ``HyperParams.algo``) are float leaves of a pytree passed
+  into the jitted functions, so that ``jax.vmap`` can sweep them inside one compiled call.
 
 All values are checked by ``validate`` before anything compiles; a bad one raises
 ``ConfigError`` naming the field and what is allowed.
@@ -31,7 +40,7 @@ import flax.struct
 import jax.numpy as jnp
 
 from zospi_jax.envs import BRAX_BACKENDS, DEFAULT_ENV, EnvError, EnvInfo, check_env_kwargs, get_spec, make_env, wrap_env
-from zospi_jax.algos import AlgorithmError, get_algorithm
+from zospi_jax.algos import DEFAULT_ALGORITHM, AlgorithmError, all_setting_names, get_algorithm
 from zospi_jax.presets import PresetError, load_preset
 
 
@@ -58,8 +67,21 @@ class ConfigError(ValueError):
     """A configuration value is invalid; the message names the field and what is allowed."""
 
 
+class _TakesSettingsByName(type):
+    """``Config(n_global=10)``: the chosen algorithm's settings by name are folded into
+    ``algo_kwargs`` (``fold_algorithm_settings``) before the dataclass's own ``__init__``; an
+    unknown keyword raises ``ConfigError`` listing the allowed ones."""
+
+    def __call__(cls, *args, **kwargs):
+        kwargs = fold_algorithm_settings(kwargs)
+        if set(kwargs) - set(_fields()):
+            read_algo_settings(kwargs.get("algo", DEFAULT_ALGORITHM), ())  # a bad algo is the error to report
+            _check_keys(kwargs)
+        return super().__call__(*args, **kwargs)
+
+
 @dataclass(frozen=True)
-class Config:
+class Config(metaclass=_TakesSettingsByName):
     """Everything a run needs. Defaults: ZOSPI on the Four-Solution-Maze, sized for a CPU."""
 
     # --- what to run ------------------------------------------------------------------------
@@ -73,14 +95,15 @@ class Config:
     for the maze; a value reads as an integer, a number, true/false or else text. Python and
     YAML may give a mapping instead (``env_kwargs={"size": 16}``); it is stored as sorted
     key=value text, so that the field is hashable and round-trips through JSON."""
-    algo: str = "zospi"
-    """Algorithm: a registered name (``zospi algos`` lists them: zospi, zeroth-order regression
-    onto the best sampled action; zospi_ucb, zospi over the upper bound of a bootstrapped critic
-    ensemble; td3; ddpg; sac; add your own with ``zospi_jax.algos.register_algorithm``)."""
+    algo: str = DEFAULT_ALGORITHM
+    """Algorithm: a registered name (``zospi algos`` lists them with their summaries and their own
+    settings; add your own with ``zospi_jax.algos.register_algorithm``)."""
     algo_kwargs: tuple[str, ...] = ()
-    """The algorithm's own settings as key=value pairs, for algorithms that declare them (``zospi
-    algos`` lists them), e.g. ``--algo sac --algo-kwargs autotune=false alpha=0.1``; read like
-    env_kwargs (a mapping in Python and YAML; stored as sorted key=value text). Static."""
+    """The algorithm's own settings as key=value pairs (``zospi algos`` lists them), e.g.
+    ``--algo NAME --algo-kwargs key=value other=value``; read like env_kwargs (a mapping in
+    Python and YAML). Each may also be given by name, like a field (``--n-global 10``). Stored
+    as sorted key=value text of the settings that differ from their defaults. Static, except
+    the settings the algorithm declares traced."""
     seed: int = 0
     """Random seed; the same seed gives the same run."""
 
@@ -100,7 +123,7 @@ class Config:
     keep_checkpoints: int = 2
     """How many of the newest checkpoints RUN_DIR/checkpoints keeps."""
 
-    # --- algorithm: replay and updates ---------------------------------------------------------
+    # --- the learner every algorithm shares: replay and updates -----------------------------
     buffer_size: int = 0
     """Replay capacity in transitions; 0 means min(total_steps, 1_000_000)."""
     batch_size: int = 128
@@ -124,80 +147,19 @@ class Config:
     tau: float = 0.005
     """Polyak factor of the target networks (traced)."""
 
-    # --- exploration and TD3 details ----------------------------------------------------------
+    # --- exploration and target smoothing ----------------------------------------------------
     expl_noise: float = 0.1
     """Std of Gaussian exploration noise, as a fraction of the action half-range (traced)."""
     eps_uniform: float = 0.0
     """Probability of a uniform random behaviour action per step (authors' code: 0.1; traced)."""
     target_noise: float = 0.2
-    """Std of target policy smoothing noise, fraction of the half-range (td3, zospi; traced)."""
+    """Std of target policy smoothing noise, fraction of the half-range, for the algorithms
+    that smooth their critic target (``zospi algos``; traced)."""
     target_noise_clip: float = 0.5
     """Clip of the target smoothing noise, fraction of the half-range (traced)."""
     policy_delay: int = 2
-    """td3: actor and target updates every policy_delay critic updates; zospi: target updates
-    only (the authors' code steps the actor every update); ddpg ignores it."""
-
-    # --- the zeroth-order step (algo=zospi) --------------------------------------------------
-    n_local: int = 50
-    """Candidate actions sampled around pi(s)."""
-    n_global: int = 50
-    """Candidate actions sampled uniformly over the action box."""
-    local_dist: Literal["gaussian", "uniform"] = "gaussian"
-    """Local sampling: gaussian with std local_std (paper) or uniform of half-width local_std
-    (authors' code)."""
-    local_std: float = 0.3
-    """Scale of the local samples, as a fraction of the action half-range (traced)."""
-    zo_score: Literal["first", "min", "mean"] = "first"
-    """Which critic value ranks the candidates: the first critic, min or mean over critics
-    (zospi_ucb ranks by its upper bound instead)."""
-    zo_critic: Literal["online", "target"] = "online"
-    """Which critic parameters score the candidates (zospi, zospi_ucb; static): online (the
-    critic just updated) or target (its Polyak average; the authors' code scores with the
-    target critic's Q1)."""
-    zo_center: Literal["online", "target"] = "online"
-    """Which actor's action is candidate 0 and the centre of the local samples (zospi,
-    zospi_ucb; static): online pi(s), or target pi'(s) (the authors' code). The online actor is
-    regressed onto a+ either way."""
-    zo_mask: bool = False
-    """Regress only on the states where Q(s, a+) > Q(s, centre action) under the scoring critic
-    (the authors' code); the loss is averaged over those states, and is 0 when there is none
-    (static). Off: every state of the batch."""
-    global_range: float = 1.0
-    """Half-width of the box the global samples are drawn from, as a multiple of the action
-    half-range, around the box's centre (static). 1.0: the action box itself."""
-    global_range_per_action_dim: bool = False
-    """Multiply global_range by the action dimension (static). The authors' code draws
-    (U - 0.5) * action_dim * max_action, i.e. global_range 0.5 with this on: a box that grows
-    with the action dimension (which looks like a bug; the paper says uniform over the action
-    space)."""
-    clip_candidates: bool = True
-    """Clip the global samples (and refined points) into the action box (static). The
-    current action and the local samples are always clipped; the authors' code leaves the
-    global samples unclipped."""
-    zo_search: Literal["sample", "refine"] = "sample"
-    """How a+ is searched (static): sample (Algorithm 1: one argmax over the candidates) or
-    refine (the paper's Algorithm 3, consistent iteration: each global sample is first moved by
-    refine_steps steps of local search; a+ is the best of pi(s), the local samples and the
-    refined points). refine scores n_global * n_refine extra candidates per step and state."""
-    refine_steps: int = 3
-    """m, the local-search steps of each global sample (zo_search=refine; static)."""
-    n_refine: int = 8
-    """Gaussian samples drawn around each point per refinement step (zo_search=refine; static)."""
-    refine_scale: float = 0.1
-    """mu, the std of the refinement samples, as a fraction of the action half-range
-    (zo_search=refine; static)."""
-    refine_step: float = 1.0
-    """h in (0, 1], the fraction of the way to the best refinement sample taken per step
-    (zo_search=refine; static)."""
-    # --- ZOSPI-UCB: bootstrapped critics and optimism (algo=zospi_ucb, Section 5) ------------
-    ensemble_size: int = 5
-    """K, the number of bootstrapped critics (static: it fixes the ensemble's leading axis)."""
-    mask_prob: float = 0.8
-    """Probability that a transition is kept in each critic's bootstrap sample (traced)."""
-    phi: float = 1.0
-    """Optimism of the upper bound Q+ = mean_k Q_k + phi * std_k Q_k (Eq. 4; traced)."""
-    n_target_samples: int = 0
-    """Uniform actions a' in the critic target max_a' Q'_k(s', a'); 0 means n_global."""
+    """Critic updates per delayed update: each algorithm's schedule says what is delayed (the
+    actor and the targets, or the targets only; ``zospi algos``)."""
 
     # --- env: the task's own settings ------------------------------------------------------------
     backend: str = "mjx"
@@ -220,7 +182,8 @@ class Config:
 
     # --- performance: how the same computation is run ---------------------------------------
     score_dtype: Literal["float32", "bfloat16"] = "float32"
-    """Number format of the candidate scoring pass (zospi, zospi_ucb; static). bfloat16 runs the
+    """Number format of the candidate scoring pass of algorithms that score sampled actions
+    (static). bfloat16 runs the
     critic's hidden layers on the batch x candidates rows in bfloat16 (half the memory traffic
     of that pass on a GPU) and keeps its output layer in float32; only the choice of a+ sees
     it: a+ itself, the actor's loss and every critic update stay float32."""
@@ -243,8 +206,18 @@ class Config:
 
     def __post_init__(self):
         object.__setattr__(self, "env_kwargs", canonical_env_kwargs(self.env_kwargs))
-        object.__setattr__(self, "algo_kwargs", canonical_env_kwargs(self.algo_kwargs))
+        settings = read_algo_settings(self.algo, canonical_env_kwargs(self.algo_kwargs))
+        object.__setattr__(self, "algo_kwargs", non_default_settings(settings))
+        object.__setattr__(self, "_algo_settings", settings)
         validate(self)
+
+    def __getattr__(self, name: str) -> Any:
+        """The algorithm's own settings read like fields (``config.n_global``)."""
+        settings = self.__dict__.get("_algo_settings")
+        if not name.startswith("_") and settings is not None and hasattr(settings, name):
+            return getattr(settings, name)
+        raise AttributeError(f"Config has no field {name!r}, and algo {self.__dict__.get('algo')!r} no setting of "
+                             "that name")
 
     # --- derived ---------------------------------------------------------------------------
     @property
@@ -254,9 +227,9 @@ class Config:
 
     @property
     def algo_settings(self) -> Any:
-        """``algo_kwargs`` as the algorithm's settings object (its module's dataclass with its
-        defaults filled in), or None for an algorithm that declares none."""
-        return get_algorithm(self.algo).read_settings(dict(_parse_setting(item) for item in self.algo_kwargs))
+        """The algorithm's settings object (its module's dataclass, ``algo_kwargs`` over its
+        defaults), or None for an algorithm that declares none."""
+        return self.__dict__["_algo_settings"]
 
     @property
     def replay_capacity(self) -> int:
@@ -271,19 +244,6 @@ class Config:
     def num_chunks(self) -> int:
         return math.ceil(self.total_steps / (self.iterations_per_chunk * self.num_envs))
 
-    @property
-    def target_samples(self) -> int:
-        """Uniform actions in zospi_ucb's critic target (``n_target_samples`` or n_global)."""
-        return self.n_target_samples or self.n_global
-
-    @property
-    def num_candidates(self) -> int:
-        return 1 + self.n_local + self.n_global
-
-    def global_half_width(self, action_size: int) -> float:
-        """The global box's half-width as a multiple of the action half-range."""
-        return self.global_range * (action_size if self.global_range_per_action_dim else 1)
-
     def hyperparams(self) -> "HyperParams":
         return HyperParams.from_config(self)
 
@@ -291,7 +251,9 @@ class Config:
         return {f.name: _jsonable(getattr(self, f.name)) for f in dataclasses.fields(self)}
 
     def replace(self, **changes) -> "Config":
-        _check_keys(changes)
+        """A copy with ``changes``: fields, or settings of the algorithm by name. A change of
+        ``algo`` keeps the settings the new algorithm also declares and drops the others."""
+        _check_keys(fold_algorithm_settings({"algo": changes.get("algo", self.algo), **changes}))
         return dataclasses.replace(self, **changes)
 
     @classmethod
@@ -322,14 +284,16 @@ def preset_values(name: str) -> dict[str, Any]:
 
 
 def coerce_values(values: Any) -> dict[str, Any]:
-    """Checks a mapping of Config fields (keys and types; ints are accepted for floats, lists
-    for tuples) and returns it with the values coerced to the fields' types."""
+    """Checks a mapping of Config fields and algorithm settings (keys and types; ints are
+    accepted for floats, lists for tuples) and returns it with the fields coerced to their
+    types and every algorithm setting by name (``spread_algorithm_settings``), so that layers
+    (a preset, a file, flags) merge key by key; ``Config`` checks the settings themselves."""
     if not isinstance(values, dict):
         raise ConfigError(f"a config must be a mapping of field names to values, got {type(values).__name__}")
-    values = _upgrade(values)
+    values = spread_algorithm_settings(_upgrade(values))
     _check_keys(values)
     hints = typing.get_type_hints(Config)
-    return {k: _coerce(k, v, hints[k]) for k, v in values.items()}
+    return {k: _coerce(k, v, hints[k]) if k in hints else v for k, v in values.items()}
 
 
 def read_config_file(path: str | Path) -> dict[str, Any]:
@@ -360,17 +324,19 @@ class HyperParams:
     eps_uniform: jnp.ndarray
     target_noise: jnp.ndarray
     target_noise_clip: jnp.ndarray
-    local_std: jnp.ndarray
-    phi: jnp.ndarray
-    mask_prob: jnp.ndarray
+    algo: dict[str, jnp.ndarray]
+    """The algorithm's traced settings by name (``Algorithm.traced``: ZOSPI's ``local_std``, ...)."""
 
     @classmethod
     def from_config(cls, config: Config) -> "HyperParams":
-        return cls(**{n: jnp.asarray(getattr(config, n), jnp.float32) for n in cls.field_names()})
+        traced = get_algorithm(config.algo).traced
+        return cls(**{n: jnp.asarray(getattr(config, n), jnp.float32) for n in cls.field_names()},
+                   algo={n: jnp.asarray(getattr(config.algo_settings, n), jnp.float32) for n in traced})
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in dataclasses.fields(cls))
+        """The traced Config fields every algorithm shares (``algo`` holds the algorithm's own)."""
+        return tuple(f.name for f in dataclasses.fields(cls) if f.name != "algo")
 
 
 # --- validation ----------------------------------------------------------------------------
@@ -379,12 +345,80 @@ def _fields() -> dict[str, dataclasses.Field]:
 
 
 def _check_keys(values: dict) -> None:
-    unknown = sorted(set(values) - set(_fields()))
+    unknown = sorted(set(values) - set(_fields()) - all_setting_names())
     if unknown:
+        try:
+            algorithm = get_algorithm(values.get("algo", DEFAULT_ALGORITHM))
+            own = f"; and algo {algorithm.name}'s settings: {', '.join(algorithm.setting_names) or 'none'}"
+        except (AlgorithmError, TypeError):
+            own = ""
         raise ConfigError(
             f"unknown config key(s) {', '.join(map(repr, unknown))}; "
-            f"allowed keys: {', '.join(_fields())}"
+            f"allowed keys: {', '.join(_fields())}{own}"
         )
+
+
+def _settings_mapping(value: Any) -> dict[str, Any]:
+    """``algo_kwargs`` in any accepted form as a mapping (``canonical_env_kwargs`` reports bad ones)."""
+    if isinstance(value, dict):
+        return dict(value)
+    return dict(_parse_setting(v) if isinstance(v, str) else tuple(v) for v in value)
+
+
+def spread_algorithm_settings(values: dict[str, Any]) -> dict[str, Any]:
+    """``values`` with the ``algo_kwargs`` entries that a registered algorithm declares given by
+    name instead (``{"algo_kwargs": {"n_global": 10}}`` -> ``{"n_global": 10}``); entries no
+    algorithm declares stay in ``algo_kwargs`` for the algorithm's own check to name."""
+    if not values.get("algo_kwargs"):
+        return {k: v for k, v in values.items() if k != "algo_kwargs"}
+    try:
+        kwargs = _settings_mapping(values["algo_kwargs"])
+    except (TypeError, ValueError):
+        return values  # malformed: the field's check says so
+    known = all_setting_names() - set(_fields())
+    rest = {k: v for k, v in kwargs.items() if k not in known}
+    out = {k: v for k, v in values.items() if k != "algo_kwargs"}
+    for k, v in kwargs.items():
+        if k in known:
+            out.setdefault(k, v)  # a setting given by name beside algo_kwargs wins, as in Config(...)
+    return {**out, "algo_kwargs": rest} if rest else out
+
+
+def fold_algorithm_settings(values: dict[str, Any]) -> dict[str, Any]:
+    """Config values with every setting of the chosen algorithm given by name (``n_global=10``)
+    moved into ``algo_kwargs`` (where it wins over an entry of the same name). A setting that
+    only other algorithms declare, by name or in ``algo_kwargs``, is dropped: a preset or a
+    config written for one algorithm may run another. Other unknown keys are left for
+    ``_check_keys``, unknown ``algo_kwargs`` for the algorithm's check."""
+    fields = _fields()
+    flat = {k: v for k, v in values.items() if k not in fields}
+    if not flat and not values.get("algo_kwargs"):
+        return values
+    try:
+        own = set(get_algorithm(values.get("algo", DEFAULT_ALGORITHM)).setting_names)
+        kwargs = _settings_mapping(values.get("algo_kwargs", ()))
+    except (AlgorithmError, TypeError, ValueError):
+        return values  # the algorithm or algo_kwargs is bad: validation says so
+    others = all_setting_names() - own
+    kept = {k: v for k, v in values.items() if k in fields or k not in own | others}
+    kwargs = {k: v for k, v in {**kwargs, **flat}.items() if k in own or (k not in others and k in kwargs)}
+    return {**kept, "algo_kwargs": kwargs}
+
+
+def read_algo_settings(algo: Any, algo_kwargs: tuple[str, ...]) -> Any:
+    """``algo``'s settings object from canonical ``algo_kwargs``; raises ``ConfigError``."""
+    try:
+        return get_algorithm(algo).read_settings(dict(_parse_setting(item) for item in algo_kwargs))
+    except (AlgorithmError, TypeError) as err:
+        raise ConfigError(str(err) if isinstance(err, AlgorithmError) else f"algo must be a name, got {algo!r}") from None
+
+
+def non_default_settings(settings: Any) -> tuple[str, ...]:
+    """``settings``' entries that differ from their defaults as sorted key=value text."""
+    if settings is None:
+        return ()
+    return tuple(sorted(f"{f.name}={_render_value(getattr(settings, f.name))}" for f in dataclasses.fields(settings)
+                        if getattr(settings, f.name) != f.default))
 
 
 def _jsonable(value):
@@ -438,21 +472,16 @@ def validate(config: Config) -> None:
     c = config
     if not c.env:
         raise ConfigError("env must be a registered name (`zospi envs`) or a label, got ''")
-    try:
-        algorithm = get_algorithm(c.algo)
-        c.algo_settings  # noqa: B018  (checks algo_kwargs against the algorithm's settings)
-    except AlgorithmError as err:
-        raise ConfigError(str(err)) from None
+    algorithm = get_algorithm(c.algo)  # known: __post_init__ read its settings
     if c.backend not in BRAX_BACKENDS:
         raise ConfigError(f"backend must be one of {', '.join(BRAX_BACKENDS)}; got {c.backend!r}")
     positive = ("total_steps", "num_envs", "eval_every", "eval_episodes", "batch_size",
-                "updates_per_step", "policy_delay", "keep_checkpoints", "ensemble_size",
-                "reset_refresh")
+                "updates_per_step", "policy_delay", "keep_checkpoints", "reset_refresh")
     for name in positive:
         if getattr(c, name) <= 0:
             raise ConfigError(f"{name} must be a positive integer, got {getattr(c, name)}")
-    for name in ("buffer_size", "start_steps", "n_local", "n_global", "seed", "episode_length",
-                 "checkpoint_every", "n_target_samples", "mjx_iterations", "mjx_ls_iterations"):
+    for name in ("buffer_size", "start_steps", "seed", "episode_length", "checkpoint_every",
+                 "mjx_iterations", "mjx_ls_iterations"):
         if getattr(c, name) < 0:
             raise ConfigError(f"{name} must be >= 0, got {getattr(c, name)}")
     if not c.actor_hidden or not c.critic_hidden or min(c.actor_hidden + c.critic_hidden) <= 0:
@@ -474,24 +503,14 @@ def validate(config: Config) -> None:
     for name in ("eps_uniform",):
         if not 0.0 <= getattr(c, name) <= 1.0:
             raise ConfigError(f"{name} is a probability and must be in [0, 1], got {getattr(c, name)}")
-    if not 0.0 < c.mask_prob <= 1.0:
-        raise ConfigError(f"mask_prob must be in (0, 1], got {c.mask_prob}")
     if not 0.0 <= c.gamma < 1.0:
         raise ConfigError(f"gamma must be in [0, 1), got {c.gamma}")
     if not 0.0 < c.tau <= 1.0:
         raise ConfigError(f"tau must be in (0, 1], got {c.tau}")
-    for name in ("actor_lr", "critic_lr", "local_std"):
+    for name in ("actor_lr", "critic_lr"):
         if not (math.isfinite(getattr(c, name)) and getattr(c, name) > 0.0):
             raise ConfigError(f"{name} must be a positive finite number, got {getattr(c, name)}")
-    for name in ("global_range", "refine_scale"):
-        if not (math.isfinite(getattr(c, name)) and getattr(c, name) > 0.0):
-            raise ConfigError(f"{name} must be a positive finite number, got {getattr(c, name)}")
-    if not 0.0 < c.refine_step <= 1.0:
-        raise ConfigError(f"refine_step must be in (0, 1], got {c.refine_step}")
-    for name in ("refine_steps", "n_refine"):
-        if getattr(c, name) <= 0:
-            raise ConfigError(f"{name} must be a positive integer, got {getattr(c, name)}")
-    for name in ("expl_noise", "target_noise", "target_noise_clip", "phi"):
+    for name in ("expl_noise", "target_noise", "target_noise_clip"):
         if not (math.isfinite(getattr(c, name)) and getattr(c, name) >= 0.0):
             raise ConfigError(f"{name} must be a finite number >= 0, got {getattr(c, name)}")
     if algorithm.validate is not None:
@@ -502,7 +521,8 @@ def validate(config: Config) -> None:
 
 
 # --- env settings ------------------------------------------------------------------------------
-def _parse_value(text: str) -> Any:
+def parse_setting_value(text: str) -> Any:
+    """A key=value setting's text as an integer, a number, true/false or else the text itself."""
     for kind in (int, float):
         try:
             return kind(text)
@@ -523,7 +543,7 @@ def _parse_setting(item: str) -> tuple[str, Any]:
     key, sep, text = item.partition("=")
     if not sep or not key.isidentifier():
         raise ConfigError(f"env_kwargs entries must read key=value with a Python name as key, got {item!r}")
-    return key, _parse_value(text)
+    return key, parse_setting_value(text)
 
 
 def canonical_env_kwargs(value: Any) -> tuple[str, ...]:

@@ -10,8 +10,8 @@ import pkgutil
 
 from zospi_jax.algos.base import (LearnerView, Networks, Schedule, Transition, deterministic_actor,
                                   make_critic_loss, make_noisy_behaviour, make_policy_next_value)
-from zospi_jax.algos.registry import (Algorithm, AlgorithmError, ExtraState, algorithm_names, get_algorithm,
-                                      register_algorithm)
+from zospi_jax.algos.registry import (Algorithm, AlgorithmError, ExtraState, algorithm_names, all_setting_names,
+                                      get_algorithm, register_algorithm)
 
 _MACHINERY = {"base", "registry"}
 BUILT_INS = tuple(m.name for m in sorted(pkgutil.iter_modules(__path__), key=lambda m: (not m.name.startswith("zospi"), m.name))
@@ -19,7 +19,9 @@ BUILT_INS = tuple(m.name for m in sorted(pkgutil.iter_modules(__path__), key=lam
 """The modules of the built-in algorithms (each registers one or more), the zeroth-order ones first."""
 for _module in BUILT_INS:
     importlib.import_module(f"{__name__}.{_module}")
+DEFAULT_ALGORITHM = "zospi"
+"""The algorithm a ``Config`` runs unless it names another."""
 
-__all__ = ["Algorithm", "AlgorithmError", "BUILT_INS", "ExtraState", "LearnerView", "Networks", "Schedule",
-           "Transition", "algorithm_names", "deterministic_actor", "get_algorithm", "make_critic_loss",
+__all__ = ["Algorithm", "AlgorithmError", "BUILT_INS", "DEFAULT_ALGORITHM", "ExtraState", "LearnerView", "Networks", "Schedule",
+           "Transition", "algorithm_names", "all_setting_names", "deterministic_actor", "get_algorithm", "make_critic_loss",
            "make_noisy_behaviour", "make_policy_next_value", "register_algorithm"]

@@ -29,7 +29,8 @@ from zospi_jax.core.networks import Actor, Critic, Params, apply_critics
 RunConfig = Any
 """A ``zospi_jax.config.Config`` (algorithms only read its fields)."""
 Traced = Any
-"""A ``zospi_jax.config.HyperParams``: the traced floats (learning rates, noise scales, ...)."""
+"""A ``zospi_jax.config.HyperParams``: the traced floats (learning rates, noise scales, ...; an
+algorithm's own traced settings in ``hp.algo[name]``)."""
 
 
 @flax.struct.dataclass
@@ -84,8 +85,13 @@ class Schedule:
     """The actor steps on every ``actor_every``-th update."""
     target_every: int = 1
     """The target networks are Polyak-averaged on every ``target_every``-th update."""
-    bootstrap_masks: bool = False
-    """Draw a [num_critics] Bernoulli(mask_prob) mask per transition at insertion."""
+    bootstrap_keep: Callable[[Any], jax.Array] | None = None
+    """``(hp) -> p``: draw a [num_critics] Bernoulli(p) bootstrap mask per transition at
+    insertion, p read from the traced values (``hp.algo["mask_prob"]``, say); None: no masks."""
+
+    @property
+    def bootstrap_masks(self) -> bool:
+        return self.bootstrap_keep is not None
 
 
 ActorLoss = Callable[[Params, LearnerView, jax.Array, jax.Array, Traced], tuple[jax.Array, dict]]

@@ -69,9 +69,15 @@ class Algorithm:
     make_extra: Callable[[Networks, RunConfig], ExtraState] | None = None
     """The algorithm's own state, if it keeps any (``ExtraState``)."""
     settings: type | None = None
-    """A frozen dataclass of the algorithm's own settings, each field documented; a run sets
-    them as ``Config.algo_kwargs`` (``--algo-kwargs name=value``). They are static: changing one
-    recompiles."""
+    """A frozen dataclass of the algorithm's own settings, each field documented and checked in
+    its ``__post_init__`` (raise ``ValueError`` naming the setting); fields are bool, int, float,
+    str or a ``Literal`` of those. A run sets them as ``Config.algo_kwargs`` (``--algo-kwargs
+    name=value``), or by name like a Config field (``Config(n_global=10)``, ``--n-global 10``,
+    a YAML key). They are static (changing one recompiles) except those named in ``traced``."""
+    traced: tuple[str, ...] = ()
+    """Float settings that are traced, like the learning rates: the losses read them from
+    ``hp.algo[name]``, and members of a population that differ only in them share one compiled
+    call (a sweep over ``local_std``, say)."""
     validate: Callable[[RunConfig], None] | None = None
     """``(config) -> None``: raises ``ValueError`` naming the field for a config this algorithm
     cannot run; called by ``Config``'s checks before anything compiles."""
@@ -81,6 +87,17 @@ class Algorithm:
     scored_actions: Callable[[RunConfig], int] = _one_action
     """Actions each critic scores per state in one actor update (a zeroth-order search's
     candidates; 1 for a policy gradient): the memory estimate's row count."""
+
+    def __post_init__(self):
+        hints = typing.get_type_hints(self.settings) if self.settings is not None else {}
+        for name in self.traced:
+            if hints.get(name) is not float:
+                raise AlgorithmError(f"algo {self.name}: traced setting {name!r} must be a float field of its settings")
+
+    @property
+    def setting_names(self) -> tuple[str, ...]:
+        """The names of the algorithm's own settings (none without ``settings``)."""
+        return tuple(f.name for f in dataclasses.fields(self.settings)) if self.settings is not None else ()
 
     def read_settings(self, values: dict[str, Any]) -> Any:
         """``values`` (from ``Config.algo_kwargs``) as this algorithm's settings object, checked
@@ -102,6 +119,12 @@ class Algorithm:
 
 
 def _check_setting(algo: str, name: str, value: Any, hint: Any) -> Any:
+    if typing.get_origin(hint) is typing.Literal:
+        allowed = typing.get_args(hint)
+        if value not in allowed:
+            raise AlgorithmError(f"algo {algo}: setting {name} must be one of {', '.join(map(str, allowed))}; "
+                                 f"got {value!r}")
+        return value
     if hint is str and isinstance(value, (int, float)) and not isinstance(value, bool):
         value = str(value)  # text that reads as a number (``--algo-kwargs widths=64``)
     wanted = {bool: "true or false", int: "an integer", float: "a number", str: "text"}.get(hint)
@@ -136,6 +159,11 @@ def get_algorithm(name: str) -> Algorithm:
         hint = f" (did you mean {', '.join(close)}?)" if close else ""
         raise AlgorithmError(f"algo must be one of {', '.join(_REGISTRY)}; got {name!r}{hint}")
     return _REGISTRY[name]
+
+
+def all_setting_names() -> frozenset[str]:
+    """Every setting some registered algorithm declares."""
+    return frozenset(n for algorithm in _REGISTRY.values() for n in algorithm.setting_names)
 
 
 def algorithm_names() -> tuple[str, ...]:

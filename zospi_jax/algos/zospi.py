@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Callable, Literal, Sequence
 
 import flax.linen as nn
 import jax
@@ -38,9 +38,90 @@ PERTURB_HIDDEN = "400x300"
 
 
 @dataclass(frozen=True)
-class ZospiSettings:
-    """ZOSPI's own settings (``--algo-kwargs name=value``)."""
+class ZerothOrderSettings:
+    """The zeroth-order search's settings, shared by ZOSPI and ZOSPI-UCB (``--algo-kwargs
+    name=value``, or by name: ``--n-global 10``, ``Config(n_global=10)``, a YAML key).
+    ``local_std`` is traced; the others are static."""
 
+    n_local: int = 50
+    """Candidate actions sampled around pi(s)."""
+    n_global: int = 50
+    """Candidate actions sampled uniformly over the action box."""
+    local_dist: Literal["gaussian", "uniform"] = "gaussian"
+    """Local sampling: gaussian with std local_std (paper) or uniform of half-width local_std
+    (authors' code)."""
+    local_std: float = 0.3
+    """Scale of the local samples, as a fraction of the action half-range (traced)."""
+    zo_critic: Literal["online", "target"] = "online"
+    """Which critic parameters score the candidates: online (the critic just updated) or target
+    (its Polyak average; the authors' code scores with the target critic's Q1)."""
+    zo_center: Literal["online", "target"] = "online"
+    """Which actor's action is candidate 0 and the centre of the local samples: online pi(s),
+    or target pi'(s) (the authors' code). The online actor is regressed onto a+ either way."""
+    zo_mask: bool = False
+    """Regress only on the states where Q(s, a+) > Q(s, centre action) under the scoring critic
+    (the authors' code); the loss is averaged over those states, and is 0 when there is none.
+    Off: every state of the batch."""
+    global_range: float = 1.0
+    """Half-width of the box the global samples are drawn from, as a multiple of the action
+    half-range, around the box's centre. 1.0: the action box itself."""
+    global_range_per_action_dim: bool = False
+    """Multiply global_range by the action dimension. The authors' code draws (U - 0.5) *
+    action_dim * max_action, i.e. global_range 0.5 with this on: a box that grows with the
+    action dimension (which looks like a bug; the paper says uniform over the action space)."""
+    clip_candidates: bool = True
+    """Clip the global samples (and refined points) into the action box. The current action and
+    the local samples are always clipped; the authors' code leaves the global samples unclipped."""
+    zo_search: Literal["sample", "refine"] = "sample"
+    """How a+ is searched: sample (Algorithm 1: one argmax over the candidates) or refine (the
+    paper's Algorithm 3, consistent iteration: each global sample is first moved by refine_steps
+    steps of local search; a+ is the best of pi(s), the local samples and the refined points).
+    refine scores n_global * n_refine extra candidates per step and state."""
+    refine_steps: int = 3
+    """m, the local-search steps of each global sample (zo_search=refine)."""
+    n_refine: int = 8
+    """Gaussian samples drawn around each point per refinement step (zo_search=refine)."""
+    refine_scale: float = 0.1
+    """mu, the std of the refinement samples, as a fraction of the action half-range
+    (zo_search=refine)."""
+    refine_step: float = 1.0
+    """h in (0, 1], the fraction of the way to the best refinement sample taken per step
+    (zo_search=refine)."""
+
+    def __post_init__(self):
+        for name in ("n_local", "n_global"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.n_local + self.n_global == 0:
+            raise ValueError("n_local + n_global must be >= 1 (zero candidates to search)")
+        if self.zo_search == "refine" and self.n_global == 0:
+            raise ValueError("n_global must be >= 1 for zo_search=refine (no global samples to refine)")
+        for name in ("local_std", "global_range", "refine_scale"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0.0):
+                raise ValueError(f"{name} must be a positive finite number, got {getattr(self, name)}")
+        if not 0.0 < self.refine_step <= 1.0:
+            raise ValueError(f"refine_step must be in (0, 1], got {self.refine_step}")
+        for name in ("refine_steps", "n_refine"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)}")
+
+    @property
+    def num_candidates(self) -> int:
+        """pi(s), the local and the global samples."""
+        return 1 + self.n_local + self.n_global
+
+    def global_half_width(self, action_size: int) -> float:
+        """The global box's half-width as a multiple of the action half-range."""
+        return self.global_range * (action_size if self.global_range_per_action_dim else 1)
+
+
+@dataclass(frozen=True)
+class ZospiSettings(ZerothOrderSettings):
+    """ZOSPI's own settings: the search's, how the candidates are ranked, and the authors'
+    perturbation network."""
+
+    zo_score: Literal["first", "min", "mean"] = "first"
+    """Which critic value ranks the candidates: the first critic, min or mean over critics."""
     perturb_phi: float = 0.0
     """Bound of the authors' perturbation network as a fraction of the action half-range (their
     drivers: 0.05); 0 turns it off. It steps with the actor's optimiser and ``actor_lr`` (the
@@ -56,6 +137,7 @@ class ZospiSettings:
         return tuple(int(w) for w in str(self.perturb_hidden).split("x"))
 
     def __post_init__(self):
+        super().__post_init__()
         widths = str(self.perturb_hidden).split("x")
         if not all(w.isdigit() and int(w) > 0 for w in widths):
             raise ValueError(f"setting perturb_hidden must be positive widths joined by x (like 400x300), "
@@ -142,9 +224,10 @@ centre; the distance |a+ - pi(s)|; the regression error |pi(s) - a+|^2 summed ov
 
 def search_diagnostics(found, current: jax.Array, config: RunConfig) -> dict[str, jax.Array]:
     """``ZEROTH_ORDER_DIAGNOSTICS`` of one search (``sampling.SearchResult``) from pi(s) ``current``."""
-    first_global = 1 + config.n_local
+    settings = config.algo_settings
+    first_global = 1 + settings.n_local
     globals_ = (found.index >= first_global).astype(jnp.float32)
-    refined = config.zo_search == "refine"
+    refined = settings.zo_search == "refine"
     difference = current - found.action
     return {
         "zo_improved": jnp.mean((found.score > found.centre_score).astype(jnp.float32)),
@@ -167,29 +250,30 @@ def make_zeroth_order_actor_loss(nets: Networks, config: RunConfig, reduce: Call
     ``search_diagnostics`` and, with ``at_best``, ``at_best(Q [K, B] at a+, hp)``'s entries."""
 
     perturbed = _perturbed(nets)
+    settings = config.algo_settings
 
     def zospi_actor_loss(actor_params, view: LearnerView, obs, key, hp):
         current = _base(nets, actor_params, obs)
-        centre = _base(nets, view.actor_target, obs) if config.zo_center == "target" else current
-        critic_params = view.critic_target if config.zo_critic == "target" else view.critic
+        centre = _base(nets, view.actor_target, obs) if settings.zo_center == "target" else current
+        critic_params = view.critic_target if settings.zo_critic == "target" else view.critic
         scoring_params = jax.tree.map(lambda p: p[:1], critic_params) if first_member_only else critic_params
 
         def score(o, candidates):
             return reduce(score_candidates(config.score_dtype, scoring_params, o, candidates), hp)
 
-        refine = dict(steps=config.refine_steps, n_samples=config.n_refine, scale=config.refine_scale,
-                      step_size=config.refine_step)
+        refine = dict(steps=settings.refine_steps, n_samples=settings.n_refine, scale=settings.refine_scale,
+                      step_size=settings.refine_step)
         found = zeroth_order_search(
             key, obs, jax.lax.stop_gradient(centre), score,
-            search=config.zo_search, refine=refine,
-            n_local=config.n_local, n_global=config.n_global, local_std=hp.local_std,
-            local_dist=config.local_dist, action_low=nets.action_low, action_high=nets.action_high,
-            global_range=config.global_half_width(nets.actor.action_size),
-            clip_global=config.clip_candidates,
+            search=settings.zo_search, refine=refine,
+            n_local=settings.n_local, n_global=settings.n_global, local_std=hp.algo["local_std"],
+            local_dist=settings.local_dist, action_low=nets.action_low, action_high=nets.action_high,
+            global_range=settings.global_half_width(nets.actor.action_size),
+            clip_global=settings.clip_candidates,
             transform=(lambda o, c: _perturb(nets, view.actor_target, o, c)) if perturbed else None,
         )
         errors = jnp.sum((current - found.action) ** 2, axis=-1)
-        if config.zo_mask:
+        if settings.zo_mask:
             improved = (found.score > found.centre_score).astype(errors.dtype)
             loss = jnp.sum(improved * errors) / jnp.maximum(jnp.sum(improved), 1.0)
         else:
@@ -211,10 +295,11 @@ def perturbation_loss(nets: Networks, config: RunConfig, actor_params, view: Lea
     """-mean Q_1(s, xi(s, a)) over ``perturb_samples`` global samples a per state (the authors'
     perturb_loss: the online critic's first member, the online xi). Its gradient reaches only
     xi's parameters: the samples do not depend on pi."""
-    samples = global_samples(key, obs.shape[0] * config.algo_settings.perturb_samples, nets.actor.action_size,
-                             nets.action_low, nets.action_high, config.global_half_width(nets.actor.action_size))
-    samples = samples.reshape(obs.shape[0], config.algo_settings.perturb_samples, -1)
-    if config.clip_candidates:
+    settings = config.algo_settings
+    samples = global_samples(key, obs.shape[0] * settings.perturb_samples, nets.actor.action_size,
+                             nets.action_low, nets.action_high, settings.global_half_width(nets.actor.action_size))
+    samples = samples.reshape(obs.shape[0], settings.perturb_samples, -1)
+    if settings.clip_candidates:
         samples = jnp.clip(samples, nets.action_low, nets.action_high)
     first = jax.tree.map(lambda p: p[:1], view.critic)
     return -jnp.mean(score_candidates(jnp.float32, first, obs, _perturb(nets, actor_params, obs, samples)))
@@ -225,19 +310,12 @@ def make_next_value(nets: Networks, config: RunConfig):
     return make_policy_next_value(nets, smoothing=True, act=lambda params, obs: _base(nets, params, obs))
 
 
-def validate_zeroth_order(config: RunConfig) -> None:
-    """The zeroth-order step needs candidates, and ``refine`` needs global ones."""
-    if config.n_local + config.n_global == 0:
-        raise ValueError(f"n_local + n_global must be >= 1 for algo={config.algo} (zero candidates to search)")
-    if config.zo_search == "refine" and config.n_global == 0:
-        raise ValueError("n_global must be >= 1 for zo_search=refine (no global samples to refine)")
-
-
 def scored_candidates(config: RunConfig) -> int:
     """Candidates each critic scores per state: pi(s), the local and the global samples (and,
     with ``refine``, the refinement samples of every global one)."""
-    refined = config.n_global * config.n_refine * config.refine_steps if config.zo_search == "refine" else 0
-    return config.num_candidates + refined
+    s = config.algo_settings
+    refined = s.n_global * s.n_refine * s.refine_steps if s.zo_search == "refine" else 0
+    return s.num_candidates + refined
 
 
 def scored_actions(config: RunConfig) -> int:
@@ -247,8 +325,9 @@ def scored_actions(config: RunConfig) -> int:
 
 
 def make_actor_loss(nets: Networks, config: RunConfig) -> ActorLoss:
-    return make_zeroth_order_actor_loss(nets, config, lambda q, hp: reduce_scores(q, config.zo_score),
-                                        first_member_only=config.zo_score == "first")
+    how = config.algo_settings.zo_score
+    return make_zeroth_order_actor_loss(nets, config, lambda q, hp: reduce_scores(q, how),
+                                        first_member_only=how == "first")
 
 
 ZOSPI = register_algorithm(Algorithm(
@@ -259,7 +338,7 @@ ZOSPI = register_algorithm(Algorithm(
     make_next_value=make_next_value,
     make_actor=make_actor,
     settings=ZospiSettings,
-    validate=validate_zeroth_order,
+    traced=("local_std",),
     diagnostics=ZEROTH_ORDER_DIAGNOSTICS,
     scored_actions=scored_actions,
 ))

@@ -1,4 +1,4 @@
-"""The maths of ZOSPI-UCB (Section 5, Eq. 3-4, Algorithm 4): bootstrapped critics and optimism.
+"""The maths of bootstrapped critics and optimism (the paper's Section 5, Eq. 3-4, Algorithm 4).
 
 * Every transition carries a mask of K Bernoulli(p) draws made when it enters the replay
   buffer; critic k only learns from the transitions its mask keeps (``masked_ensemble_loss``),

@@ -1,7 +1,7 @@
 """Actor and critic networks; a critic ensemble is ONE critic vmapped over stacked params.
 
-The twin critics of TD3 (K=2), DDPG's single critic (K=1) and ZOSPI-UCB's bootstrapped
-ensemble (K>2) are the same code: parameters carry a leading axis of size K and
+Twin critics (K=2), a single critic (K=1) and a bootstrapped ensemble (K>2) are the same
+code: parameters carry a leading axis of size K and
 ``apply_critics`` evaluates all members in one vmapped call.
 """
 

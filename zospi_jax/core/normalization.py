@@ -2,7 +2,7 @@
 
 The statistics are a pytree inside ``TrainState`` (so checkpoints save them and populations
 vmap them). The replay keeps raw observations; batches are normalised with the current
-statistics when they are sampled, as brax's SAC does.
+statistics when they are sampled, as brax's trainers do.
 
 Why not brax's ``training.acme.running_statistics``: it computes the same statistics (fed one
 stream of 4000 three-dimensional observations in batches of 10, its mean and std agree with

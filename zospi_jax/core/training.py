@@ -71,7 +71,7 @@ class TrainState:
     nonfinite_step: jax.Array
     """Env step at which ``nonfinite`` was first set; -1 while all are finite."""
     extra: Any = None
-    """The algorithm's own state (``Algorithm.make_extra``: SAC's temperature, ...); None when
+    """The algorithm's own state (``Algorithm.make_extra``: a temperature, a further network, ...); None when
     it keeps none."""
 
     def view(self, critic_params: Params | None = None) -> LearnerView:
@@ -131,7 +131,7 @@ def population_axes(state: TrainState) -> TrainState:
 
     Members step in lockstep, so the step counters (``env_steps``, ``update_steps``) are shared:
     unbatched (``None``); every other leaf is per member (0). This matters for speed: the
-    schedule's ``lax.cond``s (learning starts after ``start_steps``, TD3's delayed actor, the
+    schedule's ``lax.cond``s (learning starts after ``start_steps``, a delayed actor, the
     target updates) branch on the counters, and vmap turns a cond on a BATCHED predicate into a
     select that computes both branches every iteration. ``jax.vmap(make_train(config))`` keeps
     the counters unbatched by itself; a state that is materialised with a population axis
@@ -321,7 +321,7 @@ class Collect(NamedTuple):
     collect: Any
     """``(state, hp, k_act, k_reset, k_mask) -> (state, transition, done)``: one behaviour
     action per env (``k_act``), one batched env step with the pool auto-reset (``k_reset``
-    redraws the pool when due), the bootstrap masks (``k_mask``, zospi_ucb) and the transition
+    redraws the pool when due), the bootstrap masks (``k_mask``, when the schedule asks for them) and the transition
     added to the replay buffer."""
     behaviour_action: Any
     """``(key, actor_params, obs, hp, random_phase) -> actions``: uniform during warm-up and
@@ -375,7 +375,7 @@ def make_collect(parts: Parts) -> Collect:
         env_state, reset_pool, transition, done = env_step(
             state.env_state, state.reset_pool, action, k_reset, state.env_steps // num_envs)
         if spec.bootstrap_masks:
-            transition = transition.replace(mask=draw_masks(k_mask, hp.mask_prob, num_envs, spec.num_critics))
+            transition = transition.replace(mask=draw_masks(k_mask, spec.bootstrap_keep(hp), num_envs, spec.num_critics))
         state = state.replace(replay=parts.replay.add(state.replay, transition), env_state=env_state,
                               reset_pool=reset_pool, env_steps=state.env_steps + num_envs)
         return state, transition, done

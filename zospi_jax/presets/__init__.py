@@ -1,7 +1,8 @@
 """Named settings: YAML files of Config values shipped inside the package.
 
 A preset file holds ``description`` (one line, listed by ``zospi presets``) and ``config`` (a
-mapping of Config fields). ``Config.from_preset(NAME, **overrides)`` and ``zospi train --preset
+mapping of Config fields and algorithm settings by name; the settings an algorithm does not
+declare are dropped when it runs the preset). ``Config.from_preset(NAME, **overrides)`` and ``zospi train --preset
 NAME`` apply one, checked as any config is; a config file and flags override it;
 ``zospi_jax.config.preset_values(NAME)`` gives its checked values. This module only reads the
 files: the checking lives with ``Config``, which imports it.

@@ -14,7 +14,8 @@ config:
   global_range_per_action_dim: true
   clip_candidates: false  # the perturbation network's clamp puts them into the box (as the authors' code)
   # the perturbation network xi(s, a) (PHI_NET, phi 0.05 in every published driver)
-  algo_kwargs: {perturb_phi: 0.05, perturb_samples: 50}
+  perturb_phi: 0.05
+  perturb_samples: 50
   # exploration
   expl_noise: 0.1
   eps_uniform: 0.1

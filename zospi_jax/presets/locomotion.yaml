@@ -1,6 +1,7 @@
 description: ZOSPI on brax locomotion as in docs/locomotion.md (40 envs, one update per interaction, 256x256, uniform local +-0.25)
 # Shared by every algorithm of experiments/locomotion.py (which sets env, algo, total_steps
-# and eval_every itself, and gives TD3 everything but the zeroth-order and eps_uniform values).
+# and eval_every itself; ZOSPI's settings below reach only ZOSPI, and the script keeps eps_uniform
+# for ZOSPI alone).
 config:
   env: hopper
   algo: zospi
@@ -17,7 +18,7 @@ config:
   buffer_size: 1000000
   eval_episodes: 16
   backend: mjx
-  # ZOSPI only
+  # ZOSPI's own settings, and its uniform exploration
   n_local: 50
   n_global: 50
   local_dist: uniform

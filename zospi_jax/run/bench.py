@@ -121,10 +121,8 @@ def best_time(fn: Callable, *args: Any, repeats: int = 3, clock: Callable[[], fl
 
 
 def _variant(config: Config, algo: str) -> Config:
-    """``config`` run by ``algo`` (its own algo_kwargs kept only for its own algorithm)."""
-    if algo == config.algo:
-        return config
-    return config.replace(algo=algo, algo_kwargs=())
+    """``config`` run by ``algo``: the settings ``algo`` also declares are kept (``Config.replace``)."""
+    return config.replace(algo=algo)
 
 
 def default_parts(config: Config) -> tuple[str, ...]:

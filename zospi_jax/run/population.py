@@ -1,11 +1,12 @@
 """Populations: many seeds and hyper-parameter settings trained in ONE compiled program.
 
 A population is the cross product of seeds and values of traced fields (``HyperParams``:
-learning rates, gamma, tau, noise scales, ``local_std``). The training chunk is a pure
+learning rates, gamma, tau, noise scales, and the algorithm's traced settings such as ZOSPI's
+``local_std``; ``traced_names``). The training chunk is a pure
 function of the state and ``HyperParams``, so a population is its ``jax.vmap`` over stacked
 states and stacked ``HyperParams`` leaves (rejax's recipe), run chunk by chunk by the run
 driver (``driver.run``). Fields that fix shapes or control flow (``STATIC_FIELDS``: sizes,
-widths, counts, algo, env, ``local_dist``...) cannot vary inside one program;
+widths, counts, algo, env, the algorithm's static settings...) cannot vary inside one program;
 ``train_population`` groups members by them and compiles once per group.
 
 Sharding (``driver.prepare``): the member axis is placed on a one-axis ``Mesh`` of the local
@@ -38,7 +39,7 @@ import numpy as np
 
 from zospi_jax.run import driver
 from zospi_jax.config import Config, ConfigError, HyperParams
-from zospi_jax.run.members import STATIC_FIELDS, TRACED_FIELDS, check_static, stack_inputs, static_key
+from zospi_jax.run.members import STATIC_FIELDS, TRACED_FIELDS, check_static, stack_inputs, static_key, traced_names
 from zospi_jax.core.training import TrainState, make_trainer
 
 
@@ -227,7 +228,7 @@ def train_population(config: Config, seeds: Iterable[int] | None = None,
         config: the base config.
         seeds: seeds of every setting (default ``[config.seed]``); member seed s starts from
             ``PRNGKey(s)``, as ``runner.train`` does.
-        sweep: field -> list of values. Traced fields (``TRACED_FIELDS``) vary inside one call;
+        sweep: field or algorithm setting -> list of values. Traced ones (``traced_names``) vary inside one call;
             static fields (``STATIC_FIELDS``) split the population into groups.
         devices: local devices to shard each group over (default: all).
         check_memory: refuse a group that ``estimate_memory`` says cannot fit.

@@ -14,8 +14,8 @@ A sweep file names a base config, the settings to vary and the seeds::
         actor_lr: {low: 1.0e-4, high: 1.0e-2, log: true}
         n_local: {choices: [8, 16]}
     variants:                     # named overrides, each crossed with the grid and the draws
-      - {label: zospi}
-      - {label: td3, algo: td3}
+      - {label: default}               # the base algorithm
+      - {label: other, algo: OTHER}
     max_population: 64            # members per compiled call (0: a whole group at once)
 
 Members are settings x seeds. Members that share every static field (``STATIC_FIELDS``) are
@@ -64,7 +64,7 @@ class Member:
 
     id: str
     label: str
-    """The setting, without the seed (e.g. ``td3 local_std=0.3``)."""
+    """The setting, without the seed (e.g. ``other local_std=0.3``)."""
     seed: int
     swept: dict[str, Any]
     """The values of every field the sweep varies (variants' fields included)."""
@@ -210,7 +210,7 @@ def write_results(sweep: Sweep, out: Path) -> Path:
     header = ["member", "label", "seed", *sweep.swept_fields, *MEMBER_FIELDS]
     rows = []
     for m in sweep.members:
-        fixed = [m.id, m.label, m.seed, *[_cell(getattr(m.config, f)) for f in sweep.swept_fields]]
+        fixed = [m.id, m.label, m.seed, *[_cell(getattr(m.config, f, "")) for f in sweep.swept_fields]]
         rows.extend(fixed + row for row in _read_member(out, m))
     with (out / "results.csv").open("w", newline="") as f:
         writer = csv.writer(f, lineterminator="\n")
