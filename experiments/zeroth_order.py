@@ -23,7 +23,8 @@ diagnostic; finished cells are skipped on a rerun), ``table.md`` (per cell: seed
 peak with a Wilson 95% interval, the final return's mean with a bootstrap interval, the share of
 winners that were global samples in the first and in the last chunk with updates), ``curves.png``
 (success rate and global-winner share against steps) and ``versions.json``; for the maze, the table
-gives the nearest-region fraction in place of "found", and ``curves.png`` the return.
+gives the nearest-region fraction in place of "found" (and P(fraction > TD3's)), ``curves.png`` the
+return, and ``diagnostics.png`` the diagnostics over time.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ import tyro
 from scipy.stats import binomtest
 
 from experiments.baselines import mean_interval
+from zospi_jax.analysis.stats import improvement_interval
 from experiments.common import ScriptError, exit_on_script_error, markdown_table, run_missing_cells, write_versions
 from zospi_jax import Config
 from zospi_jax.run.population import train_population
@@ -162,6 +164,7 @@ def report(out: Path) -> str:
     if not cells:
         raise ScriptError(f"{str(out)!r} holds no finished cells (cells/*.json) to report")
     maze = cells[0].get("study") == "maze"
+    baseline = next((np.asarray(c["nearest_region_fraction"]) for c in cells if maze and c["cell"] == "td3"), None)
     rows = []
     for c in cells:
         returns = np.asarray(c["curves"]["eval_return"])
@@ -169,6 +172,9 @@ def report(out: Path) -> str:
             fractions = np.asarray(c["nearest_region_fraction"])
             f_low, f_high = mean_interval(fractions)
             outcome = f"{fractions.mean():.2f} [{f_low:.2f}, {f_high:.2f}]"
+            if baseline is not None:
+                p, (p_low, p_high) = improvement_interval([fractions], [baseline])
+                over_td3 = [f"{p:.2f} [{p_low:.2f}, {p_high:.2f}]" if c["cell"] != "td3" else "-"]
         else:
             found = returns[:, -1] >= c["threshold"]
             ci = binomtest(int(found.sum()), found.size).proportion_ci(method="wilson")
@@ -180,12 +186,14 @@ def report(out: Path) -> str:
         first = f"{_share(wins[:, learned[0]]):.2f}" if learned else "-"
         last = f"{_share(wins[:, learned[-1]]):.2f}" if learned else "-"
         digits = 1 if maze else 2
-        rows.append([c["cell"], outcome, f"{returns[:, -1].mean():.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]",
+        rows.append([c["cell"], outcome, *(over_td3 if baseline is not None else []),
+                     f"{returns[:, -1].mean():.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]",
                      first, last, f"{c['wall_s']:.0f}"])
     outcome_head = ("nearest-region fraction at the end: mean [95% CI]" if maze
                     else "found the optimum (final) [Wilson 95%]" if cells[0].get("study") == "probes"
                     else "found a = 0.8 (final) [Wilson 95%]")
-    table = markdown_table(["cell", outcome_head, "final return: mean [95% CI]",
+    table = markdown_table(["cell", outcome_head, *(["P(fraction > TD3's) [95% CI]"] if baseline is not None else []),
+                            "final return: mean [95% CI]",
                             "global-winner share, first chunk with updates", "same, last chunk", "wall s"], rows)
     (out / "table.md").write_text(table)
     _figure(out, cells)
@@ -218,6 +226,34 @@ def _figure(out: Path, cells: list[dict]) -> None:
     ax_global.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "curves.png", dpi=110)
+    plt.close(fig)
+    if maze:
+        _diagnostics_figure(out, cells, order, plt)
+
+
+MAZE_PANELS = (("zo_improved", "share of states where a+ beats the centre"),
+               ("zo_gain", "score gain of a+ over the centre"),
+               ("zo_distance", "|a+ - pi(s)|"),
+               ("ucb_bonus_share", "zospi_ucb: share of a+'s score from phi std"),
+               ("q_gap", "td3: |Q1 - Q2| at pi(s)"))
+"""The maze study's diagnostics over time (``diagnostics.png``), means over seeds."""
+
+
+def _diagnostics_figure(out: Path, cells: list[dict], order: list[str], plt) -> None:
+    fig, axes = plt.subplots(1, len(MAZE_PANELS), figsize=(4 * len(MAZE_PANELS), 3.4))
+    for ax, (name, title) in zip(axes, MAZE_PANELS):
+        for c in cells:
+            if name in c["curves"]:
+                values = np.asarray(c["curves"][name], dtype=np.float64)
+                ax.plot(c["env_steps"], [_share(values[:, i]) for i in range(values.shape[1])], label=c["cell"],
+                        color=f"C{order.index(c['cell'])}")
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("env steps")
+        ax.grid(alpha=0.3)
+        if ax.lines:
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "diagnostics.png", dpi=100)
     plt.close(fig)
 
 

@@ -35,11 +35,17 @@ def test_maze_study_records_each_seeds_nearest_region_fraction(tmp_path):
     assert configs["zospi-global0"].updates_per_step == 2 and configs["zospi-global0"].env == "four_solution_maze"
     with pytest.raises(ScriptError, match="cells of --study maze"):
         main(Args(out=tmp_path, study="maze", cells=("zospi-ucb",)))
-    table = main(Args(out=tmp_path, study="maze", cells=("zospi_ucb",), seeds=2, smoke=True))
-    (cell,) = read_cells(tmp_path)
+    table = main(Args(out=tmp_path, study="maze", cells=("zospi_ucb", "td3"), seeds=2, smoke=True))
+    td3, cell = read_cells(tmp_path)
     assert len(cell["nearest_region_fraction"]) == 2 and all(0 <= f <= 1 for f in cell["nearest_region_fraction"])
     assert "ucb_bonus_share" in cell["curves"] and "nearest-region fraction" in table.splitlines()[0]
-    assert (tmp_path / "curves.png").stat().st_size > 0
+    # P(fraction > TD3's) from the seeds' fractions, "-" on TD3's own row.
+    from zospi_jax.analysis.stats import probability_of_improvement
+    assert "P(fraction > TD3's)" in table.splitlines()[0]
+    rows = {line.split("|")[1].strip(): line.split("|") for line in table.splitlines()[2:]}
+    p = probability_of_improvement([cell["nearest_region_fraction"]], [td3["nearest_region_fraction"]])
+    assert rows["td3"][3].strip() == "-" and rows["zospi_ucb"][3].strip().startswith(f"{p:.2f} [")
+    assert (tmp_path / "curves.png").stat().st_size > 0 and (tmp_path / "diagnostics.png").stat().st_size > 0
 
 
 def test_probe_study_trains_each_variant_from_its_preset_at_one_update_per_interaction(tmp_path):
