@@ -186,14 +186,20 @@ def report(out: Path) -> str:
         first = f"{_share(wins[:, learned[0]]):.2f}" if learned else "-"
         last = f"{_share(wins[:, learned[-1]]):.2f}" if learned else "-"
         digits = 1 if maze else 2
+        speed = []
+        if maze:  # how fast: the return averaged over every evaluation of the run
+            over_run = returns.mean(axis=1)
+            s_low, s_high = mean_interval(over_run)
+            speed = [f"{over_run.mean():.1f} [{s_low:.1f}, {s_high:.1f}]"]
         rows.append([c["cell"], outcome, *(over_td3 if baseline is not None else []),
-                     f"{returns[:, -1].mean():.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]",
+                     f"{returns[:, -1].mean():.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]", *speed,
                      first, last, f"{c['wall_s']:.0f}"])
     outcome_head = ("nearest-region fraction at the end: mean [95% CI]" if maze
                     else "found the optimum (final) [Wilson 95%]" if cells[0].get("study") == "probes"
                     else "found a = 0.8 (final) [Wilson 95%]")
     table = markdown_table(["cell", outcome_head, *(["P(fraction > TD3's) [95% CI]"] if baseline is not None else []),
                             "final return: mean [95% CI]",
+                            *(["return averaged over the evaluations [95% CI]"] if maze else []),
                             "global-winner share, first chunk with updates", "same, last chunk", "wall s"], rows)
     (out / "table.md").write_text(table)
     _figure(out, cells)
