@@ -629,7 +629,7 @@ def attempt(cell: Cell, state: Path, q: dict[str, Any], args: "Args", *, clock: 
                 f.write(f"\n=== {started} generation {q['generation']}: python -m {' '.join(argv)}\n")
                 f.flush()
                 proc = subprocess.Popen([sys.executable, "-m", *argv], cwd=ROOT, stdout=f, stderr=subprocess.STDOUT,
-                                        env=_child_env(args, card), start_new_session=True)
+                                        env=_child_env(args, card), process_group=0)  # its own group: killpg stops it whole
                 try:
                     rc = proc.wait(timeout=max(1.0, deadline - clock()))
                 except subprocess.TimeoutExpired:

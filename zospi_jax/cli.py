@@ -80,7 +80,7 @@ def _setting_flags(argv: list[str]) -> tuple[list[str], dict]:
     import typing
 
     from zospi_jax.algos import algorithm_names, get_algorithm
-    from zospi_jax.config import Config, ConfigError, parse_setting_value
+    from zospi_jax.config import Config, ConfigError, settings_mapping, parse_setting_value
 
     kinds: dict[str, object] = {}
     for name in algorithm_names():
@@ -99,11 +99,7 @@ def _setting_flags(argv: list[str]) -> tuple[list[str], dict]:
             while i + 1 < len(argv) and not argv[i + 1].startswith("--") and "=" not in token:
                 words.append(argv[i + 1])
                 i += 1
-            for word in words:
-                key, eq, text = word.partition("=")
-                if not eq or not key.isidentifier():
-                    raise ConfigError(f"--algo-kwargs entries read NAME=VALUE, got {word!r}")
-                found[key] = parse_setting_value(text)
+            found.update(settings_mapping(words))
             i += 1
             continue
         key, eq, text = token[2:].partition("=") if token.startswith("--") else ("", "", "")

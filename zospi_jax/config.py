@@ -253,8 +253,7 @@ class Config(metaclass=_TakesSettingsByName):
     def replace(self, **changes) -> "Config":
         """A copy with ``changes``: fields, or settings of the algorithm by name. A change of
         ``algo`` keeps the settings the new algorithm also declares and drops the others."""
-        _check_keys(fold_algorithm_settings({"algo": changes.get("algo", self.algo), **changes}))
-        return dataclasses.replace(self, **changes)
+        return dataclasses.replace(self, **changes)  # Config(...) folds and checks the keys
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> "Config":
@@ -358,7 +357,7 @@ def _check_keys(values: dict) -> None:
         )
 
 
-def _settings_mapping(value: Any) -> dict[str, Any]:
+def settings_mapping(value: Any) -> dict[str, Any]:
     """``algo_kwargs`` in any accepted form as a mapping (``canonical_env_kwargs`` reports bad ones)."""
     if isinstance(value, dict):
         return dict(value)
@@ -372,7 +371,7 @@ def spread_algorithm_settings(values: dict[str, Any]) -> dict[str, Any]:
     if not values.get("algo_kwargs"):
         return {k: v for k, v in values.items() if k != "algo_kwargs"}
     try:
-        kwargs = _settings_mapping(values["algo_kwargs"])
+        kwargs = settings_mapping(values["algo_kwargs"])
     except (TypeError, ValueError):
         return values  # malformed: the field's check says so
     known = all_setting_names() - set(_fields())
@@ -396,7 +395,7 @@ def fold_algorithm_settings(values: dict[str, Any]) -> dict[str, Any]:
         return values
     try:
         own = set(get_algorithm(values.get("algo", DEFAULT_ALGORITHM)).setting_names)
-        kwargs = _settings_mapping(values.get("algo_kwargs", ()))
+        kwargs = settings_mapping(values.get("algo_kwargs", ()))
     except (AlgorithmError, TypeError, ValueError):
         return values  # the algorithm or algo_kwargs is bad: validation says so
     others = all_setting_names() - own
