@@ -184,13 +184,12 @@ def needs_perturbation() -> str | None:
     """The authors' ZOSPI has a perturbation network: the zospi setting ``perturb_phi``, which
     the ``authors`` preset sets above 0."""
     from zospi_jax.algos import get_algorithm
-    from zospi_jax.config import preset_values
+    from zospi_jax.config import Config
 
     settings = get_algorithm("zospi").settings
     if settings is None or "perturb_phi" not in {f.name for f in dataclasses.fields(settings)}:
         return "needs the perturbation network (the zospi setting perturb_phi)"
-    kwargs = dict(item.split("=", 1) for item in preset_values("authors").get("algo_kwargs", ()))
-    if float(kwargs.get("perturb_phi", 0)) <= 0:
+    if Config.from_preset("authors").algo_settings.perturb_phi <= 0:
         return "needs the authors preset to set perturb_phi"
     return None
 

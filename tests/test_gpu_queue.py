@@ -175,3 +175,9 @@ def test_every_command_of_the_queue_parses(tmp_path):
             module.check_args(parsed)
     assert seen == {"zospi_jax.run.sweep", "experiments.maze_experiment", "experiments.locomotion",
                     "experiments.width_study", "experiments.bench_updates", "experiments.bench"}
+
+
+def test_the_authors_cells_are_runnable():
+    """The authors preset sets the perturbation network (by name, as presets give settings), so
+    the queue's authors cells are not held back as needing it."""
+    assert gq.needs_perturbation() is None
