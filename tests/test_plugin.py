@@ -55,7 +55,7 @@ def make_top_k_actor_loss(nets, config):
 TOP_K = Algorithm(
     name="top_k_zospi",
     summary="zospi regressing onto the mean of its k best candidates",
-    schedule=lambda config: Schedule(num_critics=2, target_every=config.policy_delay),
+    schedule=lambda config: Schedule(num_critics=2, target_every=2),  # the targets every 2 updates, as ZOSPI
     make_actor_loss=make_top_k_actor_loss,
     make_next_value=lambda nets, config: make_policy_next_value(nets, smoothing=True),
     settings=TopKSettings,

@@ -61,7 +61,7 @@ def _filled_state(config):
     state = make_init(parts)(jax.random.PRNGKey(0), hp)
     collect = jax.jit(make_collect(parts).collect)
     for k in jax.random.split(jax.random.PRNGKey(1), 4):  # 12 env steps: past start_steps=6
-        state, _, _ = collect(state, hp, k, k)
+        state, _, _ = collect(state, hp, k, k, k)
     return parts, hp, state
 
 
@@ -77,7 +77,7 @@ def test_learn_does_nothing_during_warm_up():
 
 
 def test_learn_runs_updates_per_step_updates_and_polyak_averages_the_targets():
-    config = Config(**{**SMALL, "algo": "td3", "updates_per_step": 1, "policy_delay": 1, "tau": 0.25})
+    config = Config(**{**SMALL, "algo": "td3", "updates_per_step": 1, "actor_every": 1, "target_every": 1, "tau": 0.25})
     parts, hp, state = _filled_state(config)
     after, losses, learned, diagnostics, actor_steps = jax.jit(make_learn(parts).learn)(state, hp, jax.random.PRNGKey(2))
     assert float(learned) == 1.0 and int(after.update_steps) == 1 and np.all(np.isfinite(np.asarray(losses)))
@@ -92,3 +92,45 @@ def test_learn_runs_updates_per_step_updates_and_polyak_averages_the_targets():
     parts, hp, state = _filled_state(two)
     after, _, _, _, actor_steps = jax.jit(make_learn(parts).learn)(state, hp, jax.random.PRNGKey(2))
     assert int(after.update_steps) == 3 and float(actor_steps) == 2.0  # td3: the actor on updates 0 and 2
+
+
+def _count_steps(config, updates: int = 6):
+    """Actor steps and target updates over ``updates`` single updates, read off the parameters."""
+    parts, hp, state = _filled_state(config)
+    update = jax.jit(make_learn(parts).update)
+    actor, target = 0, 0
+    for key in jax.random.split(jax.random.PRNGKey(5), updates):
+        after, _ = update(state, key, hp)
+        actor += not all(np.array_equal(a, b) for a, b in zip(_leaves(state.actor_params), _leaves(after.actor_params)))
+        target += not all(np.array_equal(a, b) for a, b in zip(_leaves(state.critic_target), _leaves(after.critic_target)))
+        state = after
+    return actor, target
+
+
+def test_every_algorithm_steps_its_actor_and_targets_on_its_own_schedule():
+    # The defaults: ZOSPI's actor on every update and its targets every 2 (the authors' code),
+    # TD3 both every 2, DDPG and ZOSPI-UCB both on every update.
+    assert _count_steps(Config(**SMALL, algo="zospi")) == (6, 3)
+    assert _count_steps(Config(**SMALL, algo="td3")) == (3, 3)
+    assert _count_steps(Config(**SMALL, algo="ddpg")) == (6, 6)
+    assert _count_steps(Config(**SMALL, algo="zospi_ucb")) == (6, 6)
+    # Each is a setting of its own: TD3 with ZOSPI's schedule, ZOSPI with TD3's.
+    assert _count_steps(Config(**SMALL, algo="td3", actor_every=1)) == (6, 3)
+    assert _count_steps(Config(**SMALL, algo="zospi", algo_kwargs={"actor_every": 2})) == (3, 3)
+    assert _count_steps(Config(**SMALL, algo="zospi_ucb", target_every=3)) == (6, 2)
+
+
+def test_the_older_policy_delay_sets_each_algorithms_own_schedule():
+    from zospi_jax.algos import get_algorithm
+
+    def schedule(**values):
+        config = Config.from_dict(values)
+        s = get_algorithm(config.algo).schedule(config)
+        return s.actor_every, s.target_every
+
+    # policy_delay was one shared field: TD3 delayed its actor and targets by it, ZOSPI its targets.
+    assert schedule(algo="td3", policy_delay=3) == (3, 3)
+    assert schedule(algo="zospi", policy_delay=3) == (1, 3)
+    assert schedule(algo="ddpg", policy_delay=3) == (1, 1)  # it never changed DDPG
+    assert schedule(algo="td3", policy_delay=3, algo_kwargs={"actor_every": 1}) == (1, 3)  # the new name wins
+    assert Config(algo="td3", policy_delay=2) == Config(algo="td3")

@@ -84,9 +84,11 @@ def _setting_flags(argv: list[str]) -> tuple[list[str], dict]:
 
     kinds: dict[str, object] = {}
     for name in algorithm_names():
-        settings = get_algorithm(name).settings
-        if settings is not None:
-            kinds.update(typing.get_type_hints(settings))
+        algorithm = get_algorithm(name)
+        if algorithm.settings is not None:
+            hints = typing.get_type_hints(algorithm.settings)
+            kinds.update(hints)
+            kinds.update({old: hints[new[0]] for old, new in algorithm.older_settings.items()})  # --policy-delay
     fields = {f.name for f in dataclasses.fields(Config)}
     rest, found, i = [], {}, 0
     while i < len(argv):

@@ -40,7 +40,7 @@ import flax.struct
 import jax.numpy as jnp
 
 from zospi_jax.envs import BRAX_BACKENDS, DEFAULT_ENV, EnvError, EnvInfo, check_env_kwargs, get_spec, make_env, wrap_env
-from zospi_jax.algos import DEFAULT_ALGORITHM, AlgorithmError, all_setting_names, get_algorithm
+from zospi_jax.algos import DEFAULT_ALGORITHM, AlgorithmError, all_older_setting_names, all_setting_names, get_algorithm
 from zospi_jax.presets import PresetError, load_preset
 
 
@@ -157,9 +157,6 @@ class Config(metaclass=_TakesSettingsByName):
     that smooth their critic target (``zospi algos``; traced)."""
     target_noise_clip: float = 0.5
     """Clip of the target smoothing noise, fraction of the half-range (traced)."""
-    policy_delay: int = 2
-    """Critic updates per delayed update: each algorithm's schedule says what is delayed (the
-    actor and the targets, or the targets only; ``zospi algos``)."""
 
     # --- env: the task's own settings ------------------------------------------------------------
     backend: str = "mjx"
@@ -344,7 +341,7 @@ def _fields() -> dict[str, dataclasses.Field]:
 
 
 def _check_keys(values: dict) -> None:
-    unknown = sorted(set(values) - set(_fields()) - all_setting_names())
+    unknown = sorted(set(values) - set(_fields()) - all_setting_names() - all_older_setting_names())
     if unknown:
         try:
             algorithm = get_algorithm(values.get("algo", DEFAULT_ALGORITHM))
@@ -394,10 +391,17 @@ def fold_algorithm_settings(values: dict[str, Any]) -> dict[str, Any]:
     if not flat and not values.get("algo_kwargs"):
         return values
     try:
-        own = set(get_algorithm(values.get("algo", DEFAULT_ALGORITHM)).setting_names)
+        algorithm = get_algorithm(values.get("algo", DEFAULT_ALGORITHM))
+        own = set(algorithm.setting_names)
         kwargs = settings_mapping(values.get("algo_kwargs", ()))
     except (AlgorithmError, TypeError, ValueError):
         return values  # the algorithm or algo_kwargs is bad: validation says so
+    for old in sorted(all_older_setting_names() & set(flat)):  # policy_delay=3: TD3's actor_every, target_every
+        value = flat.pop(old)
+        values = {k: v for k, v in values.items() if k != old}
+        for name in algorithm.older_settings.get(old, ()):
+            if name not in flat and name not in kwargs:  # the setting's own name wins
+                flat[name] = value
     others = all_setting_names() - own
     kept = {k: v for k, v in values.items() if k in fields or k not in own | others}
     kwargs = {k: v for k, v in {**kwargs, **flat}.items() if k in own or (k not in others and k in kwargs)}
@@ -475,7 +479,7 @@ def validate(config: Config) -> None:
     if c.backend not in BRAX_BACKENDS:
         raise ConfigError(f"backend must be one of {', '.join(BRAX_BACKENDS)}; got {c.backend!r}")
     positive = ("total_steps", "num_envs", "eval_every", "eval_episodes", "batch_size",
-                "updates_per_step", "policy_delay", "keep_checkpoints", "reset_refresh")
+                "updates_per_step", "keep_checkpoints", "reset_refresh")
     for name in positive:
         if getattr(c, name) <= 0:
             raise ConfigError(f"{name} must be a positive integer, got {getattr(c, name)}")

@@ -94,6 +94,17 @@ class Schedule:
         return self.bootstrap_keep is not None
 
 
+def check_update_schedule(settings: Any) -> None:
+    """Raises ``ValueError`` unless the settings' ``actor_every`` and ``target_every`` (how often,
+    in critic updates, the actor steps and the target networks are Polyak-averaged) are positive
+    integers. Every algorithm with an actor step and targets declares the two among its own
+    settings, with its own defaults."""
+    for name in ("actor_every", "target_every"):
+        value = getattr(settings, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be a positive integer (a number of critic updates), got {value!r}")
+
+
 ActorLoss = Callable[[Params, LearnerView, jax.Array, jax.Array, Traced], tuple[jax.Array, dict]]
 NextValue = Callable[[LearnerView, jax.Array, jax.Array, Traced], jax.Array]
 

@@ -74,6 +74,11 @@ class Algorithm:
     str or a ``Literal`` of those. A run sets them as ``Config.algo_kwargs`` (``--algo-kwargs
     name=value``), or by name like a Config field (``Config(n_global=10)``, ``--n-global 10``,
     a YAML key). They are static (changing one recompiles) except those named in ``traced``."""
+    older_settings: dict[str, tuple[str, ...]] = dataclasses.field(default_factory=dict, hash=False)
+    """Names of older versions that stand for some of these settings: ``{old name: (settings it
+    sets)}``. TD3's ``{"policy_delay": ("actor_every", "target_every")}`` reads the shared field
+    ``policy_delay`` of older configs and run folders. Another algorithm drops such a name (it
+    changed nothing there)."""
     traced: tuple[str, ...] = ()
     """Float settings that are traced, like the learning rates: the losses read them from
     ``hp.algo[name]``, and members of a population that differ only in them share one compiled
@@ -164,6 +169,11 @@ def get_algorithm(name: str) -> Algorithm:
 def all_setting_names() -> frozenset[str]:
     """Every setting some registered algorithm declares."""
     return frozenset(n for algorithm in _REGISTRY.values() for n in algorithm.setting_names)
+
+
+def all_older_setting_names() -> frozenset[str]:
+    """Every older name some registered algorithm reads (``Algorithm.older_settings``)."""
+    return frozenset(n for algorithm in _REGISTRY.values() for n in algorithm.older_settings)
 
 
 def algorithm_names() -> tuple[str, ...]:

@@ -2,7 +2,8 @@
 scored by the critic (Eq. 2).
 
 Twin critics with TD3's clipped target smoothing; the actor steps on every update (the authors'
-code) and the targets every ``policy_delay`` updates. The switches ``zo_critic``, ``zo_center``,
+code) and the targets every 2 updates (``actor_every`` and ``target_every``: TD3 steps its actor
+every 2 updates, so ``actor_every=2`` matches its actor steps too). The switches ``zo_critic``, ``zo_center``,
 ``zo_mask``, ``global_range``, ``clip_candidates`` and ``zo_search`` (the paper's Algorithm 3
 with ``refine``) choose how a+ is found and which states count; ``zospi_jax.core.sampling`` holds
 the search itself. ``make_zeroth_order_actor_loss`` is shared with ZOSPI-UCB, which ranks the
@@ -27,8 +28,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from zospi_jax.algos.base import (ActorLoss, LearnerView, Networks, RunConfig, Schedule, deterministic_actor,
-                                  make_policy_next_value)
+from zospi_jax.algos.base import (ActorLoss, LearnerView, Networks, RunConfig, Schedule, check_update_schedule,
+                                  deterministic_actor, make_policy_next_value)
 from zospi_jax.algos.registry import Algorithm, register_algorithm
 from zospi_jax.core.networks import MLP, as_box, score_candidates
 from zospi_jax.core.sampling import global_samples, zeroth_order_search
@@ -131,6 +132,12 @@ class ZospiSettings(ZerothOrderSettings):
     perturb_hidden: str = PERTURB_HIDDEN
     """The perturbation network's hidden widths joined by ``x`` (the authors' ``400x300``; a run
     with smaller actor and critic may match them, e.g. ``64x64``)."""
+    actor_every: int = 1
+    """The actor steps on every ``actor_every``-th critic update (the authors' code: every
+    update; TD3: every 2)."""
+    target_every: int = 2
+    """The target networks are Polyak-averaged on every ``target_every``-th critic update (the
+    authors' ``policy_freq`` of 2)."""
 
     @property
     def perturb_layers(self) -> tuple[int, ...]:
@@ -138,6 +145,7 @@ class ZospiSettings(ZerothOrderSettings):
 
     def __post_init__(self):
         super().__post_init__()
+        check_update_schedule(self)
         widths = str(self.perturb_hidden).split("x")
         if not all(w.isdigit() and int(w) > 0 for w in widths):
             raise ValueError(f"setting perturb_hidden must be positive widths joined by x (like 400x300), "
@@ -333,11 +341,13 @@ def make_actor_loss(nets: Networks, config: RunConfig) -> ActorLoss:
 ZOSPI = register_algorithm(Algorithm(
     name="zospi",
     summary="zeroth-order regression of pi(s) onto the best sampled action (Algorithm 1)",
-    schedule=lambda config: Schedule(num_critics=2, actor_every=1, target_every=config.policy_delay),
+    schedule=lambda config: Schedule(num_critics=2, actor_every=config.algo_settings.actor_every,
+                                     target_every=config.algo_settings.target_every),
     make_actor_loss=make_actor_loss,
     make_next_value=make_next_value,
     make_actor=make_actor,
     settings=ZospiSettings,
+    older_settings={"policy_delay": ("target_every",)},
     traced=("local_std",),
     diagnostics=ZEROTH_ORDER_DIAGNOSTICS,
     scored_actions=scored_actions,

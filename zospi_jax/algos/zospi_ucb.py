@@ -4,7 +4,7 @@ Q+ = mean_k Q_k + phi * std_k Q_k of K bootstrapped critics.
 Each critic learns from the transitions its Bernoulli(mask_prob) bootstrap mask keeps
 (``zospi_jax.core.bootstrap``), towards its own target max_i Q'_k(s', a_i) over
 ``target_samples`` uniform actions; no target smoothing; the actor and the targets step
-on every update.
+on every update (``actor_every`` and ``target_every``: ZOSPI's targets step every 2).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import jax.numpy as jnp
 
-from zospi_jax.algos.base import LearnerView, Networks, NextValue, RunConfig, Schedule
+from zospi_jax.algos.base import LearnerView, Networks, NextValue, RunConfig, Schedule, check_update_schedule
 from zospi_jax.algos.registry import Algorithm, register_algorithm
 from zospi_jax.algos.zospi import (ZEROTH_ORDER_DIAGNOSTICS, ZerothOrderSettings, make_zeroth_order_actor_loss,
                                    scored_candidates)
@@ -34,9 +34,15 @@ class ZospiUcbSettings(ZerothOrderSettings):
     """Optimism of the upper bound Q+ = mean_k Q_k + phi * std_k Q_k (Eq. 4; traced)."""
     n_target_samples: int = 0
     """Uniform actions a' in the critic target max_a' Q'_k(s', a'); 0 means n_global."""
+    actor_every: int = 1
+    """The actor steps on every ``actor_every``-th critic update."""
+    target_every: int = 1
+    """The target networks are Polyak-averaged on every ``target_every``-th critic update
+    (Algorithm 4: every update)."""
 
     def __post_init__(self):
         super().__post_init__()
+        check_update_schedule(self)
         if self.ensemble_size < 2:
             raise ValueError(f"ensemble_size must be >= 2 (std over one critic is 0), got {self.ensemble_size}")
         if not 0.0 < self.mask_prob <= 1.0:
@@ -87,6 +93,8 @@ ZOSPI_UCB = register_algorithm(Algorithm(
     name="zospi_ucb",
     summary="zospi over the upper bound of a bootstrapped critic ensemble (Algorithm 4)",
     schedule=lambda config: Schedule(num_critics=config.algo_settings.ensemble_size,
+                                     actor_every=config.algo_settings.actor_every,
+                                     target_every=config.algo_settings.target_every,
                                      bootstrap_keep=lambda hp: hp.algo["mask_prob"]),
     make_actor_loss=make_ucb_actor_loss,
     make_next_value=make_sampled_max_next_value,

@@ -10,6 +10,7 @@ import jax
 import numpy as np
 
 from zospi_jax.analysis import diagnostics
+from zospi_jax.envs import describe_env
 
 
 def summary(result) -> dict[str, Any]:
@@ -32,6 +33,7 @@ def summary(result) -> dict[str, Any]:
                            "best_eval_return": float(np.max(metrics["eval_return"][i])),
                            "nonfinite": result.nonfinite[i]} for i, m in enumerate(result.members)]
     out["env_class"] = type(result.program.trainer.env_info.raw).__name__
+    out["env"] = describe_env(result.program.trainer.env_info.raw)
     out.update(diagnostics.summary(result.program.trainer, first_member(result)))
     return out
 

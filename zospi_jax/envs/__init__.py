@@ -27,8 +27,8 @@ quiet.install()  # before brax and MuJoCo are first imported: their known import
 from .maze import FourSolutionMaze  # noqa: E402
 from .probes import ConstantReward, NanReward, OneStepBandit  # noqa: E402
 from .registry import (  # noqa: E402
-    DEFAULT_EPISODE_LENGTH, EnvError, EnvFacts, EnvInfo, EnvSpec, check_env_kwargs, describe, env_names, get_spec,
-    make_env, register_env, wrap_env,
+    DEFAULT_EPISODE_LENGTH, EnvError, EnvFacts, EnvInfo, EnvSpec, check_env_kwargs, describe, describe_env, env_names,
+    get_spec, make_env, register_env, wrap_env,
 )
 
 MAZE = "four_solution_maze"
@@ -46,7 +46,7 @@ BRAX_SIZES = {"hopper": (11, 3), "walker2d": (17, 6), "halfcheetah": (17, 6), "a
 __all__ = [
     "BRAX_BACKENDS", "BRAX_ENVS", "DEFAULT_ENV", "DEFAULT_EPISODE_LENGTH", "EnvError", "EnvFacts", "EnvInfo", "EnvSpec",
     "MAZE", "PROBE_ENVS",
-    "check_env_kwargs", "describe", "env_names", "get_spec", "make_env", "register_env", "wrap_env",
+    "check_env_kwargs", "describe", "describe_env", "env_names", "get_spec", "make_env", "register_env", "wrap_env",
 ]
 
 

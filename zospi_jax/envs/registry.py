@@ -248,6 +248,17 @@ def make_env(name: str, *, env_kwargs: Mapping[str, Any] | None = None, backend:
                     action_low=spec.action_low, action_high=spec.action_high)
 
 
+def describe_env(env: Any) -> dict[str, Any]:
+    """What an env object is, for a run's records: its class, the import path of that class
+    (``module:QualName``; None for a class defined in ``__main__`` or a function), and its physics
+    backend where it has one (brax's ``PipelineEnv.backend``), else None."""
+    kind = type(env)
+    importable = kind.__module__ != "__main__" and "<locals>" not in kind.__qualname__
+    backend = getattr(env, "backend", None)
+    return {"class": kind.__name__, "import_path": f"{kind.__module__}:{kind.__qualname__}" if importable else None,
+            "backend": backend if isinstance(backend, str) else None}
+
+
 def wrap_env(env: Env, *, episode_length: int | None = None, action_low: Bound | Sequence[float] | None = None,
              action_high: Bound | Sequence[float] | None = None) -> EnvInfo:
     """Wraps any brax ``Env`` object for the trainer.

@@ -25,7 +25,7 @@ config:
   batch_size: 25
   updates_per_step: 10
   buffer_size: 1000000
-  policy_delay: 2
+  # the targets step every 2 updates and the actor on every one: ZOSPI's actor_every and target_every
   target_noise: 0.2
   target_noise_clip: 0.5
   gamma: 0.99

@@ -49,6 +49,7 @@ from zospi_jax.core import guards
 from zospi_jax.storage import checkpointing, policy, tb_logger
 from zospi_jax.algos import get_algorithm
 from zospi_jax.config import Config, ConfigError
+from zospi_jax.envs import describe_env
 from zospi_jax.run.members import check_static, stack_inputs
 from zospi_jax.storage.provenance import versions
 from zospi_jax.core.training import ChunkMetrics, Trainer, TrainState, make_trainer, population_axes
@@ -483,7 +484,8 @@ def _loop(program: Program, state, point, run_dir: Path | None, options: RunOpti
     if run_dir is not None:
         run_dir.mkdir(parents=True, exist_ok=True)
         checkpointing.write_run_config(run_dir, members, versions(), run.resumes,
-                                       env_class=type(program.trainer.env_info.raw).__name__)
+                                       env_class=type(program.trainer.env_info.raw).__name__,
+                                       env=describe_env(program.trainer.env_info.raw))
     first = run.steps // (config.iterations_per_chunk * config.num_envs)
     run.done = first
     pieces: list[_Piece] = []
