@@ -46,13 +46,19 @@ Predicted costs are seconds on one H100 from the timings in docs/performance.md 
 docs/data/locomotion-40envs (compile included); they only decide what to start in the time left,
 and a measured chunk time replaces them once a cell has run.
 
-The order is the plan's (maze re-test, Figure 2, the authors' update ratio, the 40-env tables,
-the width study, Figure 3, the benchmarks), with one rule on top: a cell whose training state
-cannot travel and that needs more than one call (``long`` in ``--status``: the runs at the
-authors' ratio, 8 envs with 80 updates per vectorised step since one env costs ~7.8 ms a physics
-step, i.e. 10 updates per interaction at an eighth of the physics time; halfcheetah at 10 seeds;
-width 8) starts only with ``--long``, since on a bare next machine it would start again and take
-every call's time from the cells after it. A long cell partway on a warm machine goes on anyway.
+The order: first hopper and walker2d at the authors' update ratio, ZOSPI as the authors ran it
+beside TD3 of the same critic updates, actor steps and target updates (TD3 with its actor on every
+update, as ZOSPI's), and TD3 at one update per interaction; then the maze block (the ZOSPI-UCB
+grids, Figure 2); then the locomotion tables with the peers at 10 seeds; then the rest (the width
+study, Figure 3, the benchmarks). A cell whose training state cannot travel and that needs more
+than one call (``long`` in ``--status``: the authors' ratio runs, 8 envs with 80 updates per
+vectorised step since one env costs ~7.8 ms a physics step, i.e. 10 updates per interaction at an
+eighth of the physics time; halfcheetah at 10 seeds; width 8) starts only with ``--long``, and
+with ``--device-left`` only while the device time left holds every call it needs in a row
+(``calls_needed``): on a bare next machine it would start again and take every call's time from
+the cells after it. A long cell partway on a warm machine goes on under the same rule. These cells
+cannot be cut into pieces that travel: a population's seeds cost about what one seed costs on a
+card, and a cut by steps leaves a replay buffer of about 0.1 GB a seed behind.
 """
 
 from __future__ import annotations
@@ -291,7 +297,7 @@ LOCO_COST = {"hopper": 420, "walker2d": 500, "halfcheetah": 560, "ant": 260, "hu
 
 
 def table_cells(task: str) -> list[Cell]:
-    """Item 4/5: one task at 300k steps, 10 seeds, 40 envs (one update per interaction), every method
+    """One task at 300k steps, 10 seeds, 40 envs (one update per interaction), every method
     its own cell, then the task's table from all of them."""
     cells = [loco_cell(task, algo, 10, LOCO_COST[task] * factor, f"{task}, {label}: 300k steps, 10 seeds, 40 envs",
                        needs=needs_sac("locomotion") if algo == "sac" else (lambda: None))
@@ -306,13 +312,19 @@ AUTHORS = "8 envs with 80 updates per vectorised step: 10 updates per interactio
 
 
 def authors_cells(task: str) -> list[Cell]:
-    """Item 3: matched updates at the authors' ratio (batch 25, 10 updates per interaction)."""
+    """The authors' update ratio (batch 25, 10 updates per interaction), matched: ZOSPI as the
+    authors ran it (its actor on every critic update, its targets every 2) beside TD3 with the
+    same critic updates, actor steps and target updates (its actor on every update too), and TD3
+    at one update per interaction. None of them can be cut into pieces that travel: the 5 seeds
+    are one vmapped population whose cost hardly depends on how many seeds it holds, so a cell of
+    one seed costs nearly what the cell costs; and a cut by steps leaves a replay buffer behind."""
+    authors = ("--preset", "authors", "--num-envs", "8", "--updates-per-step", "80")
     return [
         loco_cell(task, "zospi", 5, 1000, f"{task}, ZOSPI at the authors preset (batch 25, perturbation network), {AUTHORS}",
-                  ("--preset", "authors", "--num-envs", "8", "--updates-per-step", "80"), name=f"{task}-zospi-authors",
-                  needs=needs_perturbation),
-        loco_cell(task, "td3", 5, 900, f"{task}, TD3 at the same batch 25 and update ratio, {AUTHORS}",
-                  ("--preset", "authors", "--num-envs", "8", "--updates-per-step", "80"), name=f"{task}-td3-matched"),
+                  authors, name=f"{task}-zospi-authors", needs=needs_perturbation),
+        loco_cell(task, "td3", 5, 900, f"{task}, TD3 at the same batch 25, update ratio, actor steps (its actor on every "
+                  f"update) and target updates as the authors' ZOSPI, {AUTHORS}",
+                  (*authors, "--algo-kwargs", "actor_every=1"), name=f"{task}-td3-matched"),
         loco_cell(task, "td3", 5, 600, f"{task}, TD3 as in the locomotion table (batch 256, one update per "
                   "interaction) at 8 envs", ("--num-envs", "8"), name=f"{task}-td3-1update"),
     ]
@@ -345,10 +357,13 @@ def cells() -> list[Cell]:
     maze_names = tuple(f"maze-{m}" for m in MAZE_METHODS)
     width_names = tuple(f"width-{w}-{a}" for w in WIDTHS for a in ("zospi", "td3"))
     return [
-        # 1. the maze re-test of "only ZOSPI-UCB finds the nearest-region policy"
+        # 1. hopper and walker2d at the authors' update ratio, ZOSPI beside TD3 of the same critic
+        # updates, actor steps and target updates, and TD3 at one update per interaction
+        *authors_cells("hopper"), *authors_cells("walker2d"),
+        # 2. the maze re-test of "only ZOSPI-UCB finds the nearest-region policy"
         sweep_cell("maze-ucb-prune", "experiments/sweeps/maze_ucb_prune.yaml", 240, "ZOSPI-UCB grid, 60k steps, 2 seeds (32 members)"),
         sweep_cell("maze-ucb", "experiments/sweeps/maze_ucb.yaml", 800, "ZOSPI-UCB grid at the paper's 300k, 5 seeds (80 members)"),
-        # 2. Figure 2 with the best UCB setting (the highest mean final return of maze-ucb), 5 seeds each
+        # Figure 2 with the best UCB setting (the highest mean final return of maze-ucb), 5 seeds each
         maze_cell("zospi_ucb", 200, "ZOSPI-UCB at the best maze-ucb setting (highest mean final return)",
                   command=ucb_command, after=("maze-ucb",), prepare=write_best_ucb),
         maze_cell("zospi", 150, "plain ZOSPI (Config defaults), 300k, 5 seeds"),
@@ -358,21 +373,19 @@ def cells() -> list[Cell]:
         Cell("maze-table", "Figure 2's table from the methods above and per_seed.csv (nearest-region fraction per seed)",
              ("experiments.maze_experiment", "--out", "{out}", "--report-only", "--no-figures"), 30,
              done=files_done("table.md", "per_seed.csv"), after=maze_names, prepare=maze_report_inputs),
-        # 3. hopper and walker2d at the authors' update ratio
-        *authors_cells("hopper"), *authors_cells("walker2d"),
-        # 4, 5. the locomotion table, 10 seeds, 40 envs
+        # 3. the locomotion table with the peers, 10 seeds, 40 envs
         *[cell for task in ("hopper", "walker2d", "halfcheetah", "ant", "humanoid") for cell in table_cells(task)],
-        # 6. the width study on hopper
+        # 4. the rest: the width study on hopper
         *[width_cell(w, a, WIDTHS[w][i]) for w in WIDTHS for i, a in enumerate(("zospi", "td3"))],
         Cell("width-report", "the width study's figure data and table from every width above", ("experiments.width_study",
              "--out", "{out}", "--report-only"), 30, done=files_done("width.md"), after=width_names,
              prepare=copy_run_files(width_names, "envs-*/runs")),
-        # 7. Figure 3 on Walker2d
+        # Figure 3 on Walker2d
         sweep_cell("fig3-sweep", "experiments/sweeps/fig3_local_range_walker2d.yaml", 800,
                    "Figure 3: local-range ablation on walker2d, 100k steps, 5 seeds (30 members)"),
         Cell("fig3-table", "Figure 3's table beside the paper's", run=fig3_table, cost_s=5, done=files_done("fig3.md"),
              after=("fig3-sweep",)),
-        # 8. the update and overhead benchmarks of docs/performance.md on this card
+        # the update and overhead benchmarks of docs/performance.md on this card
         Cell("bench-updates", "ZOSPI against TD3 updates/s, batch x candidates grid, one agent",
              ("experiments.bench_updates", "--batch", "25", "256", "1024", "--candidates", "11", "101", "1001",
               "--population", "1", "--updates", "50", "--repeats", "3", *BENCH, "{out}/updates_pop1.json"), 300,
@@ -706,12 +719,40 @@ class Args:
     state does not fit the archive); make the next call at once, with --long again."""
     commit: str | None = None
     """The commit to record (default: git's, where the checkout is a git repository)."""
+    device_left: float | None = None
+    """Device seconds left for this and later calls (the device tool's ``budget_left_s``, read
+    just before this call): a cell whose state does not travel and that needs more calls than
+    this one starts only while all of them fit in it (``calls_needed``); None: no such check."""
+    call_overhead: float = 90.0
+    """Device seconds a call costs beyond ``--time-limit`` (transfers, the wheels install, the
+    machine held between two calls), for ``--device-left``."""
     compilation_cache: Path = Path("/tmp/zospi-jax-cache")
     """jax's persistent compilation cache for every cell (helps on a warm machine)."""
 
 
 BASE_ENV = dict(os.environ)
 """The cells' environment: as this command got it (before JAX_PLATFORMS is set below)."""
+
+
+def calls_needed(remaining_s: float, left_s: float, budget_s: float) -> int:
+    """Calls in a row a cell of ``remaining_s`` needs: this one (``left_s`` of it left), then
+    whole calls of ``budget_s`` each."""
+    return 1 + max(0, math.ceil((remaining_s - left_s) / budget_s))
+
+
+def fits_device_time(cell: Cell, remaining_s: float, left_s: float, args: Args) -> tuple[bool, str]:
+    """Whether ``cell`` may start under ``--device-left``: a cell whose state travels may always
+    start (a cut-off piece goes on anywhere); one whose state does not, only while the calls it
+    needs in a row fit the device time left."""
+    if args.device_left is None or cell.travels or remaining_s <= left_s:
+        return True, ""
+    budget = args.time_limit - args.reserve
+    calls = calls_needed(remaining_s, left_s, budget)
+    need = calls * (args.time_limit + args.call_overhead)
+    if need <= args.device_left:
+        return True, ""
+    return False, (f"needs {calls} calls in a row on one warm machine (~{need:.0f} s of device time), "
+                   f"{args.device_left:.0f} s left")
 
 
 def run_queue(queue: list[Cell], args: Args, *, clock: Callable[[], float] = time.monotonic,
@@ -743,6 +784,10 @@ def run_queue(queue: list[Cell], args: Args, *, clock: Callable[[], float] = tim
         left = deadline - clock()
         if left <= 1:
             break
+        fits, why = fits_device_time(cell, s.remaining_s or cell.cost_s, left, args)
+        if not fits:
+            say(f"[{cell.name}] not started: {why}")
+            continue
         max_chunks = 0
         if cell.chunks:
             max_chunks = max(0, int((left - cell.compile_s) // _chunk_s(cell, q["cells"].get(cell.name, {}))))

@@ -56,8 +56,8 @@ from zospi_jax import Config, ConfigError
 from zospi_jax.analysis import stats
 from zospi_jax.run import driver
 from zospi_jax.storage import checkpointing, policy
-from zospi_jax.config import preset_values
-from zospi_jax.algos import algorithm_names
+from zospi_jax.config import preset_values, settings_mapping
+from zospi_jax.algos import algorithm_names, all_setting_names, get_algorithm
 from zospi_jax.storage.provenance import versions
 from zospi_jax.core.training import greedy_episode_terms, make_trainer
 
@@ -115,6 +115,10 @@ class Args:
     --updates-per-step, for every algorithm alike (e.g. --preset authors: batch 25, 10 updates
     per interaction, 25k random steps; its ZOSPI settings reach ZOSPI alone, and its eps_uniform
     the UNIFORM_EXPLORATION algorithms). zospi and td3 only."""
+    algo_kwargs: tuple[str, ...] = ()
+    """Algorithm settings as NAME=VALUE, after --preset, for every algorithm of --algos that
+    declares them (the others run without them; ``zospi algos`` lists them), e.g. ``--algos td3
+    --algo-kwargs actor_every=1``: TD3 with its actor on every update, like ZOSPI's."""
     smoke: bool = False
     """Tiny networks and 8-step episodes (tests)."""
     reward_terms: bool = False
@@ -149,8 +153,14 @@ def config_for(task: str, algo: str, args) -> Config:
         settings.update(num_envs=args.num_envs, updates_per_step=args.num_envs)
     if getattr(args, "updates_per_step", 0):
         settings.update(updates_per_step=args.updates_per_step)
-    return Config(env=task, algo=algo, total_steps=args.steps, eval_every=args.eval_every or args.steps // 10 or 1,
-                  **settings)
+    config = Config(env=task, algo=algo, total_steps=args.steps, eval_every=args.eval_every or args.steps // 10 or 1,
+                    **settings)
+    extra = settings_mapping(getattr(args, "algo_kwargs", ()))
+    unknown = sorted(set(extra) - all_setting_names())
+    if unknown:
+        raise ConfigError(f"--algo-kwargs: no algorithm has a setting {unknown[0]!r} (zospi algos lists them)")
+    own = {k: v for k, v in extra.items() if k in get_algorithm(algo).setting_names}
+    return config.replace(**own) if own else config
 
 
 def run(task: str, algo: str, args: Args, run_file: Path | None = None, bar=None) -> dict:

@@ -181,3 +181,56 @@ def test_the_authors_cells_are_runnable():
     """The authors preset sets the perturbation network (by name, as presets give settings), so
     the queue's authors cells are not held back as needing it."""
     assert gq.needs_perturbation() is None
+
+
+def test_the_matched_locomotion_cells_come_first_then_the_maze_then_the_tables():
+    names = [c.name for c in gq.cells()]
+    assert names[:6] == ["hopper-zospi-authors", "hopper-td3-matched", "hopper-td3-1update",
+                         "walker2d-zospi-authors", "walker2d-td3-matched", "walker2d-td3-1update"]
+    first_maze, first_table = names.index("maze-ucb-prune"), names.index("hopper-zospi")
+    assert all(n.startswith("maze") for n in names[first_maze:first_table]) and first_maze == 6
+    assert names.index("hopper-td3-rejax") < names.index("width-8-zospi") < names.index("bench-updates")
+
+
+def test_the_matched_td3_cell_has_the_authors_zospi_critic_updates_actor_steps_and_targets(tmp_path):
+    from experiments import locomotion
+
+    by_name = {c.name: c for c in gq.cells()}
+    configs = {}
+    for name in ("hopper-zospi-authors", "hopper-td3-matched", "hopper-td3-1update"):
+        argv = gq._fill(by_name[name].command, tmp_path / name, tmp_path, gq.Args())
+        args = tyro.cli(locomotion.Args, args=argv[1:])
+        configs[name] = locomotion.config_for("hopper", args.algos[0], args)
+    zospi, td3, one = configs["hopper-zospi-authors"], configs["hopper-td3-matched"], configs["hopper-td3-1update"]
+    assert (zospi.algo, td3.algo, one.algo) == ("zospi", "td3", "td3")
+    for field in ("batch_size", "updates_per_step", "num_envs", "total_steps", "start_steps", "actor_hidden", "critic_hidden"):
+        assert getattr(zospi, field) == getattr(td3, field), field
+    schedule = lambda c: (c.algo_settings.actor_every, c.algo_settings.target_every)
+    assert schedule(zospi) == schedule(td3) == (1, 2) and schedule(one) == (2, 2)
+    assert one.updates_per_step == one.num_envs  # one update per interaction
+
+
+def long_cell(name: str, cost_s: float, clock: FakeClock) -> gq.Cell:
+    """A cell whose state does not travel, of ``cost_s`` seconds (it finishes at once here)."""
+    def run(call: gq.Call) -> None:
+        call.out.mkdir(parents=True, exist_ok=True)
+        (call.out / "done.txt").write_text("done")
+    return gq.Cell(name, f"{cost_s} s, its state stays on the machine", run=run, cost_s=cost_s, travels=False,
+                   done=gq.files_done("done.txt"))
+
+
+def test_a_cell_of_two_calls_starts_only_while_device_time_holds_both(tmp_path, capsys):
+    clock = FakeClock()
+    queue = [long_cell("two-calls", 900, clock), long_cell("one-call", 300, clock)]
+    base = ["--time-limit", "540", "--reserve", "25", "--long", "--call-overhead", "90"]
+    # 900 s with 515 s a call: two calls of 540 + 90 s = 1260 s of device time
+    gq.main([*base, "--state", str(tmp_path / "a"), "--device-left", "1200"], queue=queue, clock=clock)
+    out = capsys.readouterr().out
+    assert "[two-calls] not started: needs 2 calls in a row" in out and "[one-call] start" in out
+    assert not (gq.cell_dir(tmp_path / "a", "two-calls") / "done.txt").exists()
+    gq.main([*base, "--state", str(tmp_path / "b"), "--device-left", "1300"], queue=queue, clock=clock)
+    assert "[two-calls] start" in capsys.readouterr().out
+    gq.main([*base, "--state", str(tmp_path / "c")], queue=queue, clock=clock)  # no --device-left: no check
+    assert "[two-calls] start" in capsys.readouterr().out
+    assert gq.calls_needed(900, 515, 515) == 2 and gq.calls_needed(300, 515, 515) == 1
+    assert gq.calls_needed(1100, 200, 515) == 3
