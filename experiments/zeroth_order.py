@@ -52,8 +52,11 @@ CELLS = {"td3": dict(algo="td3"), **{f"zospi-global{n}": dict(algo="zospi", n_gl
 BASE = dict(env=PROBE, num_envs=20, updates_per_step=20, batch_size=32, start_steps=1000, actor_hidden=(32, 32),
             critic_hidden=(32, 32), eval_episodes=1, n_local=50, total_steps=20_000, eval_every=1000)
 MAZE_CELLS = {"td3": dict(algo="td3"), **{f"zospi-global{n}": dict(algo="zospi", n_global=n) for n in (0, 10, 50, 200)},
-              "zospi_ucb": dict(algo="zospi_ucb")}
-"""zospi-global50 is ZOSPI at the Config defaults; zospi_ucb runs them too (K=5, phi=1, 50 + 50)."""
+              "zospi-actor2": dict(algo="zospi", actor_every=2), "zospi_ucb": dict(algo="zospi_ucb")}
+"""zospi-global50 is ZOSPI at the Config defaults (its actor on every update, its targets every 2);
+zospi-actor2 is the same with its actor every 2 updates, TD3's schedule, so that it matches TD3's
+critic updates, actor steps and target updates; zospi_ucb runs ZOSPI's search too (K=5, phi=1,
+50 + 50) with its actor and targets on every update."""
 MAZE_BASE = dict(env="four_solution_maze", n_local=50, total_steps=100_000, eval_every=5000, updates_per_step=2)
 """25k updates per seed (the default job's 24k at 48k steps): half the Config's updates per
 interaction, which keeps each cell of 8 seeds within about 25 minutes on 2 cores."""
@@ -85,7 +88,7 @@ class Args:
     narrow_far at one update per interaction)."""
     cells: tuple[str, ...] = ()
     """Which cells (default: all of the study's): td3, zospi-global0, zospi-global10, zospi-global50,
-    zospi-global200, and zospi_ucb on the maze."""
+    zospi-global200, zospi-actor2 and zospi_ucb on the maze."""
     seeds: int = 8
     """Seeds per cell."""
     smoke: bool = False

@@ -28,11 +28,16 @@ def test_zeroth_order_script_records_where_the_winners_came_from(tmp_path):
 
 
 def test_maze_study_records_each_seeds_nearest_region_fraction(tmp_path):
-    configs = {c: cell_config(c, Args(study="maze")) for c in ("td3", "zospi-global0", "zospi-global200", "zospi_ucb")}
+    configs = {c: cell_config(c, Args(study="maze")) for c in ("td3", "zospi-global0", "zospi-global200", "zospi_ucb",
+                                                             "zospi-actor2", "zospi-global50")}
     assert {c.total_steps for c in configs.values()} == {100_000}
     assert {c.n_local for c in configs.values() if c.algo != "td3"} == {50}
     assert configs["zospi-global200"].n_global == 200 and configs["zospi_ucb"].algo == "zospi_ucb"
     assert configs["zospi-global0"].updates_per_step == 2 and configs["zospi-global0"].env == "four_solution_maze"
+    schedule = {c: (configs[c].algo_settings.actor_every, configs[c].algo_settings.target_every) for c in configs}
+    assert schedule["zospi-actor2"] == schedule["td3"] == (2, 2)  # TD3's critic updates, actor steps and targets
+    assert schedule["zospi-global50"] == (1, 2) and schedule["zospi_ucb"] == (1, 1)
+    assert configs["zospi-actor2"].replace(actor_every=1) == configs["zospi-global50"]
     with pytest.raises(ScriptError, match="cells of --study maze"):
         main(Args(out=tmp_path, study="maze", cells=("zospi-ucb",)))
     table = main(Args(out=tmp_path, study="maze", cells=("zospi_ucb", "td3"), seeds=2, smoke=True))
