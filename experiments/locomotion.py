@@ -201,7 +201,7 @@ def run(task: str, algo: str, args: Args, run_file: Path | None = None, bar=None
         print(f"{task:>12} {algo:>6}: {result['steps'][-1]:>8} steps  return {np.mean(report.metrics['eval_return']):8.1f}  "
               f"{result['run_s']:6.0f} s", flush=True)
 
-    out = driver.run(members, run_dir=run_dir, resume=resume, progress=False, on_chunk=on_chunk,
+    out = driver.run(members, run_dir=run_dir, resume=resume, start_over=True, progress=False, on_chunk=on_chunk,
                      max_chunks=args.max_chunks, checkpoint=args.checkpoint or args.resume,
                      checkpoint_every=config.eval_every, keep_checkpoints=1, remove_checkpoints_when_done=True,
                      desc=f"{task} {algo}")

@@ -48,9 +48,12 @@ RUN_OPTIONS = """run options (besides the config fields below):
   --runs-root DIR      where default run folders go (default: runs)
   --resume RUN_DIR     continue RUN_DIR from its newest checkpoint; flags may change only
                        total_steps, checkpoint_every and keep_checkpoints (docs/checkpoints.md)
+  --start-over         with --resume: a run folder that holds no checkpoint yet trains its
+                       saved config from step 0 (without it, that is an error)
   --overwrite          delete an existing run folder given by --run-dir and start afresh
   --no-progress        no progress bar
   --no-tensorboard     no TensorBoard event files in the run folder
+
 the algorithm's own settings (zospi algos lists them): --algo-kwargs NAME=VALUE ..., or each
 by name like a field (--n-global 10, --zo-mask, --no-clip-candidates)
 """
@@ -59,6 +62,63 @@ by name like a field (--n-global 10, --zo-mask, --no-clip-candidates)
 def _error(message: str) -> int:
     print(f"zospi: error: {message}", file=sys.stderr)
     return 2
+
+
+_BOX = " \t│╭╮╰╯─┃━"
+
+
+def tyro_error_line(text: str) -> str:
+    """The message of an error box that tyro printed, as one line: its first section (wrapped
+    lines joined), and the flags it suggests as "did you mean"."""
+    sections: list[list[str]] = [[]]
+    for line in text.splitlines():
+        line = line.strip()
+        if line.startswith("╭"):
+            continue
+        if line.startswith("╰"):
+            break
+        body = line.strip(_BOX)
+        if not body:
+            if sections[-1]:
+                sections.append([])
+            continue
+        sections[-1].append(body)
+    sections = [s for s in sections if s]
+    if not sections:
+        return text.strip().splitlines()[-1] if text.strip() else "invalid arguments"
+    message = " ".join(sections[0])
+    for prefix in ("Error parsing Config: ", "Error parsing "):
+        if message.startswith(prefix):
+            message = message[len(prefix):]
+            break
+    if message.startswith("Unrecognized options: "):
+        message = "unrecognized option(s) " + message[len("Unrecognized options: "):]
+    suggested = [words.split()[0] for section in sections[1:] if section[0].startswith("Perhaps you meant")
+                 for words in section[1:] if words.startswith("--")]
+    if suggested:
+        message += f" (did you mean {' or '.join(dict.fromkeys(suggested))}?)"
+    return message
+
+
+def parse_config(args: list[str], default, prog: str, description: str):
+    """``tyro.cli(Config, ...)`` whose errors are one ``ConfigError`` line instead of tyro's box
+    (``--help`` still prints its help and exits)."""
+    import contextlib
+    import io
+
+    import tyro
+
+    from zospi_jax.config import Config, ConfigError
+
+    captured = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(captured):
+            return tyro.cli(Config, args=args, default=default, prog=prog, description=description)
+    except SystemExit as exit_:
+        if exit_.code in (0, None):
+            sys.stderr.write(captured.getvalue())
+            raise
+        raise ConfigError(tyro_error_line(captured.getvalue())) from None
 
 
 def _new_run_dir(root: Path, env: str, algo: str) -> Path:
@@ -138,7 +198,10 @@ def _train(argv: list[str]) -> int:
     pre.add_argument("--no-tensorboard", action="store_true")
     pre.add_argument("--resume")
     pre.add_argument("--overwrite", action="store_true")
+    pre.add_argument("--start-over", action="store_true")
     opts, rest = pre.parse_known_args(argv)
+    if opts.start_over and not opts.resume:
+        return _error("--start-over goes with --resume RUN_DIR (a new run starts from step 0 anyway)")
     if opts.resume and (opts.run_dir or opts.config_file or opts.preset or opts.overwrite):
         return _error("--resume continues RUN_DIR with its saved config: it takes no --run-dir, "
                       "--preset, --config-file or --overwrite (change total_steps, checkpoint_every or "
@@ -154,14 +217,17 @@ def _train(argv: list[str]) -> int:
             values = read_config_file(opts.config_file) if opts.config_file else {}
             base = Config.from_preset(opts.preset, **values) if opts.preset else Config.from_dict(values)
         rest, settings = _setting_flags(rest)
-        config = tyro.cli(Config, args=rest, default=base, prog="zospi train",
-                          description=f"Train one agent.\n\n{RUN_OPTIONS}")
+        config = parse_config(rest, base, "zospi train", f"Train one agent.\n\n{RUN_OPTIONS}")
         config = config.replace(**settings) if settings else config
         check_env(config)
     except (ConfigError, CheckpointError) as err:
         return _error(str(err))
     if opts.resume:
         run_dir = Path(opts.resume)
+        from zospi_jax.storage.checkpointing import all_steps, no_checkpoint_error
+
+        if not opts.start_over and not all_steps(run_dir):
+            return _error(str(no_checkpoint_error(run_dir)))
     else:
         label = config.env.replace("/", "-")  # gymnax/Pendulum-v1 -> one folder, not two
         run_dir = Path(opts.run_dir) if opts.run_dir else _new_run_dir(Path(opts.runs_root), label, config.algo)
@@ -181,7 +247,8 @@ def _train(argv: list[str]) -> int:
           file=sys.stderr)
     try:
         result = train(config, run_dir=None if opts.resume else run_dir, progress=not opts.no_progress,
-                       resume_from=run_dir if opts.resume else None, tensorboard=not opts.no_tensorboard)
+                       resume_from=run_dir if opts.resume else None, tensorboard=not opts.no_tensorboard,
+                       start_over=opts.start_over)
     except (CheckpointError, ConfigError) as err:  # ConfigError: the env refused its settings
         return _error(str(err))
     except NonFiniteError as err:
@@ -239,8 +306,8 @@ def _bench(argv: list[str]) -> int:
         values = read_config_file(opts.config_file) if opts.config_file else {}
         base = Config.from_preset(opts.preset, **values) if opts.preset else Config.from_dict(values)
         rest, settings = _setting_flags(rest)
-        config = tyro.cli(Config, args=rest, default=base, prog="zospi bench",
-                          description=f"Measure what training a config costs on this machine.\n\n{BENCH_OPTIONS}")
+        config = parse_config(rest, base, "zospi bench",
+                              f"Measure what training a config costs on this machine.\n\n{BENCH_OPTIONS}")
         config = config.replace(**settings) if settings else config
         check_env(config)
         for algo in opts.against:  # every variant checked before anything compiles

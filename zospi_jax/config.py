@@ -466,6 +466,24 @@ def _coerce(name: str, value: Any, hint: Any) -> Any:
     return value
 
 
+def _check_budget(c: Config) -> None:
+    """A run trains exactly total_steps interactions: whole chunks of eval_every, each whole
+    vectorised steps of num_envs, and at least one update after the start_steps warm-up."""
+    if c.eval_every % c.num_envs:
+        raise ConfigError(f"eval_every ({c.eval_every}) must be a multiple of num_envs ({c.num_envs}): each "
+                          f"vectorised step is num_envs interactions (e.g. --eval-every "
+                          f"{c.eval_every - c.eval_every % c.num_envs})")
+    if c.total_steps % c.eval_every:
+        fits = next((d for d in range(c.eval_every, 0, -c.num_envs) if c.total_steps % d == 0), None)
+        hint = f"--eval-every {fits} or " if fits else ""
+        raise ConfigError(f"total_steps ({c.total_steps}) must be a multiple of eval_every ({c.eval_every}): a run is "
+                          f"whole chunks of eval_every steps, each ended by an evaluation (e.g. {hint}--total-steps "
+                          f"{-(-c.total_steps // c.eval_every) * c.eval_every})")
+    if c.start_steps >= c.total_steps:
+        raise ConfigError(f"start_steps ({c.start_steps}) must be below total_steps ({c.total_steps}): the first update "
+                          "comes after start_steps interactions of random actions, so this run would never learn")
+
+
 def validate(config: Config) -> None:
     """Raises ``ConfigError`` for the first invalid value (types, ranges, consistency)."""
     hints = typing.get_type_hints(Config)
@@ -496,6 +514,7 @@ def validate(config: Config) -> None:
         raise ConfigError(
             f"eval_every ({c.eval_every}) must be >= num_envs ({c.num_envs}): a chunk is at least one vectorised step"
         )
+    _check_budget(c)
     if c.batch_size > c.replay_capacity:
         raise ConfigError(
             f"batch_size ({c.batch_size}) must not exceed the replay capacity ({c.replay_capacity}; "

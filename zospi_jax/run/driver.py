@@ -180,8 +180,12 @@ class RunOptions:
     """The run folder: a new or empty folder (created if missing) or, with ``resume``, a run
     folder to continue. None: nothing is written."""
     resume: bool = False
-    """Continue ``run_dir`` from its newest checkpoint (from the start if it has none); the
-    members may differ from the saved ones only in ``checkpointing.SAFE_FIELDS``."""
+    """Continue ``run_dir`` from its newest readable checkpoint; the members may differ from the
+    saved ones only in ``checkpointing.SAFE_FIELDS``. A folder with no checkpoint is an error
+    unless ``start_over``."""
+    start_over: bool = False
+    """With ``resume``: a run folder that holds no checkpoint yet trains its (checked) config
+    from step 0 instead of raising ``CheckpointError``."""
     progress: bool = True
     """One progress bar on stderr."""
     log_fn: Callable[[dict], None] | None = None
@@ -286,7 +290,7 @@ def run(members: Sequence[Config], options: RunOptions | None = None, **changes)
     precision = members[0].matmul_precision
     with contextlib.nullcontext() if precision == "default" else jax.default_matmul_precision(precision):
         program = prepare(members, devices=options.devices, trainer=options.trainer, env=options.env)
-        point, state = _start(program, run_dir, options.resume)
+        point, state = _start(program, run_dir, options.resume, options.start_over)
         return _loop(program, state, point, run_dir, options)
 
 
@@ -296,13 +300,13 @@ def _fields(program: Program) -> tuple[str, ...]:
         *METRIC_FIELDS, *diagnostic_names(program.members[0]), "wall_time")
 
 
-def _start(program: Program, run_dir: Path | None, resume: bool):
+def _start(program: Program, run_dir: Path | None, resume: bool, start_over: bool = False):
     """The resume point (None for a fresh run) and the state to start from; a fresh run's folder
     must be new or empty. Reads only: nothing is written before the loop starts."""
     point = None
     if resume:
         point = checkpointing.resume_point(run_dir, program.members, program.abstract_state(), versions(),
-                                           _fields(program))
+                                           _fields(program), start_over=start_over)
     elif run_dir is not None:
         checkpointing.claim_new_run_dir(run_dir)
     if point is not None and point.state is not None:

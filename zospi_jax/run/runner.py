@@ -41,7 +41,7 @@ class TrainResult:
 
 def train(config: Config, *, run_dir: str | Path | None = None, progress: bool = True,
           resume_from: str | Path | None = None, tensorboard: bool = True,
-          log_fn: Callable[[dict], None] | None = None, env: Any = None) -> TrainResult:
+          log_fn: Callable[[dict], None] | None = None, env: Any = None, start_over: bool = False) -> TrainResult:
     """Trains ``config`` and returns the final state and the metrics history.
 
     Args:
@@ -52,10 +52,13 @@ def train(config: Config, *, run_dir: str | Path | None = None, progress: bool =
             checkpoint under ``policies/<env_steps>/`` (``zospi_jax.storage.policy``), TensorBoard
             event files and ``summary.json``.
         progress: show a progress bar (steps, return, steps/s, time left) on stderr.
-        resume_from: a run folder to continue from its newest complete checkpoint (from the
-            start if it has none yet); the run goes on in that folder. ``config`` may differ
-            from the run's only in ``checkpointing.SAFE_FIELDS``.
+        resume_from: a run folder to continue from its newest readable checkpoint; the run goes
+            on in that folder. ``config`` may differ from the run's only in
+            ``checkpointing.SAFE_FIELDS``. A folder with no checkpoint is refused unless
+            ``start_over``.
         tensorboard: with ``run_dir``, also write TensorBoard event files into it.
+        start_over: with ``resume_from``, a folder that holds no checkpoint yet trains its
+            config from step 0.
         log_fn: called with each evaluation's metrics row (a dict of floats), e.g. to send it
             to another logger.
         env: a brax ``Env`` object to train on (observations a flat vector, actions in a box);
@@ -76,7 +79,7 @@ def train(config: Config, *, run_dir: str | Path | None = None, progress: bool =
             raise checkpointing.CheckpointError("a resumed run continues in its own folder: pass run_dir=None")
         run_dir = resume_from
     result = driver.run([config], run_dir=run_dir, resume=resume_from is not None, progress=progress, log_fn=log_fn,
-                        tensorboard=tensorboard, env=env)
+                        tensorboard=tensorboard, env=env, start_over=start_over)
     metrics = {k: (v[0] if v.ndim == 2 else v) for k, v in result.metrics.items()}
     summary = result.summary if result.summary is not None else outputs.summary(result)
     return TrainResult(state=result.state, metrics=metrics, summary=summary, config=config, run_dir=result.run_dir)

@@ -20,6 +20,7 @@ Every check in ``resume_point`` reads only: a refused resume leaves the run fold
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
@@ -53,8 +54,25 @@ _READ_ONLY = dict(read_only=True, create=False, save_interval_steps=0)
 def _manager(directory: Path, **options):
     import orbax.checkpoint as ocp
 
-    return ocp.CheckpointManager(
-        directory, options=ocp.CheckpointManagerOptions(enable_async_checkpointing=False, **options))
+    with quiet_absl():
+        return ocp.CheckpointManager(
+            directory, options=ocp.CheckpointManagerOptions(enable_async_checkpointing=False, **options))
+
+
+@contextlib.contextmanager
+def quiet_absl():
+    """absl's log lines (orbax's "Given directory is read only" warnings) held back below errors
+    while a checkpoint folder is opened: they would print before the one line a refused resume
+    gives."""
+    import logging
+
+    logger = logging.getLogger("absl")
+    level = logger.level
+    logger.setLevel(max(level, logging.ERROR))
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
 
 
 class Checkpointer:
@@ -88,10 +106,17 @@ def due(previous_steps: int, steps: int, every: int) -> bool:
 
 def latest_step(run_dir: Path) -> int | None:
     """The newest complete checkpoint of ``run_dir`` (None if there is none); reads only."""
+    steps = all_steps(run_dir)
+    return steps[-1] if steps else None
+
+
+def all_steps(run_dir: Path) -> list[int]:
+    """The complete checkpoints of ``run_dir``, oldest first; reads only."""
     directory = Path(run_dir).resolve() / CHECKPOINTS
     if not directory.is_dir():
-        return None
-    return _manager(directory, **_READ_ONLY).latest_step()
+        return []
+    with quiet_absl():
+        return sorted(_manager(directory, **_READ_ONLY).all_steps())
 
 
 def load(run_dir: Path, abstract_state, step: int | None = None):
@@ -114,7 +139,8 @@ def load(run_dir: Path, abstract_state, step: int | None = None):
     _silence_closed_loop_callbacks()
     manager = _manager(directory, **_READ_ONLY)
     try:
-        meta = manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+        with quiet_absl():
+            meta = manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
     except Exception as err:  # orbax raises many types for damaged files; all mean "unreadable"
         raise CheckpointError(f"checkpoint {str(path)!r} cannot be read ({_first_line(err)})") from None
     if not isinstance(meta, dict) or not isinstance(meta.get("format_version"), int):
@@ -124,7 +150,8 @@ def load(run_dir: Path, abstract_state, step: int | None = None):
             f"checkpoint {str(path)!r} has format version {meta['format_version']}, newer than the "
             f"{FORMAT_VERSION} this zospi-jax reads; resume it with the zospi-jax that wrote it")
     try:
-        state = manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract_state)))["state"]
+        with quiet_absl():
+            state = manager.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract_state)))["state"]
     except Exception as err:  # see above
         raise CheckpointError(f"checkpoint {str(path)!r} cannot be read ({_first_line(err)})") from None
     return state, meta
@@ -244,8 +271,18 @@ class ResumePoint:
     """Seconds spent in training chunks before this point (wall time less compiles and saves)."""
 
 
+def no_checkpoint_error(run_dir: Path) -> CheckpointError:
+    """The error of a resume that finds no checkpoint in ``run_dir``."""
+    directory = Path(run_dir).resolve() / CHECKPOINTS
+    where = "is missing" if not directory.is_dir() else "holds no complete checkpoint"
+    return CheckpointError(f"nothing to resume: {str(directory)!r} {where}; to train {str(run_dir)!r}'s config "
+                           "from step 0 instead, start it over explicitly (zospi train --resume RUN_DIR "
+                           "--start-over; driver.run(..., start_over=True))")
+
+
 def resume_point(run_dir: Path, members: Config | list[Config], abstract_state, versions: dict,
-                 metric_fields: tuple[str, ...]) -> ResumePoint:
+                 metric_fields: tuple[str, ...], *, start_over: bool = False,
+                 say=lambda line: print(line, file=sys.stderr)) -> ResumePoint:
     """Checks that ``members`` may continue ``run_dir`` and loads its newest checkpoint.
 
     Args:
@@ -255,20 +292,36 @@ def resume_point(run_dir: Path, members: Config | list[Config], abstract_state, 
         abstract_state: ``jax.eval_shape`` of the state the checkpoint must fit.
         versions: this process's library versions, recorded with the resume.
         metric_fields: the metrics columns (a fresh history when there is no checkpoint).
+        start_over: a folder with no checkpoint (its config checked) starts from step 0
+            instead of raising.
+        say: where the one line goes that a skipped damaged checkpoint gets.
+
+    The newest checkpoint that cannot be read (a file cut short by a kill, say) is skipped for
+    the one before it, with one line through ``say``; only when none can be read is it an error.
 
     Raises:
-        CheckpointError: the folder is not a run, a checkpoint cannot be read or is from a newer
-            format, the members differ in number or in a refused field, or total_steps is below
-            the checkpoint's step.
+        CheckpointError: the folder is not a run, it holds no checkpoint (unless ``start_over``),
+            no checkpoint can be read or one is from a newer format, the members differ in number
+            or in a refused field, or total_steps is below the checkpoint's step.
     """
     members = [members] if isinstance(members, Config) else list(members)
     saved = run_members(run_dir)
-    step = latest_step(run_dir)
-    if step is None:
+    steps = all_steps(run_dir)
+    directory = Path(run_dir).resolve() / CHECKPOINTS
+    if not steps:
         _check_all(run_dir, saved, members)
+        if not start_over:
+            raise no_checkpoint_error(run_dir)
         return ResumePoint(None, {k: [] for k in metric_fields}, 0.0, [], None)
-    state, meta = load(run_dir, abstract_state, step)
-    path = Path(run_dir).resolve() / CHECKPOINTS / str(step)
+    for i, step in enumerate(reversed(steps)):
+        try:
+            state, meta = load(run_dir, abstract_state, step)
+            break
+        except CheckpointError as err:
+            if i + 1 == len(steps) or "newer than" in str(err):
+                raise
+            say(f"zospi: {err}; resuming from the one before it ({steps[-2 - i]} env steps)")
+    path = directory / str(step)
     try:
         saved = [Config.from_dict(v) for v in (meta.get("members") or [meta["config"]])]
     except (ConfigError, KeyError, TypeError) as err:
