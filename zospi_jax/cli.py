@@ -64,26 +64,33 @@ def _error(message: str) -> int:
     return 2
 
 
-_BOX = " \t│╭╮╰╯─┃━"
-
-
 def tyro_error_line(text: str) -> str:
-    """The message of an error box that tyro printed, as one line: its first section (wrapped
-    lines joined), and the flags it suggests as "did you mean"."""
+    """The message of an error box that tyro printed (drawn in Unicode or ASCII), as one line:
+    its first section (wrapped lines joined), and the flags it suggests as "did you mean"."""
     sections: list[list[str]] = [[]]
-    for line in text.splitlines():
-        line = line.strip()
-        if line.startswith("╭"):
+    borders = 0
+    for raw in text.splitlines():
+        line = raw.strip()
+        if not line:
             continue
-        if line.startswith("╰"):
-            break
-        body = line.strip(_BOX)
-        if not body:
+        if line[0] in "╭╰+" and line[-1] in "╮╯+":  # the top border (with the title), then the bottom
+            borders += 1
+            if borders == 2:
+                break
+            continue
+        if line[0] in "│|":
+            line = line[1:]
+        if line and line[-1] in "│|":
+            line = line[:-1]
+        line = line.strip()
+        if set(line) <= set("─-━"):
             if sections[-1]:
                 sections.append([])
             continue
-        sections[-1].append(body)
-    sections = [s for s in sections if s]
+        sections[-1].append(line)
+    sections = [section for section in sections if section and not section[0].startswith("For full helptext")]
+    if not borders and len(sections) > 1 and len(sections[0]) == 1:
+        sections = sections[1:]  # drawn without a frame: the title is a section of its own
     if not sections:
         return text.strip().splitlines()[-1] if text.strip() else "invalid arguments"
     message = " ".join(sections[0])

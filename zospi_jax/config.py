@@ -469,16 +469,18 @@ def _coerce(name: str, value: Any, hint: Any) -> Any:
 def _check_budget(c: Config) -> None:
     """A run trains exactly total_steps interactions: whole chunks of eval_every, each whole
     vectorised steps of num_envs, and at least one update after the start_steps warm-up."""
+    if c.total_steps % c.num_envs:
+        raise ConfigError(f"total_steps ({c.total_steps}) must be a multiple of num_envs ({c.num_envs}): each "
+                          f"vectorised step is num_envs interactions (e.g. --total-steps "
+                          f"{-(-c.total_steps // c.num_envs) * c.num_envs})")
+    fits = next(d for d in range(c.eval_every - c.eval_every % c.num_envs, 0, -c.num_envs) if c.total_steps % d == 0)
     if c.eval_every % c.num_envs:
-        raise ConfigError(f"eval_every ({c.eval_every}) must be a multiple of num_envs ({c.num_envs}): each "
-                          f"vectorised step is num_envs interactions (e.g. --eval-every "
-                          f"{c.eval_every - c.eval_every % c.num_envs})")
+        raise ConfigError(f"eval_every ({c.eval_every}) must be a multiple of num_envs ({c.num_envs}): a chunk is whole "
+                          f"vectorised steps of num_envs interactions (e.g. --eval-every {fits})")
     if c.total_steps % c.eval_every:
-        fits = next((d for d in range(c.eval_every, 0, -c.num_envs) if c.total_steps % d == 0), None)
-        hint = f"--eval-every {fits} or " if fits else ""
         raise ConfigError(f"total_steps ({c.total_steps}) must be a multiple of eval_every ({c.eval_every}): a run is "
-                          f"whole chunks of eval_every steps, each ended by an evaluation (e.g. {hint}--total-steps "
-                          f"{-(-c.total_steps // c.eval_every) * c.eval_every})")
+                          f"whole chunks of eval_every steps, each ended by an evaluation (e.g. --eval-every {fits} "
+                          f"or --total-steps {-(-c.total_steps // c.eval_every) * c.eval_every})")
     if c.start_steps >= c.total_steps:
         raise ConfigError(f"start_steps ({c.start_steps}) must be below total_steps ({c.total_steps}): the first update "
                           "comes after start_steps interactions of random actions, so this run would never learn")

@@ -1,0 +1,112 @@
+"""Bad input at the command line, as a new user types it: every case is one ``zospi: error: ...``
+line on standard error and exit status 2, before anything compiles, with nothing written (run in
+this process; tests/test_config.py runs a few as real subprocesses to check for tracebacks)."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+from pathlib import Path
+
+import pytest
+
+from zospi_jax import Config, cli
+from zospi_jax.storage.checkpointing import write_run_config
+
+BAD = [
+    ("train --total-steps -5", "total_steps must be a positive integer, got -5"),
+    ("train --num-envs 0", "num_envs must be a positive integer, got 0"),
+    ("train --gamma 1.5", "gamma must be in [0, 1), got 1.5"),
+    ("train --actor-hidden 0", "actor_hidden and critic_hidden must be non-empty lists of positive widths"),
+    ("train --score-dtype float16", "invalid choice 'float16' for argument '--score-dtype'"),
+    ("train --totl-steps 5", "unrecognized option(s) --totl-steps, 5 (did you mean --total-steps"),
+    ("train --algo nosuch", "algo must be one of zospi, zospi_ucb, sac, td3, ddpg; got 'nosuch'"),
+    ("train --algo sax", "did you mean sac?"),
+    ("train --total-steps 2000", "total_steps (2000) must be a multiple of eval_every (4000)"),
+    ("train --total-steps 12000 --start-steps 12000", "start_steps (12000) must be below total_steps (12000)"),
+    ("train --total-steps 2001", "total_steps (2001) must be a multiple of num_envs (8)"),
+    ("train --num-envs 3", "eval_every (4000) must be a multiple of num_envs (3): a chunk is whole vectorised steps of "
+                           "num_envs interactions (e.g. --eval-every 3000)"),
+    ("train --env hoper", "unknown env 'hoper'; did you mean hopper?"),
+    ("train --env-kwargs sise=8", "takes no setting 'sise'; env_kwargs allowed: size, step_penalty"),
+    ("train --eps-uniform 2", "eps_uniform is a probability and must be in [0, 1], got 2.0"),
+    ("train --tau 0", "tau must be in (0, 1], got 0.0"),
+    ("train --actor-lr -1", "actor_lr must be a positive finite number, got -1.0"),
+    ("train --batch-size 100000", "batch_size (100000) must not exceed the replay capacity (48000"),
+    ("train --config-file missing.yaml", "config file 'missing.yaml' does not exist"),
+    ("train --config-file bad.yaml", "config file 'bad.yaml' is not valid YAML/JSON"),
+    ("train --resume nosuchdir", "run folder 'nosuchdir' does not exist"),
+    ("train --resume norun", "nothing to resume: "),
+    ("train --start-over", "--start-over goes with --resume RUN_DIR"),
+    ("train --backend generalized --mjx-solver cg", "apply to brax tasks on the mjx backend only"),
+    ("train --backend nosuch", "backend must be one of mjx, generalized, positional, spring; got 'nosuch'"),
+    ("train --num-envs abc", "--num-envs: invalid literal for int() with base 10: 'abc'"),
+    ("train --run-dir existing", "run folder 'existing' already exists"),
+    ("train --resume norun --preset authors", "--resume continues RUN_DIR with its saved config"),
+    ("train --algo-kwargs nosuch=1", "unknown config key(s) 'nosuch'"),
+    ("train --n-local -1", "algo zospi: n_local must be >= 0, got -1"),
+    ("train --algo zospi_ucb --ensemble-size 1", "algo zospi_ucb: ensemble_size must be >= 2"),
+    ("train --eval-episodes 0", "eval_episodes must be a positive integer, got 0"),
+    ("train --preset nosuch", "unknown preset 'nosuch'; available presets:"),
+    ("train --local-std 0", "algo zospi: local_std must be a positive finite number, got 0.0"),
+    ("train --actor-every 0", "algo zospi: actor_every must be a positive integer"),
+    ("train --algo td3 --target-every 0", "algo td3: target_every must be a positive integer"),
+    ("train --zo-search nope", "setting zo_search must be one of sample, refine; got 'nope'"),
+    ("train --keep-checkpoints 0", "keep_checkpoints must be a positive integer, got 0"),
+    ("train --episode-length -1", "episode_length must be >= 0, got -1"),
+    ("bench --population 0", "--population must be >= 1, got 0"),
+    ("bench --against nosuch", "--against: unknown algorithm 'nosuch'"),
+    ("bench --total-steps 2000", "total_steps (2000) must be a multiple of eval_every (4000)"),
+    ("eval nosuchdir", "'nosuchdir' does not exist"),
+    ("frobnicate", "unknown command 'frobnicate'"),
+]
+
+
+def _run(argv: list[str]) -> tuple[int, str]:
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            code = cli.main(argv)
+        except SystemExit as exit_:
+            code = exit_.code
+    return code, err.getvalue()
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_every_bad_input_is_one_error_line_and_exit_2(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "existing").mkdir()
+    (tmp_path / "existing" / "metrics.csv").write_text("env_steps,eval_return\n1,2\n")
+    (tmp_path / "bad.yaml").write_text("total_steps: [unclosed\n")
+    (tmp_path / "norun").mkdir()
+    write_run_config(tmp_path / "norun", Config(), {}, [])  # a run folder whose checkpoints are gone
+    before = _tree(tmp_path)
+    wrong = []
+    for case, message in BAD:
+        code, err = _run(case.split())
+        lines = err.strip().splitlines()
+        if code != 2 or len(lines) != 1 or not lines[0].startswith("zospi: error: ") or message not in lines[0]:
+            wrong.append((case, code, err))
+    assert not wrong, wrong
+    assert len(BAD) >= 30
+    assert _tree(tmp_path) == before and not (tmp_path / "runs").exists()
+
+
+def test_the_error_box_of_the_parser_reads_as_one_line_in_both_drawings():
+    unicode = ("╭─ Unrecognized options ──────────╮\n│ Unrecognized options: --totl-steps │\n│ ─────────── │\n"
+               "│ Perhaps you meant:                │\n│     --total-steps INT             │\n│         Interactions.   │\n"
+               "│ ─────────── │\n│ For full helptext, run zospi train --help │\n╰───────────╯\n")
+    plain = (" Value error   \n -------------- \n  Error parsing Config: gamma must be in [0, 1),  \n  got 1.5 \n"
+             "  --------------\n  For full helptext, see zospi train --help  \n")
+    assert cli.tyro_error_line(unicode) == "unrecognized option(s) --totl-steps (did you mean --total-steps?)"
+    assert cli.tyro_error_line(plain) == "gamma must be in [0, 1), got 1.5"
+
+
+@pytest.mark.parametrize("argv", [["train", "--help"], ["bench", "--help"]])
+def test_help_still_prints_and_exits_0(argv, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(argv)
+    assert exit_.value.code == 0 and "--total-steps" in capsys.readouterr().out
