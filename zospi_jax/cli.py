@@ -202,6 +202,9 @@ BENCH_OPTIONS = """bench options (besides the config fields below, as zospi trai
   --against ALGO ...   the same config with other algorithms, side by side (ratios to the first)
   --iterations N       vectorised iterations per timed call (default 20)
   --repeats N          timed calls per part, best counts (default 2)
+  --tpu TPU            compile for a TPU here instead of timing this machine: a generation (v4, v5e,
+                       v5p, v6e: one chip) or a slice (v5e:2x4); prints XLA's estimates (needs libtpu:
+                       pip install 'zospi-jax[tpu]')
   --out FILE           the report as JSON, with its provenance
   --no-progress        no progress lines
 """
@@ -223,6 +226,7 @@ def _bench(argv: list[str]) -> int:
     pre.add_argument("--iterations", type=int, default=20)
     pre.add_argument("--repeats", type=int, default=2)
     pre.add_argument("--out")
+    pre.add_argument("--tpu")
     pre.add_argument("--no-progress", action="store_true")
     opts, rest = pre.parse_known_args(argv)
     for name in ("population", "iterations", "repeats"):
@@ -245,6 +249,13 @@ def _bench(argv: list[str]) -> int:
             config.replace(algo=algo)
     except ConfigError as err:
         return _error(str(err))
+    if opts.tpu:
+        from zospi_jax.run.tpu import TpuError, resolve
+
+        try:
+            resolve(opts.tpu)  # libtpu and the topology, before anything compiles
+        except TpuError as err:
+            return _error(f"--tpu: {err}")
 
     from zospi_jax.run.bench import bench
     from zospi_jax.storage.provenance import provenance
@@ -256,11 +267,14 @@ def _bench(argv: list[str]) -> int:
     say(f"{config.algo} on {config.env}, {config.num_envs} envs, population {opts.population}")
     try:
         report = bench(config, population=opts.population, against=opts.against, iterations=opts.iterations,
-                       repeats=opts.repeats, say=say)
+                       repeats=opts.repeats, say=say, tpu=opts.tpu)
     except ConfigError as err:  # the env refused its settings
         return _error(str(err))
     if opts.out:
-        Path(opts.out).write_text(json.dumps({**report.to_dict(), "provenance": provenance()}, indent=2, default=str))
+        from zospi_jax.storage.provenance import tpu_versions
+
+        record = {**report.to_dict(), "provenance": provenance(**({"tpu_compiler": tpu_versions()} if opts.tpu else {}))}
+        Path(opts.out).write_text(json.dumps(record, indent=2, default=str))
         say(f"wrote {opts.out}")
     print(report.table(), end="")
     return 0

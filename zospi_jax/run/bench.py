@@ -26,7 +26,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -35,6 +35,9 @@ from zospi_jax.config import Config
 from zospi_jax.run.population import device_capacity, estimate_memory
 from zospi_jax.core.replay import make_replay
 from zospi_jax.core.training import make_trainer, trainer_population_axes
+
+if TYPE_CHECKING:
+    from zospi_jax.run.tpu import TpuReport
 
 PARTS = ("step", "collect", "learn", "scoring")
 """What ``zospi bench`` reports (``scoring`` only for algorithms with a zeroth-order step)."""
@@ -243,8 +246,12 @@ def _memory(config: Config, population: int, env: Any) -> tuple[int, str]:
 
 def bench(config: Config, *, env: Any = None, population: int = 1, against: Sequence[str] = (), iterations: int = 20,
           repeats: int = 2, clock: Callable[[], float] = time.perf_counter,
-          say: Callable[[str], None] = lambda _: None) -> BenchReport:
+          say: Callable[[str], None] = lambda _: None, tpu: str | None = None) -> "BenchReport | TpuReport":
     """The cost of training ``config`` here, and of the same config with each of ``against``.
+
+    With ``tpu`` (a generation such as ``"v5e"`` or a slice such as ``"v5e:2x4"``) nothing is
+    timed: the same parts are compiled here for that TPU and the report holds XLA's estimates
+    (``zospi_jax.run.tpu.bench_tpu``; ``iterations`` and ``repeats`` do not apply).
 
     Args:
         config: the training config (as ``train`` takes it).
@@ -255,10 +262,19 @@ def bench(config: Config, *, env: Any = None, population: int = 1, against: Sequ
         repeats: timed calls per part (the best counts), after a warm-up call.
         clock: seconds now (``time.perf_counter``).
         say: called with a line before each compile and timing (progress).
+        tpu: compile for this TPU instead of timing this machine.
 
     Returns:
-        A ``BenchReport``: one ``AlgoCost`` per algorithm, ``table()``, ``ratios()``, ``to_dict()``.
+        A ``BenchReport``: one ``AlgoCost`` per algorithm, ``table()``, ``ratios()``, ``to_dict()``;
+        with ``tpu``, a ``TpuReport`` of the same shape whose figures are estimates.
+
+    Raises:
+        zospi_jax.run.tpu.TpuError: ``tpu`` given without libtpu, or an unknown topology.
     """
+    if tpu is not None:
+        from zospi_jax.run.tpu import bench_tpu
+
+        return bench_tpu(config, tpu, env=env, population=population, against=against, clock=clock, say=say)
     variants = [config] + [_variant(config, algo) for algo in against]  # every config checked before timing
     report = BenchReport(config, population, iterations)
     for variant in variants:

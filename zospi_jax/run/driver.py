@@ -114,7 +114,7 @@ class Program:
 
 
 def prepare(members: Sequence[Config], *, devices: Sequence[jax.Device] | None = None,
-            trainer: Trainer | None = None, env: Any = None) -> Program:
+            trainer: Trainer | None = None, env: Any = None, abstract: bool = False) -> Program:
     """Builds the members' program without compiling or running it.
 
     Args:
@@ -122,6 +122,10 @@ def prepare(members: Sequence[Config], *, devices: Sequence[jax.Device] | None =
         devices: the devices to shard a population over (default: all local devices).
         trainer: a trainer built for ``members[0]`` (default: ``make_trainer(members[0], env)``).
         env: a brax ``Env`` object to train on instead of the registered ``config.env``.
+        abstract: the keys and hyper-parameters as ``jax.ShapeDtypeStruct``s carrying their
+            shardings instead of arrays placed there, so that the program compiles for devices
+            this process cannot run on (the compile-only devices of a TPU topology,
+            ``zospi_jax.run.tpu``).
 
     Raises:
         ConfigError: no member, or members differing in a static field.
@@ -129,10 +133,16 @@ def prepare(members: Sequence[Config], *, devices: Sequence[jax.Device] | None =
     members = list(members)
     check_static(members)
     devices = list(devices or jax.local_devices())
+
+    def place(tree, sharding):
+        if abstract:
+            return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding), tree)
+        return jax.device_put(tree, sharding)
+
     trainer = trainer or make_trainer(members[0], env)
     keys, hp = stack_inputs(members)
     if len(members) == 1:
-        keys, hp = jax.device_put((keys[0], jax.tree.map(lambda x: x[0], hp)), devices[0])
+        keys, hp = place((keys[0], jax.tree.map(lambda x: x[0], hp)), jax.sharding.SingleDeviceSharding(devices[0]))
         return Program(trainer, members, hp, keys, jax.jit(trainer.init), jax.jit(trainer.train_chunk, donate_argnums=0),
                        False, 1, devices[:1], None, jax.sharding.SingleDeviceSharding(devices[0]), SINGLE)
     used = devices[:min(len(members), len(devices))]
@@ -142,7 +152,7 @@ def prepare(members: Sequence[Config], *, devices: Sequence[jax.Device] | None =
     mesh = Mesh(np.asarray(used), (POPULATION_AXIS,))
     per_member = NamedSharding(mesh, PartitionSpec(POPULATION_AXIS))
     shared = NamedSharding(mesh, PartitionSpec())
-    keys, hp = jax.device_put((keys, hp), per_member)
+    keys, hp = place((keys, hp), per_member)
     axes = population_axes(jax.eval_shape(jax.vmap(trainer.init), keys, hp))
     state_sharding = jax.tree.map(lambda a: shared if a is None else per_member, axes,
                                   is_leaf=lambda a: a is None)

@@ -33,6 +33,17 @@ def versions() -> dict[str, str]:
     return out
 
 
+def tpu_versions() -> dict[str, str]:
+    """The TPU compiler's package (libtpu) and jax, for results compiled for a TPU here."""
+    out = {}
+    for name in ("jax", "jaxlib", "libtpu"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
 def git_commit(root: Path | None = None) -> str | None:
     """The checkout's commit (with ``+dirty`` when files differ from it), or None outside git."""
     root = root or Path(__file__).resolve().parents[1]
