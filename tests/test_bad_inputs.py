@@ -56,7 +56,6 @@ BAD = [
     ("train --episode-length -1", "episode_length must be >= 0, got -1"),
     ("bench --population 0", "--population must be >= 1, got 0"),
     ("bench --against nosuch", "--against: unknown algorithm 'nosuch'"),
-    ("bench --total-steps 2000", "total_steps (2000) must be a multiple of eval_every (4000)"),
     ("eval nosuchdir", "'nosuchdir' does not exist"),
     ("frobnicate", "unknown command 'frobnicate'"),
 ]

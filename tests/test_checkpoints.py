@@ -8,12 +8,9 @@ metrics rows.
 
 import csv
 import json
-import os
 import shutil
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import jax
@@ -114,36 +111,6 @@ def test_resume_in_fresh_processes_is_bitwise_and_runs_are_deterministic_across_
                                          "versions_changed": {}}]
 
 
-# Run in a subprocess, this hangs the checkpoint write of step HANG_STEP just before orbax's
-# atomic rename, after every file of the step is written, and says so in HANG_MARKER.
-HANG_IN_WRITE = """
-import os, sys, time
-from orbax.checkpoint._src.path import atomicity
-finalize = atomicity.AtomicRenameTemporaryPath.finalize
-async def hang(self, *args, **kwargs):
-    if self.get_final().parent.name == "checkpoints" and self.get_final().name == os.environ["HANG_STEP"]:
-        open(os.environ["HANG_MARKER"], "w").close()
-        time.sleep(600)
-    return await finalize(self, *args, **kwargs)
-atomicity.AtomicRenameTemporaryPath.finalize = hang
-from zospi_jax.cli import main
-sys.exit(main(sys.argv[1:]))
-"""
-
-
-def _wait_for(predicate, proc, timeout=240):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert proc.poll() is None, proc.communicate()[1][-2000:]
-        assert time.monotonic() < deadline, "timed out waiting for the run"
-        time.sleep(0.05)
-
-
-def _kill(proc):
-    proc.send_signal(signal.SIGKILL)
-    proc.communicate(timeout=60)
-
-
 def _steps(run_dir: Path) -> list[int]:
     folder = run_dir / "checkpoints"
     return sorted(int(p.name) for p in folder.iterdir() if p.name.isdigit()) if folder.is_dir() else []
@@ -154,46 +121,6 @@ def _assert_latest_loads_and_is_finite(run_dir: Path):
         state, _ = _final(run_dir)
         assert int(state.nonfinite) == 0
         assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(state) if np.issubdtype(x.dtype, np.floating))
-
-
-@pytest.mark.slow
-def test_sigkill_at_several_points_then_resume_equals_the_uninterrupted_run(reference, tmp_path):
-    ref_dir, _ = reference
-    run_dir = tmp_path / "run"
-    popen = dict(cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    args = ["train", *_flags(**TINY), "--no-progress"]
-
-    # 1. As soon as the folder is claimed: config.json is written before the first compile, so
-    # this is (all but surely) before any checkpoint; the resume below works either way.
-    proc = subprocess.Popen([sys.executable, "-m", "zospi_jax.cli", *args, "--run-dir", "run"], **popen)
-    _wait_for(lambda: (run_dir / "config.json").exists(), proc)
-    _kill(proc)
-    assert _steps(run_dir) in ([], [160])
-
-    # 2. During the write of checkpoint 320 (after 160 is complete): the step stays absent.
-    marker = tmp_path / "hanging"
-    env = {**os.environ, "HANG_STEP": "320", "HANG_MARKER": str(marker)}
-    resume = ["train", "--resume", "run", "--no-progress"]
-    proc = subprocess.Popen([sys.executable, "-c", HANG_IN_WRITE, *resume], env=env, **popen)
-    _wait_for(marker.exists, proc)
-    _kill(proc)
-    assert _steps(run_dir) == [160]
-    assert any(".orbax-checkpoint-tmp" in p.name for p in (run_dir / "checkpoints").iterdir())
-    _assert_latest_loads_and_is_finite(run_dir)
-
-    # 3. Between checkpoints, as soon as 480 is complete.
-    proc = subprocess.Popen([sys.executable, "-m", "zospi_jax.cli", *resume], **popen)
-    _wait_for(lambda: 480 in _steps(run_dir), proc)
-    _kill(proc)
-    _assert_latest_loads_and_is_finite(run_dir)
-
-    proc = subprocess.run([sys.executable, "-m", "zospi_jax.cli", *resume], cwd=tmp_path, capture_output=True,
-                          text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr
-    assert _steps(run_dir) == [480, 640]
-    assert not any(".orbax-checkpoint-tmp" in p.name for p in (run_dir / "checkpoints").iterdir())
-    _assert_same_state(_final(run_dir)[0], _final(ref_dir)[0])
-    assert _rows(run_dir) == _rows(ref_dir)
 
 
 def test_nan_reward_stops_the_run_naming_it_and_keeps_the_last_good_checkpoint(tmp_path, capsys):
@@ -244,18 +171,25 @@ def test_safe_and_rejected_config_changes():
 
 
 # --- bad resume input: a copy of the reference run folder, damaged as each case says --------------
+# A damaged newest checkpoint is skipped for the one before it (tests/test_faults.py); these
+# cases damage both (480 and 640), so that nothing can be resumed.
+BOTH = ("480", "640")
+
+
 def _truncate_state(run):
-    for f in (run / "checkpoints" / "640" / "state").rglob("*"):
-        if f.is_file() and f.parent.name == "d":
-            f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+    for step in BOTH:
+        for f in (run / "checkpoints" / step / "state").rglob("*"):
+            if f.is_file() and f.parent.name == "d":
+                f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
 
 
-def _edit_meta(change):
+def _edit_meta(change, steps=("640",)):
     def edit(run):
-        path = run / "checkpoints" / "640" / "meta" / "metadata"
-        meta = json.loads(path.read_text())
-        change(meta)
-        path.write_text(json.dumps(meta))
+        for step in steps:
+            path = run / "checkpoints" / step / "meta" / "metadata"
+            meta = json.loads(path.read_text())
+            change(meta)
+            path.write_text(json.dumps(meta))
     return edit
 
 
@@ -278,12 +212,13 @@ RESUME_BAD = [
     (["--resume", "run"], lambda r: _edit_config(r, gamma=2.0), "gamma must be in [0, 1)"),
     (["--resume", "run"], lambda r: _edit_config(r, algo="sax"), "algo must be one of"),
     (["--resume", "run"], _truncate_state, "checkpoints/640' cannot be read"),
-    (["--resume", "run"], lambda r: shutil.rmtree(r / "checkpoints" / "640" / "state"), "cannot be read"),
-    (["--resume", "run"], lambda r: (r / "checkpoints" / "640" / "meta" / "metadata").write_text("{x"),
+    (["--resume", "run"], lambda r: [shutil.rmtree(r / "checkpoints" / s / "state") for s in BOTH],
+     "cannot be read; the 1 before it cannot be read either"),
+    (["--resume", "run"], lambda r: [(r / "checkpoints" / s / "meta" / "metadata").write_text("{x") for s in BOTH],
      "cannot be read"),
     (["--resume", "run"], _edit_meta(lambda m: m.update(format_version=99)),
      "has format version 99, newer than the 1 this zospi-jax reads"),
-    (["--resume", "run"], _edit_meta(lambda m: m.pop("format_version")), "has no format version"),
+    (["--resume", "run"], _edit_meta(lambda m: m.pop("format_version"), BOTH), "has no format version"),
     (["--resume", "run"], _edit_meta(lambda m: m.pop("config")), "holds no valid config"),
     (["--resume", "run", "--seed", "1"], _no_change, "with a different seed: these change shapes or results"),
     (["--resume", "run", "--actor-hidden", "32"], _no_change, "with a different actor_hidden"),

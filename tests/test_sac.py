@@ -130,7 +130,7 @@ def test_fixed_temperature_stays_and_a_tuned_one_moves():
 def test_bad_sac_settings_are_refused_before_anything_compiles(kwargs, message):
     with pytest.raises(ConfigError, match=message):
         Config(algo="sac", algo_kwargs=kwargs)
-    with pytest.raises(ConfigError, match="algo td3 takes no algo_kwargs"):
+    with pytest.raises(ConfigError, match="algo td3 has no setting .not_a_setting.; its settings: actor_every, target_every"):
         Config(algo="td3", algo_kwargs={"not_a_setting": 0.1})
     assert Config(algo="td3", algo_kwargs={"alpha": 0.1}).algo_kwargs == ()  # sac's own: td3 drops it
 

@@ -128,6 +128,12 @@ def parse_config(args: list[str], default, prog: str, description: str):
         raise ConfigError(tyro_error_line(captured.getvalue())) from None
 
 
+def return_text(value: float) -> str:
+    """A return as the final line prints it: one decimal from 100 on, else four significant
+    digits (a probe's 0.988 stays 0.988, not 1.0)."""
+    return f"{value:.1f}" if abs(value) >= 100 else f"{value:.4g}"
+
+
 def _new_run_dir(root: Path, env: str, algo: str) -> Path:
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     candidate = root / f"{env}-{algo}-{stamp}"
@@ -194,7 +200,7 @@ def _setting_flags(argv: list[str]) -> tuple[list[str], dict]:
 def _train(argv: list[str]) -> int:
     import tyro
 
-    from zospi_jax.config import Config, ConfigError, check_env, read_config_file
+    from zospi_jax.config import Config, ConfigError, check_budget, check_env, read_config_file
 
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--preset")
@@ -226,6 +232,7 @@ def _train(argv: list[str]) -> int:
         rest, settings = _setting_flags(rest)
         config = parse_config(rest, base, "zospi train", f"Train one agent.\n\n{RUN_OPTIONS}")
         config = config.replace(**settings) if settings else config
+        check_budget(config)
         check_env(config)
     except (ConfigError, CheckpointError) as err:
         return _error(str(err))
@@ -247,22 +254,26 @@ def _train(argv: list[str]) -> int:
             shutil.rmtree(run_dir)
 
     from zospi_jax.core.guards import NonFiniteError
+    from zospi_jax.run.driver import RunWriteError
     from zospi_jax.run.runner import train
 
     verb = "resuming" if opts.resume else "training"
-    print(f"zospi: {verb} {config.algo} on {config.env} for {config.total_steps} steps -> {run_dir}",
-          file=sys.stderr)
+
+    def announce() -> None:  # once the program traced and a resume was accepted
+        print(f"zospi: {verb} {config.algo} on {config.env} for {config.total_steps} steps -> {run_dir}",
+              file=sys.stderr)
+
     try:
         result = train(config, run_dir=None if opts.resume else run_dir, progress=not opts.no_progress,
                        resume_from=run_dir if opts.resume else None, tensorboard=not opts.no_tensorboard,
-                       start_over=opts.start_over)
+                       start_over=opts.start_over, on_ready=announce)
     except (CheckpointError, ConfigError) as err:  # ConfigError: the env refused its settings
         return _error(str(err))
-    except NonFiniteError as err:
+    except (NonFiniteError, RunWriteError) as err:
         print(f"zospi: error: {err}", file=sys.stderr)
         return 1
     s = result.summary
-    line = f"final eval return {s['final_eval_return']:.1f} after {s['env_steps']} steps in {s['wall_time_s']:.0f} s"
+    line = f"final eval return {return_text(s['final_eval_return'])} after {s['env_steps']} steps in {s['wall_time_s']:.0f} s"
     notes = [f"optimal {s['optimal_return']:.1f}"] if "optimal_return" in s else []
     notes += [s["score_text"]] if "score_text" in s else []
     if notes:

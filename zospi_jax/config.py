@@ -466,9 +466,11 @@ def _coerce(name: str, value: Any, hint: Any) -> Any:
     return value
 
 
-def _check_budget(c: Config) -> None:
-    """A run trains exactly total_steps interactions: whole chunks of eval_every, each whole
-    vectorised steps of num_envs, and at least one update after the start_steps warm-up."""
+def check_budget(c: Config) -> None:
+    """Raises ``ConfigError`` unless a run of ``c`` trains exactly ``total_steps`` interactions:
+    whole chunks of ``eval_every``, each whole vectorised steps of ``num_envs``, with at least one
+    update after the ``start_steps`` warm-up. Checked where a run starts (``driver.run``, ``zospi
+    train``), not by every Config: a config only benchmarked or stepped needs no budget."""
     if c.total_steps % c.num_envs:
         raise ConfigError(f"total_steps ({c.total_steps}) must be a multiple of num_envs ({c.num_envs}): each "
                           f"vectorised step is num_envs interactions (e.g. --total-steps "
@@ -516,7 +518,6 @@ def validate(config: Config) -> None:
         raise ConfigError(
             f"eval_every ({c.eval_every}) must be >= num_envs ({c.num_envs}): a chunk is at least one vectorised step"
         )
-    _check_budget(c)
     if c.batch_size > c.replay_capacity:
         raise ConfigError(
             f"batch_size ({c.batch_size}) must not exceed the replay capacity ({c.replay_capacity}; "

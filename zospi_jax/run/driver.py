@@ -48,7 +48,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from zospi_jax.core import guards
 from zospi_jax.storage import checkpointing, policy, tb_logger
 from zospi_jax.algos import get_algorithm
-from zospi_jax.config import Config, ConfigError
+from zospi_jax.config import Config, ConfigError, check_budget
 from zospi_jax.envs import describe_env
 from zospi_jax.run.members import check_static, stack_inputs
 from zospi_jax.storage.provenance import versions
@@ -163,6 +163,28 @@ def prepare(members: Sequence[Config], *, devices: Sequence[jax.Device] | None =
     return Program(trainer, members, hp, keys, init, chunk, True, padded, used, axes, state_sharding, POPULATION)
 
 
+def check_program(program: Program) -> None:
+    """Traces the initial state and one chunk (and so every kind of update in it) abstractly,
+    with ``jax.eval_shape``: a shape or type error anywhere in the program, an algorithm's own
+    code included, becomes one ``ConfigError`` naming the algorithm and the line it came from,
+    before anything compiles or is written. The trace is the one the compile then reuses."""
+    import traceback
+
+    config = program.members[0]
+    try:
+        state = jax.eval_shape(program.init, program.keys, program.hp)
+        jax.eval_shape(program.chunk, state, program.hp)
+    except ConfigError:
+        raise
+    except Exception as err:  # any error of tracing: the algorithm's code, an env's, a shape
+        frames = [f for f in traceback.extract_tb(err.__traceback__)
+                  if "site-packages" not in f.filename and "/jax/" not in f.filename]
+        where = f" (at {Path(frames[-1].filename).name}:{frames[-1].lineno}, in {frames[-1].name})" if frames else ""
+        text = str(err).strip().splitlines()[0] if str(err).strip() else ""
+        raise ConfigError(f"algo {config.algo} on env {config.env}: the training program does not trace{where}: "
+                          f"{type(err).__name__}: {text[:300]}") from err
+
+
 @dataclass(frozen=True)
 class MemberRules:
     """Everything a single run and a population do differently around the compiled chunk (which
@@ -227,6 +249,9 @@ class RunOptions:
     ``config.json`` with the env's class name)."""
     desc: str | None = None
     """The progress bar's label."""
+    on_ready: Callable[[Program], None] | None = None
+    """Called once the program is built and traced and the resume point read, before anything
+    compiles or is written (the CLI announces the run there)."""
 
 
 # --- results ------------------------------------------------------------------------------------
@@ -292,6 +317,7 @@ def run(members: Sequence[Config], options: RunOptions | None = None, **changes)
     members = list(members)
     if not members:
         raise ConfigError("a run needs at least one member")
+    check_budget(members[0])  # members share total_steps, eval_every, num_envs and start_steps
     if options.max_chunks < 0:
         raise ConfigError(f"max_chunks must be >= 0, got {options.max_chunks}")
     run_dir = Path(options.run_dir) if options.run_dir is not None else None
@@ -300,7 +326,10 @@ def run(members: Sequence[Config], options: RunOptions | None = None, **changes)
     precision = members[0].matmul_precision
     with contextlib.nullcontext() if precision == "default" else jax.default_matmul_precision(precision):
         program = prepare(members, devices=options.devices, trainer=options.trainer, env=options.env)
+        check_program(program)
         point, state = _start(program, run_dir, options.resume, options.start_over)
+        if options.on_ready is not None:
+            options.on_ready(program)
         return _loop(program, state, point, run_dir, options)
 
 
@@ -504,37 +533,64 @@ def _loop(program: Program, state, point, run_dir: Path | None, options: RunOpti
     run.done = first
     pieces: list[_Piece] = []
     try:
-        pieces = _pieces(run, fields, resumed=point is not None)
-        for i in range(first, config.num_chunks):
-            if options.max_chunks and i - first >= options.max_chunks:
-                break
-            chunk_start = time.perf_counter()
-            run.state, chunk_metrics = jax.block_until_ready(chunk_fn(run.state, program.hp))
-            chunk_s = time.perf_counter() - chunk_start
-            run.train_s += chunk_s
-            run.done = i + 1
-            per_member = _member_metrics(chunk_metrics, program)
-            wall = time.perf_counter() - wall_start
-            chunk_rows = []
-            for m in range(len(members)):
-                row = ({"member": m} if program.rules.member_column else {}) | {k: float(v[m])
-                                                                                 for k, v in per_member.items()}
-                row["wall_time"] = wall
-                for k, v in row.items():
-                    run.history[k].append(v)
-                chunk_rows.append(row)
+        try:
+            _chunks(run, program, chunk_fn, fields, first, point, options, pieces, wall_start)
+        finally:
             for piece in pieces:
-                piece.rows(run, chunk_rows)
-            previous, run.steps = run.steps, int(run.state.env_steps)
-            report = ChunkReport(i, run.steps, per_member, chunk_s, run.train_s, run.done == config.num_chunks,
-                                 run.state, None)
-            for piece in pieces:
-                piece.after_chunk(run, report, previous)
+                piece.close()
+        return _finish(run, program, run_dir, options, compile_s)
+    except OSError as err:  # a write into the run folder failed: no space, no permission, ...
+        raise RunWriteError(
+            f"a write into {str(run_dir)!r} failed after {run.steps} env steps "
+            f"({err.strerror or err}{': ' + str(err.filename) if err.filename else ''}); the run stopped there. "
+            + (f"Its newest good checkpoint is {str(run.last_checkpoint)!r}: free the space or fix the "
+               f"permissions, then resume it (zospi train --resume {run_dir})" if run.last_checkpoint else
+               "It has no checkpoint yet")) from err
+
+
+class RunWriteError(RuntimeError):
+    """A write into the run folder failed (the disk is full, a permission is missing); the run
+    stopped, and its newest good checkpoint is named in the message."""
+
+
+def _chunks(run: _Run, program: Program, chunk_fn, fields, first: int, point, options: RunOptions,
+            pieces: list[_Piece], wall_start: float) -> None:
+    """The chunks from ``first`` on, and after each the pieces (which ``pieces`` receives, so
+    that the caller closes them whatever happens)."""
+    members, config = program.members, program.members[0]
+    pieces.extend(_pieces(run, fields, resumed=point is not None))
+    for i in range(first, config.num_chunks):
+        if options.max_chunks and i - first >= options.max_chunks:
+            break
+        chunk_start = time.perf_counter()
+        run.state, chunk_metrics = jax.block_until_ready(chunk_fn(run.state, program.hp))
+        chunk_s = time.perf_counter() - chunk_start
+        run.train_s += chunk_s
+        run.done = i + 1
+        per_member = _member_metrics(chunk_metrics, program)
+        wall = time.perf_counter() - wall_start
+        chunk_rows = []
+        for m in range(len(members)):
+            row = ({"member": m} if program.rules.member_column else {}) | {k: float(v[m])
+                                                                             for k, v in per_member.items()}
+            row["wall_time"] = wall
+            for k, v in row.items():
+                run.history[k].append(v)
+            chunk_rows.append(row)
         for piece in pieces:
-            piece.finish(run, first)
-    finally:
+            piece.rows(run, chunk_rows)
+        previous, run.steps = run.steps, int(run.state.env_steps)
+        report = ChunkReport(i, run.steps, per_member, chunk_s, run.train_s, run.done == config.num_chunks,
+                             run.state, None)
         for piece in pieces:
-            piece.close()
+            piece.after_chunk(run, report, previous)
+    for piece in pieces:
+        piece.finish(run, first)
+
+
+def _finish(run: _Run, program: Program, run_dir: Path | None, options: RunOptions, compile_s: float) -> RunResult:
+    """After the chunks: the final policy, the result, and the run's outputs."""
+    members, config = program.members, program.members[0]
     complete = run.done == config.num_chunks
     if complete and run_dir is not None:
         if not (run_dir / policy.POLICIES / str(run.steps)).is_dir():  # a checkpoint there wrote it already

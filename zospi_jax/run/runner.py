@@ -41,7 +41,8 @@ class TrainResult:
 
 def train(config: Config, *, run_dir: str | Path | None = None, progress: bool = True,
           resume_from: str | Path | None = None, tensorboard: bool = True,
-          log_fn: Callable[[dict], None] | None = None, env: Any = None, start_over: bool = False) -> TrainResult:
+          log_fn: Callable[[dict], None] | None = None, env: Any = None, start_over: bool = False,
+          on_ready: Callable[[], None] | None = None) -> TrainResult:
     """Trains ``config`` and returns the final state and the metrics history.
 
     Args:
@@ -59,6 +60,8 @@ def train(config: Config, *, run_dir: str | Path | None = None, progress: bool =
         tensorboard: with ``run_dir``, also write TensorBoard event files into it.
         start_over: with ``resume_from``, a folder that holds no checkpoint yet trains its
             config from step 0.
+        on_ready: called once the program is built and traced (``driver.check_program``) and a
+            resume is accepted, before anything compiles or is written.
         log_fn: called with each evaluation's metrics row (a dict of floats), e.g. to send it
             to another logger.
         env: a brax ``Env`` object to train on (observations a flat vector, actions in a box);
@@ -79,7 +82,8 @@ def train(config: Config, *, run_dir: str | Path | None = None, progress: bool =
             raise checkpointing.CheckpointError("a resumed run continues in its own folder: pass run_dir=None")
         run_dir = resume_from
     result = driver.run([config], run_dir=run_dir, resume=resume_from is not None, progress=progress, log_fn=log_fn,
-                        tensorboard=tensorboard, env=env, start_over=start_over)
+                        tensorboard=tensorboard, env=env, start_over=start_over,
+                        on_ready=(lambda program: on_ready()) if on_ready is not None else None)
     metrics = {k: (v[0] if v.ndim == 2 else v) for k, v in result.metrics.items()}
     summary = result.summary if result.summary is not None else outputs.summary(result)
     return TrainResult(state=result.state, metrics=metrics, summary=summary, config=config, run_dir=result.run_dir)

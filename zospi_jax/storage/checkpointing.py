@@ -24,6 +24,7 @@ import contextlib
 import csv
 import dataclasses
 import json
+import shutil
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,6 +42,10 @@ SAFE_FIELDS = ("total_steps", "checkpoint_every", "keep_checkpoints")
 """Config fields a resume may change. Every other field changes shapes, the program or the
 random stream (eval_every moves the chunk boundaries, and each chunk draws an evaluation
 key), so a run continued with a new value would not be the run that was started."""
+
+
+DAMAGED = "damaged-checkpoints"
+"""Where a checkpoint that could not be read goes once the resumed run writes that step again."""
 
 
 class CheckpointError(ValueError):
@@ -87,6 +92,13 @@ class Checkpointer:
         import orbax.checkpoint as ocp
 
         step = int(state.env_steps)
+        existing = self.directory / str(step)
+        if existing.exists():  # a damaged checkpoint that the resume skipped: kept aside, not overwritten
+            aside = self.directory.parent / DAMAGED / str(step)
+            aside.parent.mkdir(parents=True, exist_ok=True)
+            shutil.rmtree(aside, ignore_errors=True)
+            existing.rename(aside)
+            self._manager.reload()
         self._manager.save(step, force=True, args=ocp.args.Composite(
             state=ocp.args.StandardSave(jax.device_get(state)),
             meta=ocp.args.JsonSave({"format_version": FORMAT_VERSION, **meta}),
@@ -313,14 +325,22 @@ def resume_point(run_dir: Path, members: Config | list[Config], abstract_state, 
         if not start_over:
             raise no_checkpoint_error(run_dir)
         return ResumePoint(None, {k: [] for k in metric_fields}, 0.0, [], None)
-    for i, step in enumerate(reversed(steps)):
+    failures: list[CheckpointError] = []
+    for step in reversed(steps):
         try:
             state, meta = load(run_dir, abstract_state, step)
             break
         except CheckpointError as err:
-            if i + 1 == len(steps) or "newer than" in str(err):
+            if "newer than" in str(err):
                 raise
-            say(f"zospi: {err}; resuming from the one before it ({steps[-2 - i]} env steps)")
+            failures.append(err)
+    else:
+        raise CheckpointError(str(failures[0]) + (f"; the {len(failures) - 1} before it cannot be read either"
+                                                  if len(failures) > 1 else ""))
+    if failures:
+        before = "the one before it" if len(failures) == 1 else f"the newest readable one ({len(failures)} skipped)"
+        say(f"zospi: {failures[0]}; resuming from {before} ({step} env steps); what cannot be read moves to "
+            f"{DAMAGED}/ when the run writes its step again")
     path = directory / str(step)
     try:
         saved = [Config.from_dict(v) for v in (meta.get("members") or [meta["config"]])]
