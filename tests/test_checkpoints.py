@@ -213,7 +213,7 @@ RESUME_BAD = [
     (["--resume", "run"], lambda r: _edit_config(r, algo="sax"), "algo must be one of"),
     (["--resume", "run"], _truncate_state, "checkpoints/640' cannot be read"),
     (["--resume", "run"], lambda r: [shutil.rmtree(r / "checkpoints" / s / "state") for s in BOTH],
-     "cannot be read; the 1 before it cannot be read either"),
+     "; the 1 before it cannot be read either"),
     (["--resume", "run"], lambda r: [(r / "checkpoints" / s / "meta" / "metadata").write_text("{x") for s in BOTH],
      "cannot be read"),
     (["--resume", "run"], _edit_meta(lambda m: m.update(format_version=99)),

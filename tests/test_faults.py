@@ -55,7 +55,7 @@ def chunk(report):
     print("CHUNK", report.env_steps, flush=True)
     time.sleep(float(sys.argv[3]))
 
-config = Config(**json.loads(sys.argv[2]))
+config = Config.from_dict(json.loads(sys.argv[2]))
 run_dir = Path(sys.argv[1])
 resume = (run_dir / "config.json").is_file()
 result = driver.run([config], run_dir=run_dir, resume=resume, start_over=True, progress=False, tensorboard=False,
@@ -90,6 +90,8 @@ class Child:
             except queue.Empty:
                 break
             if line is None:
+                code = self.proc.wait(timeout=60)
+                assert code in (0, -signal.SIGKILL), f"exit {code}: {self.proc.stderr.read()[-3000:]}"
                 return None
             if line.startswith("DONE"):
                 self.done = line
