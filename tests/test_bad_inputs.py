@@ -109,3 +109,32 @@ def test_help_still_prints_and_exits_0(argv, capsys):
     with pytest.raises(SystemExit) as exit_:
         cli.main(argv)
     assert exit_.value.code == 0 and "--total-steps" in capsys.readouterr().out
+
+
+def test_make_env_takes_a_config_or_a_name_and_says_which():
+    from zospi_jax.envs import EnvError, make_env
+
+    info = make_env(Config(env_kwargs={"size": 8}))
+    assert info.episode_length == 16 and info.observation_size == 2
+    with pytest.raises(EnvError, match="takes an env name \\(str\\) or a Config, got int"):
+        make_env(3)
+
+
+def test_the_final_line_keeps_a_small_return_readable():
+    assert cli.return_text(0.988) == "0.988" and cli.return_text(536.24) == "536.2" and cli.return_text(-12.345) == "-12.35"
+
+
+def test_zospi_algos_lists_each_algorithms_schedule_settings_and_diagnostics(capsys):
+    assert cli.main(["algos"]) == 0
+    out = capsys.readouterr().out
+    blocks = {line.split()[0]: [] for line in out.splitlines()[1:] if not line.startswith(" ")}
+    name = None
+    for line in out.splitlines()[1:]:
+        name = line.split()[0] if not line.startswith(" ") else name
+        blocks[name].append(line)
+    text = {k: "\n".join(v) for k, v in blocks.items()}
+    assert "actor_every=1" in text["zospi"] and "target_every=2" in text["zospi"]
+    assert "actor_every=2" in text["td3"] and "target_every=2" in text["td3"]
+    assert "actor_every=1" in text["zospi_ucb"] and "target_every=1" in text["zospi_ucb"]
+    assert "diagnostics (metrics.csv columns): actor_q, q_gap" in text["td3"]
+    assert "zo_from_global" in text["zospi"]

@@ -12,9 +12,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from zospi_jax import Config, ConfigError, train
-from zospi_jax.algos import Algorithm, AlgorithmError, Schedule, algorithm_names, make_policy_next_value, \
-    register_algorithm
+from zospi_jax import Config, train
+from zospi_jax import ConfigError
+from zospi_jax.algos import Algorithm, Schedule, make_policy_next_value, register_algorithm
+from zospi_jax.algos import AlgorithmError, algorithm_names
 from zospi_jax.algos.zospi import ZerothOrderSettings, scored_candidates
 from zospi_jax.core.networks import score_candidates
 from zospi_jax.core.sampling import sample_candidates

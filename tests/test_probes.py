@@ -85,3 +85,15 @@ def test_probe_script_statistics():
     low, high = wilson(9, 16)  # (p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n), z = 1.96
     np.testing.assert_allclose([low, high], [0.3318, 0.7690], atol=1e-3)
     assert wilson(0, 16)[0] == 0.0 and abs(wilson(0, 16)[1] - 0.1936) < 1e-3
+
+
+def test_a_probe_observes_the_constant_one_as_documented():
+    import jax
+
+    from zospi_jax.envs import make_env
+
+    for name in ("probe_two_peak", "probe_quadratic", "probe_multi_peak_6d"):
+        env = make_env(name).env
+        state = env.reset(jax.random.PRNGKey(3))
+        stepped = env.step(state, jax.numpy.zeros((env.action_size,)))
+        assert state.obs.tolist() == [1.0] and stepped.obs.tolist() == [1.0], name

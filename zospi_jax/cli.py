@@ -475,6 +475,8 @@ def _algos(argv: list[str]) -> int:
             kind = "|".join(map(str, typing.get_args(hint))) if typing.get_origin(hint) is typing.Literal else hint.__name__
             traced = ", traced" if f.name in algorithm.traced else ""
             print(f"{'':<{width}}    {f.name}={f.default}  ({kind}{traced})")
+        if algorithm.diagnostics:
+            print(f"{'':<{width}}    diagnostics (metrics.csv columns): {', '.join(algorithm.diagnostics)}")
     return 0
 
 

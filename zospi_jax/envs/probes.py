@@ -79,6 +79,9 @@ REWARDS = {
 
 
 class _ProbeBase(Env):
+    """A probe observes the constant ``[1.0]`` (one float, the same in every state; a bandit has
+    no state to tell apart), so its critic is a function of the action alone."""
+
     episode_length: int = 1
 
     def __init__(self, action_size: int = 1):

@@ -225,16 +225,24 @@ def _kind(value: Any) -> str | None:
     return None
 
 
-def make_env(name: str, *, env_kwargs: Mapping[str, Any] | None = None, backend: str = "mjx",
+def make_env(name: Any, *, env_kwargs: Mapping[str, Any] | None = None, backend: str = "mjx",
              episode_length: int = 0) -> EnvInfo:
     """Builds registered env ``name`` with its settings and wraps it (``wrap_env``).
 
     Args:
-        name: a registered name (``env_names()``).
+        name: a registered name (``env_names()``), or a ``Config``, whose ``env``, ``env_kwargs``,
+            ``backend`` and ``episode_length`` are then used (the other arguments must be left out).
         env_kwargs: the factory's keyword arguments.
         backend: the physics backend, passed to factories that take a ``backend`` argument.
         episode_length: > 0 overrides the env's time limit.
     """
+    if not isinstance(name, str):
+        if all(hasattr(name, a) for a in ("env", "env_settings", "backend", "episode_length")):  # a Config
+            if env_kwargs is not None or backend != "mjx" or episode_length:
+                raise EnvError("make_env(config) takes its env_kwargs, backend and episode_length from the config")
+            return make_env(name.env, env_kwargs=name.env_settings, backend=name.backend,
+                            episode_length=name.episode_length)
+        raise EnvError(f"make_env takes an env name (str) or a Config, got {type(name).__name__}")
     spec = get_spec(name)
     env_kwargs = dict(env_kwargs or {})
     check_env_kwargs(name, env_kwargs)
