@@ -43,6 +43,12 @@ def test_report_arithmetic_on_a_fake_clock():
     table = report.table().splitlines()
     assert table[1].split()[:3] == ["zospi", "0.5", "125.00"] and table[2].split()[:3] == ["td3", "1.0", "250.00"]
     assert " 2.00 " in table[2] and " 1.00 " in table[1]
+    # Every column is explained under the table; the scoring share is of the whole step.
+    notes = " ".join(table[3:])
+    for column in ("compile s", "step ms", "collect ms", "learn ms", "env steps/s", "per agent", "scoring", "vs first",
+                   "memory"):
+        assert f"{column} = " in notes, column
+    assert "100%" in table[1] and "of {iterations}" not in notes and "4 iterations" in notes
     as_json = report.to_dict()
     assert as_json["rows"][1]["time_over_first"] == 2.0 and as_json["population"] == 2
     assert zospi.memory_source in ("estimate", "device peak") and zospi.memory_bytes > 0
@@ -64,8 +70,39 @@ def test_bench_command_checks_first_then_writes_json_with_provenance(tmp_path, c
             "--repeats", "1", "--population", "2", "--out", str(tmp_path / "b.json")]
     assert main(args) == 0
     out, err = capsys.readouterr()
-    assert out.splitlines()[0].startswith("algo") and [line.split()[0] for line in out.splitlines()[1:]] == ["zospi", "sac"]
+    rows = out.split("\n\n")[0].splitlines()
+    assert rows[0].startswith("algo") and [line.split()[0] for line in rows[1:]] == ["zospi", "sac"]
     assert "zospi bench: zospi: compiling the training chunk" in err
     report = json.loads((tmp_path / "b.json").read_text())
     assert report["provenance"]["versions"]["jax"] and [r["algo"] for r in report["rows"]] == ["zospi", "sac"]
     assert report["config"]["num_envs"] == 4 and report["population"] == 2
+
+
+def test_learn_is_timed_as_the_step_runs_it(monkeypatch):
+    """The learn part is the trainer's own learning stage, the function the step calls, not a
+    program of its own: so the parts and the whole measure the same code."""
+    from zospi_jax.core import training
+    from zospi_jax.run import bench as bench_module
+
+    seen = []
+    real = training.make_learn
+
+    def spy(parts):
+        learn = real(parts)
+        seen.append(learn.learn)
+        return learn
+
+    monkeypatch.setattr(training, "make_learn", spy)
+    trainer = training.make_trainer(Config(**TINY))
+    assert trainer.learn is seen[-1]
+    calls = []
+    monkeypatch.setattr(bench_module, "make_trainer", lambda config, env=None: _counting(training.make_trainer(config, env), calls))
+    bench_module.time_parts(Config(**TINY), parts=("learn",), iterations=2, repeats=1)
+    assert calls == ["learn"]
+
+
+def _counting(trainer, calls):
+    def learn(*args):
+        calls.append("learn")
+        return trainer.learn(*args)
+    return trainer._replace(learn=learn)

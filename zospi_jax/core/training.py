@@ -123,6 +123,9 @@ class Trainer(NamedTuple):
     redraw_pool: Any
     """``(key, reset_pool) -> reset_pool``: a fresh pool of reset states drawn with ``key``, in
     ``reset_pool``'s dtypes: what every redraw computes (exposed for benchmarks and tests)."""
+    learn: Any = None
+    """The learning stage of one iteration, as the step runs it: ``(state, hp, key) -> (state,
+    losses, learned, diagnostics_sum, actor_steps)`` (``make_learn``; exposed for benchmarks)."""
 
 
 def population_axes(state: TrainState) -> TrainState:
@@ -518,7 +521,7 @@ def make_trainer(config: Config, env: Env | EnvInfo | None = None) -> Trainer:
 
     return Trainer(config, parts.env_info, parts.nets, parts.algorithm, parts.schedule, make_init(parts), train_chunk,
                    evaluate,
-                   learning.update, parts.policy, iterate, collecting.env_step, collecting.redraw_pool)
+                   learning.update, parts.policy, iterate, collecting.env_step, collecting.redraw_pool, learning.learn)
 
 
 def make_train(config: Config, env: Env | EnvInfo | None = None):

@@ -8,9 +8,9 @@ config with each algorithm of ``against``) it measures:
 * per vectorised iteration, the whole step and its two parts, each timed as its own compiled
   ``lax.scan`` of ``iterations`` iterations on a state whose replay already holds a batch:
   ``step`` (collect then learn), ``collect`` (acting, env step, auto-reset, replay insert: the
-  same program with learning switched off) and ``learn`` (the ``updates_per_step`` updates alone);
-  for an algorithm with a zeroth-order step, ``scoring`` (its actor loss alone, forward, on as many
-  batches as the updates);
+  same program with learning switched off) and ``learn`` (the step's own learning stage alone:
+  its ``updates_per_step`` updates); for an algorithm with a zeroth-order step, ``scoring`` (its
+  actor loss alone, forward, on as many batches as the updates);
 * env steps/s and updates/s per agent and for the population;
 * the memory: the device's peak where the backend reports one (GPUs, TPUs), else the
   ``population.estimate_memory`` figure, beside the device's capacity.
@@ -41,7 +41,9 @@ if TYPE_CHECKING:
 
 PARTS = ("step", "collect", "learn", "scoring")
 """What ``zospi bench`` reports (``scoring`` only for algorithms with a zeroth-order step)."""
-ALL_PARTS = PARTS + ("sampling",)
+ALL_PARTS = PARTS + ("sampling", "updates")
+"""``updates``: the ``updates_per_step`` updates as a scan of their own (outside the step's learning
+stage, with every update's outputs kept); ``sampling``: replay sampling alone."""
 
 
 @dataclass
@@ -72,8 +74,22 @@ class AlgoCost:
 
     @property
     def scoring_share(self) -> float | None:
-        """The zeroth-order scoring's share of the updates' time (None without one)."""
-        return self.seconds["scoring"] / self.seconds["learn"] if "scoring" in self.seconds else None
+        """The zeroth-order scoring pass, timed alone, over the whole step (None without one)."""
+        return self.seconds["scoring"] / self.seconds["step"] if "scoring" in self.seconds else None
+
+
+COLUMNS = """
+columns: compile s = tracing and compiling the training chunk; step ms = one vectorised iteration
+(collect then learn) of the whole population; collect ms = the same iteration with learning off;
+learn ms = the step's learning stage alone (its updates_per_step updates); env steps/s = of the
+population ({population} member(s)), from step ms, and updates/s = likewise; per agent = env
+steps/s and updates/s of one member; scoring = the zeroth-order scoring pass (the actor loss forward, as many
+batches as updates) timed alone, as a share of step ms; vs first = step ms over the first row's;
+memory = the device's peak, or the estimate, of its capacity. Each part is its own compiled scan
+of {iterations} iterations from the same state, timed the same way (best of the repeats after a
+warm-up); compiled alone, a part may fuse differently than inside the step, so parts need not
+add up to the step exactly.
+"""
 
 
 @dataclass
@@ -91,16 +107,16 @@ class BenchReport:
     def table(self) -> str:
         ratios = self.ratios()
         lines = [f"{'algo':<10} {'compile s':>9} {'step ms':>8} {'collect ms':>10} {'learn ms':>8} "
-                 f"{'env steps/s':>11} {'updates/s':>9} {'per agent':>17} {'scoring':>7} {'x first':>7} memory"]
+                 f"{'env steps/s':>11} {'updates/s':>9} {'per agent':>17} {'scoring':>7} {'vs first':>8} memory"]
         for r in self.rows:
             share = f"{100 * r.scoring_share:.0f}%" if r.scoring_share is not None else "-"
             per_agent = f"{r.env_steps_per_s_per_agent:.0f} / {r.updates_per_s_per_agent:.0f}"
             lines.append(f"{r.algo:<10} {r.compile_s:>9.1f} {1e3 * r.seconds['step']:>8.2f} "
                          f"{1e3 * r.seconds['collect']:>10.2f} {1e3 * r.seconds['learn']:>8.2f} "
                          f"{r.env_steps_per_s:>11.0f} {r.updates_per_s:>9.0f} {per_agent:>17} {share:>7} "
-                         f"{ratios[r.algo]:>7.2f} {r.memory_bytes / 2**30:.3g} of {r.capacity_bytes / 2**30:.3g} GiB "
+                         f"{ratios[r.algo]:>8.2f} {r.memory_bytes / 2**30:.3g} of {r.capacity_bytes / 2**30:.3g} GiB "
                          f"({r.memory_source})")
-        return "\n".join(lines) + "\n"
+        return "\n".join(lines) + "\n" + COLUMNS.format(population=self.population, iterations=self.iterations)
 
     def to_dict(self) -> dict[str, Any]:
         rows = [{**dataclasses.asdict(r), "env_steps_per_s_per_agent": r.env_steps_per_s_per_agent,
@@ -184,6 +200,10 @@ def time_parts(config: Config, *, env: Any = None, population: int = 1, iteratio
     def update(s, k):
         return learning.update(s, k, hp)
 
+    def learn(s, k):
+        """The step's own learning stage (its warm-up test, its updates, its reductions)."""
+        return learning.learn(s, hp, k)[0], None
+
     def sample(s, k):
         batch_sum = sum(jnp.sum(x) for x in jax.tree.leaves(replay.sample(s.replay, k).experience))
         return s.replace(episode_return=s.episode_return + batch_sum), None
@@ -194,8 +214,8 @@ def time_parts(config: Config, *, env: Any = None, population: int = 1, iteratio
         loss, _ = actor_loss(s.actor_params, s.view(), obs, k_loss, hp)
         return s.replace(episode_return=s.episode_return + loss), None
 
-    bodies = {"step": step, "collect": collect, "learn": per_update(update), "sampling": per_update(sample),
-              "scoring": per_update(score)}
+    bodies = {"step": step, "collect": collect, "learn": learn, "updates": per_update(update),
+              "sampling": per_update(sample), "scoring": per_update(score)}
     if "collect" in parts:
         acting = make_trainer(config.replace(**{**timing, "start_steps": 10**9}), env)
     if "scoring" in parts:
