@@ -16,8 +16,14 @@ from zospi_jax.cli import main
 from zospi_jax.run import tpu
 
 HAVE_LIBTPU = importlib.util.find_spec("libtpu") is not None
-needs_libtpu = pytest.mark.skipif(not HAVE_LIBTPU, reason=f"libtpu is not installed here ({tpu.INSTALL}): "
-                                                          "nothing is compiled for a TPU")
+_skip = pytest.mark.skipif(not HAVE_LIBTPU, reason=f"libtpu is not installed here ({tpu.INSTALL}): "
+                                                   "nothing is compiled for a TPU")
+
+
+def needs_libtpu(test):
+    """Compiles for a TPU: skipped without libtpu, and in the slow tier (each compile takes tens of
+    seconds on 2 cores)."""
+    return pytest.mark.slow(_skip(test))
 TINY = dict(total_steps=16, eval_every=8, num_envs=2, batch_size=4, buffer_size=64, start_steps=4, eval_episodes=1,
             actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=2, ensemble_size=2, updates_per_step=1)
 HOPPER = dict(TINY, env="hopper", backend="mjx", episode_length=4, mjx_solver="cg", mjx_jacobian="sparse",
@@ -73,8 +79,10 @@ def test_default_job_compiles_for_v5e_and_fits():
 
 
 @needs_libtpu
-@pytest.mark.parametrize("case", ["maze-zospi_ucb", "hopper-zospi", "hopper-zospi_ucb"])
+@pytest.mark.parametrize("case", ["maze-zospi_ucb", "hopper-zospi_ucb"])
 def test_chunk_compiles_for_v5e_and_fits(case):
+    """ZOSPI-UCB's chunk on the maze and on MJX hopper (ZOSPI's own is the default job's, above;
+    ZOSPI-UCB runs the same zeroth-order search, over an ensemble)."""
     env, algo = case.split("-")
     config = Config(algo=algo) if env == "maze" else Config(**HOPPER, algo=algo)
     target = tpu.resolve("v5e")

@@ -12,10 +12,31 @@ import os
 if not os.environ.get("DISPLAY"):
     os.environ.setdefault("MUJOCO_GL", "egl")
 
-from zospi_jax.config import Config, ConfigError, HyperParams  # noqa: E402
-from zospi_jax.run.runner import TrainResult, train  # noqa: E402
-from zospi_jax.core.training import make_train, make_trainer  # noqa: E402
-from zospi_jax.run.bench import BenchReport, bench  # noqa: E402
+from zospi_jax import quiet_imports  # noqa: E402
 
-__all__ = ["BenchReport", "Config", "ConfigError", "HyperParams", "TrainResult", "bench", "train", "make_train",
-           "make_trainer"]
+quiet_imports.install()  # mujoco.mjx's Warp lines, whenever MuJoCo is imported from now on
+
+_EXPORTS = {
+    "Config": "zospi_jax.config", "ConfigError": "zospi_jax.config", "HyperParams": "zospi_jax.config",
+    "TrainResult": "zospi_jax.run.runner", "train": "zospi_jax.run.runner",
+    "make_train": "zospi_jax.core.training", "make_trainer": "zospi_jax.core.training",
+    "BenchReport": "zospi_jax.run.bench", "bench": "zospi_jax.run.bench",
+}
+"""What ``from zospi_jax import NAME`` gives, imported on first use (PEP 562): ``zospi --help``
+then starts without importing jax, brax or the trainer."""
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        import importlib
+
+        value = getattr(importlib.import_module(_EXPORTS[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'zospi_jax' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS))

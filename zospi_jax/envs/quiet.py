@@ -29,8 +29,7 @@ import re
 import sys
 import warnings
 
-WARP_PRINTS = re.compile(r"Failed to import (warp|mujoco_warp): .*No module named .*warp")
-"""A line ``mujoco.mjx`` prints when NVIDIA Warp is not installed."""
+from zospi_jax.quiet_imports import WARP_PRINTS  # noqa: E402  (the one pattern of those lines)
 BRAX_DEPRECATION = r"Brax System, piplines and environments are not actively being maintained"
 """Start of brax's ``UserWarning`` (its own spelling), issued by ``brax.io.mjcf``."""
 MUJOCO_DEPRECATIONS = re.compile(r"compiler attribute 'settotalmass' is deprecated")
