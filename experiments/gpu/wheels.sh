@@ -19,19 +19,25 @@ pkgs=(
   Pygments==2.21.0 flashbax==0.1.3
   # the command line (tyro) and YAML configs
   tyro==1.0.17 docstring-parser==0.18.0 typeguard==4.7.0 typing-extensions==4.16.0 pyyaml==6.0.4
-  # the end-to-end peer, rejax's TD3, and what it imports (decorator is tensorflow-probability's)
-  rejax==0.1.3 gymnax==0.0.9 distrax==0.1.9 tfp-nightly==0.26.0.dev20261128 decorator==5.3.2
-  cloudpickle==3.1.3 gast==0.7.0 dm-tree==0.1.10 gymnasium==1.4.0 farama-notifications==0.0.6
+  cloudpickle==3.1.3 gast==0.7.0 dm-tree==0.1.10 decorator==5.3.2 farama-notifications==0.0.6
   wrapt==2.5.2 tqdm==4.70.1
   "$@"
 )
+# The end-to-end peer, rejax's TD3, and what it imports only for itself: kept in .whl-peers/, since
+# the checkout and .whl together already come near the 64 MiB that may travel. Carry it (".whl-peers")
+# only for the calls that run the peers' cells, and install both folders' wheels then.
+peers=(rejax==0.1.3 gymnax==0.0.9 distrax==0.1.9 tfp-nightly==0.26.0.dev20261128 gymnasium==1.4.0)
 plat=()
 for p in manylinux_2_17_x86_64 manylinux2014_x86_64 manylinux_2_24_x86_64 manylinux_2_27_x86_64 \
          manylinux_2_28_x86_64 manylinux_2_31_x86_64 manylinux_2_34_x86_64 manylinux_2_35_x86_64 manylinux1_x86_64; do
   plat+=(--platform "$p")
 done
-for p in "${pkgs[@]}"; do
+grep -qx '/.whl-peers/' .git/info/exclude 2>/dev/null || echo '/.whl-peers/' >> .git/info/exclude
+mkdir -p .whl-peers
+fetch() {  # fetch FOLDER SPEC
   python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 \
-    --implementation cp "${plat[@]}" -d .whl "$p" 2>&1 | grep -v WARNING || true
-done
-du -sh .whl
+    --implementation cp "${plat[@]}" -d "$1" "$2" 2>&1 | grep -v WARNING || true
+}
+for p in "${pkgs[@]}"; do fetch .whl "$p"; done
+for p in "${peers[@]}"; do fetch .whl-peers "$p"; done
+du -sh .whl .whl-peers
