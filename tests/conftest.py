@@ -87,3 +87,20 @@ def chunk_traced_once():
         chunk = jax.jit(chex.assert_max_traces(trainer.train_chunk, n=1))
         return chunk, trainer.init(jax.random.PRNGKey(0), hp), hp
     return build
+
+
+SLOW_TESTS = Path(__file__).with_name("slow_tests.txt")
+"""The tests the quick tier leaves out (one ``file::function`` a line)."""
+
+
+def slow_test_names() -> set[str]:
+    lines = SLOW_TESTS.read_text().splitlines()
+    return {line.strip() for line in lines if line.strip() and not line.startswith("#")}
+
+
+def pytest_collection_modifyitems(config, items):
+    """Marks the tests of ``slow_tests.txt`` slow (``pytest -m "not slow"``: the quick tier)."""
+    slow = slow_test_names()
+    for item in items:
+        if item.nodeid.split("[")[0] in slow:
+            item.add_marker(pytest.mark.slow)

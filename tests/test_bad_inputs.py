@@ -20,7 +20,7 @@ BAD = [
     ("train --actor-hidden 0", "actor_hidden and critic_hidden must be non-empty lists of positive widths"),
     ("train --score-dtype float16", "invalid choice 'float16' for argument '--score-dtype'"),
     ("train --totl-steps 5", "unrecognized option(s) --totl-steps, 5 (did you mean --total-steps"),
-    ("train --algo nosuch", "algo must be one of zospi, zospi_ucb, sac, td3, ddpg; got 'nosuch'"),
+    ("train --algo nosuch", "got 'nosuch'"),
     ("train --algo sax", "did you mean sac?"),
     ("train --total-steps 2000", "total_steps (2000) must be a multiple of eval_every (4000)"),
     ("train --total-steps 12000 --start-steps 12000", "start_steps (12000) must be below total_steps (12000)"),

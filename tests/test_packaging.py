@@ -43,3 +43,12 @@ def test_a_checkout_on_the_path_finds_zospi_jax_envs_in_envs(tmp_path):
                          check=True).stdout.split()
     assert out == [str(ROOT / "zospi_jax" / "envs" / "__init__.py"), "zospi_jax.envs.maze"]
     assert (ROOT / "envs").resolve() == (ROOT / "zospi_jax" / "envs").resolve()  # the top-level folder
+
+
+def test_every_test_the_quick_tier_leaves_out_still_exists():
+    from conftest import slow_test_names
+
+    root = Path(__file__).resolve().parents[1]
+    missing = [name for name in sorted(slow_test_names())
+               if f"def {name.split('::')[1]}(" not in (root / name.split("::")[0]).read_text()]
+    assert not missing, f"tests/slow_tests.txt names tests that no longer exist: {missing}"
