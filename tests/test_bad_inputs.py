@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from zospi_jax import Config, cli
+from zospi_jax import Config, ConfigError, cli
 from zospi_jax.storage.checkpointing import write_run_config
 
 BAD = [
@@ -138,3 +138,38 @@ def test_zospi_algos_lists_each_algorithms_schedule_settings_and_diagnostics(cap
     assert "actor_every=1" in text["zospi_ucb"] and "target_every=1" in text["zospi_ucb"]
     assert "diagnostics (metrics.csv columns): actor_q, q_gap" in text["td3"]
     assert "zo_from_global" in text["zospi"]
+
+
+def test_a_shape_error_in_a_users_algorithm_is_one_error_before_anything_is_written(tmp_path, monkeypatch, capsys):
+    """The program is traced abstractly before it compiles: a user's loss that indexes past its
+    candidates fails there, as one error naming the algorithm and its line, before any folder."""
+    import jax.numpy as jnp
+
+    from zospi_jax import train
+    from zospi_jax.algos import Algorithm, Schedule, make_policy_next_value, register_algorithm
+
+    def make_broken_loss(nets, config):
+        def broken_loss(actor_params, view, obs, key, hp):
+            action = nets.actor.apply(actor_params, obs)
+            return jnp.mean(action @ jnp.ones((7, 3))), {}  # the maze has 2 action dimensions, not 7
+        return broken_loss
+
+    register_algorithm(Algorithm(name="broken_k", summary="a shape error", schedule=lambda c: Schedule(num_critics=2),
+                                 make_actor_loss=make_broken_loss,
+                                 make_next_value=lambda nets, c: make_policy_next_value(nets, smoothing=True)),
+                       replace=True)
+    small = dict(algo="broken_k", env_kwargs={"size": 8}, total_steps=64, eval_every=32, num_envs=4, start_steps=16,
+                 batch_size=8, eval_episodes=1, actor_hidden=(8,), critic_hidden=(8,))
+    with pytest.raises(ConfigError, match=r"algo broken_k on env four_solution_maze: the training program does not "
+                                          r"trace \(at test_bad_inputs.py:\d+, in broken_loss\)"):
+        train(Config(**small), run_dir=tmp_path / "run", progress=False)
+    assert not (tmp_path / "run").exists()
+    monkeypatch.chdir(tmp_path)
+    capsys.readouterr()
+    flags = ["--algo", "broken_k", "--env-kwargs", "size=8", "--total-steps", "64", "--eval-every", "32",
+             "--num-envs", "4", "--start-steps", "16", "--batch-size", "8", "--eval-episodes", "1",
+             "--actor-hidden", "8", "--critic-hidden", "8", "--run-dir", "cli-run", "--no-progress"]
+    assert cli.main(["train", *flags]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("zospi: error: algo broken_k") and "training broken_k" not in err[0]
+    assert not (tmp_path / "cli-run").exists()

@@ -255,7 +255,7 @@ def test_bad_resume_input_stops_cleanly_and_changes_nothing(reference, tmp_path,
     assert code == 2
     assert "Traceback" not in err
     assert message in " ".join(err.split()), err
-    assert err.count("zospi: error:") <= 1
+    assert len(err.strip().splitlines()) == 1, err  # one line: no library warning before it
     assert _tree_hash(tmp_path) == before
 
 
