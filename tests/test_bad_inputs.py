@@ -146,7 +146,7 @@ def test_a_shape_error_in_a_users_algorithm_is_one_error_before_anything_is_writ
     import jax.numpy as jnp
 
     from zospi_jax import train
-    from zospi_jax.algos import Algorithm, Schedule, make_policy_next_value, register_algorithm
+    from zospi_jax.algos import Algorithm, Schedule, make_policy_next_value
 
     def make_broken_loss(nets, config):
         def broken_loss(actor_params, view, obs, key, hp):
@@ -154,10 +154,12 @@ def test_a_shape_error_in_a_users_algorithm_is_one_error_before_anything_is_writ
             return jnp.mean(action @ jnp.ones((7, 3))), {}  # the maze has 2 action dimensions, not 7
         return broken_loss
 
-    register_algorithm(Algorithm(name="broken_k", summary="a shape error", schedule=lambda c: Schedule(num_critics=2),
-                                 make_actor_loss=make_broken_loss,
-                                 make_next_value=lambda nets, c: make_policy_next_value(nets, smoothing=True)),
-                       replace=True)
+    from zospi_jax.algos import registry
+
+    broken = Algorithm(name="broken_k", summary="a shape error", schedule=lambda c: Schedule(num_critics=2),
+                       make_actor_loss=make_broken_loss,
+                       make_next_value=lambda nets, c: make_policy_next_value(nets, smoothing=True))
+    monkeypatch.setitem(registry._REGISTRY, "broken_k", broken)  # registered for this test only
     small = dict(algo="broken_k", env_kwargs={"size": 8}, total_steps=64, eval_every=32, num_envs=4, start_steps=16,
                  batch_size=8, eval_episodes=1, actor_hidden=(8,), critic_hidden=(8,))
     with pytest.raises(ConfigError, match=r"algo broken_k on env four_solution_maze: the training program does not "
