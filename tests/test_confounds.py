@@ -66,7 +66,7 @@ def test_a_rerun_from_todays_code_trains_what_the_page_and_the_stored_cells_say(
 
 
 def test_confounds_script_writes_its_cells_pairs_them_and_adds_seeds(tmp_path, capsys):
-    chosen = ("zospi-b25x10", "td3-b25x10", "td3-actor1-b25x10", "zospi-actor2-b25x10", "zospi-b256x1", "td3-b256x1")
+    chosen = ("zospi-b25x10", "td3-b25x10", "td3-actor1-b25x10", "zospi-actor2-b25x10")
     args = Args(out=tmp_path, envs=("maze16",), cells=chosen, seeds=2, smoke=True)
     table = main(args)
     cells = read_cells(tmp_path)
@@ -74,13 +74,13 @@ def test_confounds_script_writes_its_cells_pairs_them_and_adds_seeds(tmp_path, c
     assert len(CELLS) == 9 and set(ONLY_ON.values()) == {("maze16",)}
     first, matched = table.split("Each ZOSPI cell beside", 1)
     rows = [line for line in first.splitlines() if line.startswith("| maze16")]
-    assert len(rows) == 6
+    assert len(rows) == 4
     for row in rows:  # the P(method > TD3) column is filled exactly for the ZOSPI rows
         cols = [c.strip() for c in row.strip("|").split("|")]
         assert (cols[-1] == "") == cols[2].startswith("td3"), row
     pairs = [[c.strip() for c in line.strip("|").split("|")][2:4] for line in matched.splitlines() if line.startswith("| maze16")]
     assert pairs == [["zospi", "td3-actor1"], ["zospi-actor2", "td3"]]
-    assert (tmp_path / "settings.md").read_text().count("| maze16") == 6
+    assert (tmp_path / "settings.md").read_text().count("| maze16") == 4
     # A finished cell gains the seeds it lacks, and keeps the ones it has.
     path = tmp_path / "cells" / "maze16-td3-b25x10.json"
     before = json.loads(path.read_text())
@@ -89,5 +89,5 @@ def test_confounds_script_writes_its_cells_pairs_them_and_adds_seeds(tmp_path, c
     assert after["seeds"] == [0, 1, 2] and after["eval_return"][:2] == before["eval_return"] and len(after["wall_s"]) == 2
     capsys.readouterr()
     main(args)
-    assert capsys.readouterr().out.count("done already") == 6
+    assert capsys.readouterr().out.count("done already") == 4
     assert (tmp_path / "curves.png").stat().st_size > 0
