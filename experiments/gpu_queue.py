@@ -54,7 +54,7 @@ study, Figure 3, the benchmarks). A cell whose training state cannot travel and 
 than one call (``long`` in ``--status``: the authors' ratio runs, 8 envs with 80 updates per
 vectorised step since one env costs ~7.8 ms a physics step, i.e. 10 updates per interaction at an
 eighth of the physics time; halfcheetah at 10 seeds; width 8) starts only with ``--long``, and
-with ``--device-left`` only while the device time left holds every call it needs in a row
+with ``--time-available`` only while that time holds every call it needs in a row
 (``calls_needed``): on a bare next machine it would start again and take every call's time from
 the cells after it. A long cell partway on a warm machine goes on under the same rule. These cells
 cannot be cut into pieces that travel: a population's seeds cost about what one seed costs on a
@@ -719,13 +719,13 @@ class Args:
     state does not fit the archive); make the next call at once, with --long again."""
     commit: str | None = None
     """The commit to record (default: git's, where the checkout is a git repository)."""
-    device_left: float | None = None
-    """Device seconds left for this and later calls (the device tool's ``budget_left_s``, read
-    just before this call): a cell whose state does not travel and that needs more calls than
-    this one starts only while all of them fit in it (``calls_needed``); None: no such check."""
+    time_available: float | None = None
+    """Seconds of GPU machine time you can still spend on this call and the ones after it: a cell
+    whose state does not travel and that needs more calls than this one starts only while all of
+    them fit in it (``calls_needed``); None: no such check."""
     call_overhead: float = 90.0
-    """Device seconds a call costs beyond ``--time-limit`` (transfers, the wheels install, the
-    machine held between two calls), for ``--device-left``."""
+    """Seconds a call costs beyond ``--time-limit`` (copying files to and from the machine, the
+    wheels install, the machine kept between two calls), for ``--time-available``."""
     compilation_cache: Path = Path("/tmp/zospi-jax-cache")
     """jax's persistent compilation cache for every cell (helps on a warm machine)."""
 
@@ -740,19 +740,19 @@ def calls_needed(remaining_s: float, left_s: float, budget_s: float) -> int:
     return 1 + max(0, math.ceil((remaining_s - left_s) / budget_s))
 
 
-def fits_device_time(cell: Cell, remaining_s: float, left_s: float, args: Args) -> tuple[bool, str]:
-    """Whether ``cell`` may start under ``--device-left``: a cell whose state travels may always
+def fits_time_available(cell: Cell, remaining_s: float, left_s: float, args: Args) -> tuple[bool, str]:
+    """Whether ``cell`` may start under ``--time-available``: a cell whose state travels may always
     start (a cut-off piece goes on anywhere); one whose state does not, only while the calls it
-    needs in a row fit the device time left."""
-    if args.device_left is None or cell.travels or remaining_s <= left_s:
+    needs in a row fit that time."""
+    if args.time_available is None or cell.travels or remaining_s <= left_s:
         return True, ""
     budget = args.time_limit - args.reserve
     calls = calls_needed(remaining_s, left_s, budget)
     need = calls * (args.time_limit + args.call_overhead)
-    if need <= args.device_left:
+    if need <= args.time_available:
         return True, ""
-    return False, (f"needs {calls} calls in a row on one warm machine (~{need:.0f} s of device time), "
-                   f"{args.device_left:.0f} s left")
+    return False, (f"needs {calls} calls in a row on one warm machine (~{need:.0f} s of machine time), "
+                   f"{args.time_available:.0f} s available")
 
 
 def run_queue(queue: list[Cell], args: Args, *, clock: Callable[[], float] = time.monotonic,
@@ -784,7 +784,7 @@ def run_queue(queue: list[Cell], args: Args, *, clock: Callable[[], float] = tim
         left = deadline - clock()
         if left <= 1:
             break
-        fits, why = fits_device_time(cell, s.remaining_s or cell.cost_s, left, args)
+        fits, why = fits_time_available(cell, s.remaining_s or cell.cost_s, left, args)
         if not fits:
             say(f"[{cell.name}] not started: {why}")
             continue

@@ -223,14 +223,14 @@ def test_a_cell_of_two_calls_starts_only_while_device_time_holds_both(tmp_path, 
     clock = FakeClock()
     queue = [long_cell("two-calls", 900, clock), long_cell("one-call", 300, clock)]
     base = ["--time-limit", "540", "--reserve", "25", "--long", "--call-overhead", "90"]
-    # 900 s with 515 s a call: two calls of 540 + 90 s = 1260 s of device time
-    gq.main([*base, "--state", str(tmp_path / "a"), "--device-left", "1200"], queue=queue, clock=clock)
+    # 900 s with 515 s a call: two calls of 540 + 90 s = 1260 s of machine time
+    gq.main([*base, "--state", str(tmp_path / "a"), "--time-available", "1200"], queue=queue, clock=clock)
     out = capsys.readouterr().out
     assert "[two-calls] not started: needs 2 calls in a row" in out and "[one-call] start" in out
     assert not (gq.cell_dir(tmp_path / "a", "two-calls") / "done.txt").exists()
-    gq.main([*base, "--state", str(tmp_path / "b"), "--device-left", "1300"], queue=queue, clock=clock)
+    gq.main([*base, "--state", str(tmp_path / "b"), "--time-available", "1300"], queue=queue, clock=clock)
     assert "[two-calls] start" in capsys.readouterr().out
-    gq.main([*base, "--state", str(tmp_path / "c")], queue=queue, clock=clock)  # no --device-left: no check
+    gq.main([*base, "--state", str(tmp_path / "c")], queue=queue, clock=clock)  # no --time-available: no check
     assert "[two-calls] start" in capsys.readouterr().out
     assert gq.calls_needed(900, 515, 515) == 2 and gq.calls_needed(300, 515, 515) == 1
     assert gq.calls_needed(1100, 200, 515) == 3
