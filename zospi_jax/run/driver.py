@@ -167,7 +167,8 @@ def check_program(program: Program) -> None:
     """Traces the initial state and one chunk (and so every kind of update in it) abstractly,
     with ``jax.eval_shape``: a shape or type error anywhere in the program, an algorithm's own
     code included, becomes one ``ConfigError`` naming the algorithm and the line it came from,
-    before anything compiles or is written. The trace is the one the compile then reuses."""
+    before anything compiles or is written. It traces only (no compile): the chunk is traced again
+    when it is compiled."""
     import traceback
 
     config = program.members[0]
