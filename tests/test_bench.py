@@ -28,6 +28,14 @@ def fake_best_time(seconds):
     return best_time
 
 
+def fake_best_times(seconds):
+    """``best_times`` on ``fake_best_time``'s costs."""
+    def best_times(calls, repeats=3, clock=None):
+        return {name: seconds(fn.__name__, args) for name, (fn, args) in calls.items()}
+
+    return best_times
+
+
 class FakeClock:
     """``time.perf_counter`` that moves only when the test moves it, or by ``tick`` seconds after
     every reading (then every interval between two readings is ``tick``)."""
@@ -107,7 +115,7 @@ def test_training_step_benchmark_figures_from_known_costs(tmp_path, capsys, monk
 
     monkeypatch.setattr(bench, "best_time", fake_best_time(seconds))
     # The profile's parts time in zospi_jax.run.bench (the module: the package's `bench` is the function).
-    monkeypatch.setattr(importlib.import_module("zospi_jax.run.bench"), "best_time", fake_best_time(seconds))
+    monkeypatch.setattr(importlib.import_module("zospi_jax.run.bench"), "best_times", fake_best_times(seconds))
     monkeypatch.setattr(bench, "OVERHEAD_TARGET_MIN_ENVS", 8)  # judged at both widths: one misses, one meets
     out = tmp_path / "bench.json"
     assert bench.main(["--envs", MAZE, "--num-envs", "8", "1024", "--iterations", str(iterations), "--skip", "e2e",

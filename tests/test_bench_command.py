@@ -106,3 +106,51 @@ def _counting(trainer, calls):
         calls.append("learn")
         return trainer.learn(*args)
     return trainer._replace(learn=learn)
+
+
+def test_parts_are_timed_interleaved_so_a_passing_load_reaches_each_alike():
+    """A load that arrives halfway through the timing would slow only the parts timed last if the
+    parts were timed one after another (the scoring pass measured above the step that holds it);
+    interleaved, every part gets its quiet repeat."""
+    import numpy as np
+
+    from zospi_jax.run.bench import best_times
+
+    now, order = [0.0], []
+    costs = {"step": 1.0, "scoring": 0.9}
+
+    def program(name):
+        def run():
+            order.append(name)
+            timed = len(order) - len(costs)  # the warm-ups come first
+            load = 2.0 if timed > 3 else 1.0  # the second half of the six timed calls is loaded
+            now[0] += costs[name] * load
+            return np.zeros(())
+        run.__name__ = name
+        return run
+
+    best = best_times({name: (program(name), ()) for name in costs}, repeats=3, clock=lambda: now[0])
+    assert order == ["step", "scoring"] * 4  # warm-ups, then each repeat times every part in turn
+    assert best == pytest.approx({"step": 1.0, "scoring": 0.9})
+    # One after another (the old way), the scoring pass would be timed loaded only: 1.8 s, 180% of the step.
+
+
+def test_no_share_over_100_percent_is_printed():
+    """A scoring pass timed above its own step is noise, not a share: the row says n/a* and the
+    table says why."""
+    from zospi_jax.run.bench import AlgoCost, BenchReport
+
+    def row(scoring):
+        return AlgoCost("zospi", 1.0, {"step": 0.010, "collect": 0.001, "learn": 0.009, "scoring": scoring}, 800.0,
+                        1000.0, 1, 1, "estimate", 2, "estimate")
+
+    fine, over = row(0.006), row(0.0127)
+    assert fine.scoring_share == pytest.approx(0.6) and not fine.scoring_over_step
+    assert over.scoring_share is None and over.scoring_over_step
+    table = BenchReport(Config(), 1, 20, [fine, over]).table()
+    lines = table.splitlines()
+    assert " 60% " in lines[1] and " n/a* " in lines[2] and "127%" not in table
+    assert "n/a* = the scoring pass was timed above the whole step" in table
+    assert "n/a*" not in BenchReport(Config(), 1, 20, [fine]).table()
+    as_json = BenchReport(Config(), 1, 20, [fine, over]).to_dict()["rows"]
+    assert as_json[1]["scoring_share"] is None and as_json[1]["scoring_over_step"] is True

@@ -15,8 +15,8 @@ config with each algorithm of ``against``) it measures:
 * the memory: the device's peak where the backend reports one (GPUs, TPUs), else the
   ``population.estimate_memory`` figure, beside the device's capacity.
 
-Timings are the best of ``repeats`` calls after a warm-up call (``best_time``), measured with ``clock`` (a fake
-one in tests). The scripts in ``experiments/`` (``bench_updates``, ``bench``, ``bench_population``) time
+Timings are the best of ``repeats`` calls after a warm-up call, the parts of one config
+interleaved (``best_times``), measured with ``clock`` (a fake one in tests). The scripts in ``experiments/`` (``bench_updates``, ``bench``, ``bench_population``) time
 through ``best_time``, ``time_parts`` and ``measure_algo``. Nothing here writes a file; ``zospi bench
 --out FILE`` writes the report as JSON with its provenance.
 """
@@ -74,8 +74,18 @@ class AlgoCost:
 
     @property
     def scoring_share(self) -> float | None:
-        """The zeroth-order scoring pass, timed alone, over the whole step (None without one)."""
-        return self.seconds["scoring"] / self.seconds["step"] if "scoring" in self.seconds else None
+        """The zeroth-order scoring pass, timed alone, over the whole step: None without one, and
+        None when the scoring pass was timed above the step that contains it (a share over 100%
+        says only that the machine's load or the programs' fusion moved more than the share;
+        ``scoring_over_step`` says which rows, and the table marks them)."""
+        if "scoring" not in self.seconds or self.scoring_over_step:
+            return None
+        return self.seconds["scoring"] / self.seconds["step"]
+
+    @property
+    def scoring_over_step(self) -> bool:
+        """The scoring pass was timed longer than the whole step that contains it."""
+        return "scoring" in self.seconds and self.seconds["scoring"] > self.seconds["step"]
 
 
 COLUMNS = """
@@ -86,9 +96,13 @@ population ({population} member(s)), from step ms, and updates/s = likewise; per
 steps/s and updates/s of one member; scoring = the zeroth-order scoring pass (the actor loss forward, as many
 batches as updates) timed alone, as a share of step ms; vs first = step ms over the first row's;
 memory = the device's peak, or the estimate, of its capacity. Each part is its own compiled scan
-of {iterations} iterations from the same state, timed the same way (best of the repeats after a
-warm-up); compiled alone, a part may fuse differently than inside the step, so parts need not
-add up to the step exactly.
+of {iterations} iterations from the same state; the parts are timed interleaved (every repeat
+times each part once, in turn) and the best repeat of each counts, after a warm-up. Compiled alone,
+a part may fuse differently than inside the step, so parts need not add up to the step exactly.
+"""
+
+SCORING_OVER_STEP = """n/a* = the scoring pass was timed above the whole step that contains it: the machine's load moved
+more than the share (rerun with more --repeats on a quieter machine); no share is printed for it.
 """
 
 
@@ -109,19 +123,23 @@ class BenchReport:
         lines = [f"{'algo':<10} {'compile s':>9} {'step ms':>8} {'collect ms':>10} {'learn ms':>8} "
                  f"{'env steps/s':>11} {'updates/s':>9} {'per agent':>17} {'scoring':>7} {'vs first':>8} memory"]
         for r in self.rows:
-            share = f"{100 * r.scoring_share:.0f}%" if r.scoring_share is not None else "-"
+            share = "n/a*" if r.scoring_over_step else (
+                f"{100 * r.scoring_share:.0f}%" if r.scoring_share is not None else "-")
             per_agent = f"{r.env_steps_per_s_per_agent:.0f} / {r.updates_per_s_per_agent:.0f}"
             lines.append(f"{r.algo:<10} {r.compile_s:>9.1f} {1e3 * r.seconds['step']:>8.2f} "
                          f"{1e3 * r.seconds['collect']:>10.2f} {1e3 * r.seconds['learn']:>8.2f} "
                          f"{r.env_steps_per_s:>11.0f} {r.updates_per_s:>9.0f} {per_agent:>17} {share:>7} "
                          f"{ratios[r.algo]:>8.2f} {r.memory_bytes / 2**30:.3g} of {r.capacity_bytes / 2**30:.3g} GiB "
                          f"({r.memory_source})")
-        return "\n".join(lines) + "\n" + COLUMNS.format(population=self.population, iterations=self.iterations)
+        notes = COLUMNS.format(population=self.population, iterations=self.iterations)
+        if any(r.scoring_over_step for r in self.rows):
+            notes += SCORING_OVER_STEP
+        return "\n".join(lines) + "\n" + notes
 
     def to_dict(self) -> dict[str, Any]:
         rows = [{**dataclasses.asdict(r), "env_steps_per_s_per_agent": r.env_steps_per_s_per_agent,
                  "updates_per_s_per_agent": r.updates_per_s_per_agent, "scoring_share": r.scoring_share,
-                 "time_over_first": self.ratios()[r.algo]} for r in self.rows]
+                 "scoring_over_step": r.scoring_over_step, "time_over_first": self.ratios()[r.algo]} for r in self.rows]
         return {"config": self.config.to_dict(), "population": self.population, "iterations": self.iterations,
                 "rows": rows}
 
@@ -129,13 +147,24 @@ class BenchReport:
 def best_time(fn: Callable, *args: Any, repeats: int = 3, clock: Callable[[], float] = time.perf_counter) -> float:
     """Fastest of ``repeats`` timed calls of ``fn(*args)`` (each up to ``block_until_ready``) after one
     warm-up call, which compiles and fills caches: the least noisy estimate of a call's cost on a
-    shared machine. Every benchmark here and in ``experiments/`` times through this function."""
-    jax.block_until_ready(fn(*args))
-    best = float("inf")
-    for _ in range(repeats):
-        start = clock()
+    shared machine. Every benchmark here and in ``experiments/`` times through this function or
+    through ``best_times`` (several programs, interleaved)."""
+    return best_times({"call": (fn, args)}, repeats=repeats, clock=clock)["call"]
+
+
+def best_times(calls: dict[str, tuple[Callable, tuple]], *, repeats: int = 3,
+               clock: Callable[[], float] = time.perf_counter) -> dict[str, float]:
+    """``best_time`` of several programs, interleaved: each is warmed up (compiled) first, then every
+    repeat times each program once, in turn. A load that comes and goes on a shared machine then
+    reaches every program alike, so the ratio of two parts is not the ratio of two moments."""
+    for fn, args in calls.values():
         jax.block_until_ready(fn(*args))
-        best = min(best, clock() - start)
+    best = {name: float("inf") for name in calls}
+    for _ in range(repeats):
+        for name, (fn, args) in calls.items():
+            start = clock()
+            jax.block_until_ready(fn(*args))
+            best[name] = min(best[name], clock() - start)
     return best
 
 
@@ -156,7 +185,7 @@ def time_parts(config: Config, *, env: Any = None, population: int = 1, iteratio
                say: Callable[[str], None] = lambda _: None) -> dict[str, float]:
     """Seconds per vectorised iteration (of the whole population) of each part of ``config``'s
     training step, each its own compiled ``lax.scan`` of ``iterations`` iterations on one state
-    whose replay holds a batch, timed by ``best_time``.
+    whose replay holds a batch, timed interleaved by ``best_times``.
 
     Parts: ``step`` (collect then learn), ``collect`` (acting, env step, auto-reset, replay insert),
     ``learn`` (the ``updates_per_step`` updates alone), ``scoring`` (the actor loss alone, forward,
@@ -222,11 +251,9 @@ def time_parts(config: Config, *, env: Any = None, population: int = 1, iteratio
         if learning.algorithm.scored_actions(config) <= 1:
             raise ValueError(f"{config.algo} has no zeroth-order step to time (part 'scoring')")
         actor_loss = learning.algorithm.make_actor_loss(learning.nets, learning.config)
-    seconds = {}
-    for name in parts:
-        say(f"{config.algo}: timing {name}")
-        seconds[name] = best_time(scan(name, bodies[name]), state, keys, repeats=repeats, clock=clock) / iterations
-    return seconds
+    say(f"{config.algo}: timing {', '.join(parts)} (interleaved, best of {repeats})")
+    best = best_times({name: (scan(name, bodies[name]), (state, keys)) for name in parts}, repeats=repeats, clock=clock)
+    return {name: best[name] / iterations for name in parts}
 
 
 def compile_seconds(config: Config, *, env: Any = None, population: int = 1,
