@@ -64,3 +64,49 @@ def test_an_env_setting_of_the_wrong_type_is_one_error_line_before_anything_is_a
     assert proc.stderr.splitlines() == [
         "zospi: error: env 'gymnax/Pendulum-v1' setting max_torque takes a number (its default is 2.0), got 'abc'"]
     assert proc.stdout == "" and not (tmp_path / "run").exists() and not (tmp_path / "runs").exists()
+
+
+def test_libtpu_installed_without_a_tpu_prints_none_of_its_start_up_warnings(tmp_path):
+    """``pip install -e '.[tpu]'`` (for ``zospi bench --tpu``) on a machine with no TPU: jax's first
+    backend start would load libtpu and print its ``could not determine TPU accelerator type``
+    screen; importing zospi_jax first keeps jax on the CPU, quietly."""
+    import importlib.util
+
+    import pytest
+
+    from zospi_jax import quiet_imports
+
+    if importlib.util.find_spec("libtpu") is None:
+        pytest.skip("libtpu is not installed here (pip install -e '.[tpu]'): nothing to hold back")
+    if quiet_imports._present(quiet_imports.TPU_DEVICE_NODES + quiet_imports.GPU_DEVICE_NODES):
+        pytest.skip("this machine has a TPU or GPU device node: jax starts that backend, as it should")
+    env = {k: v for k, v in os.environ.items() if k != "JAX_PLATFORMS"}
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))
+    code = "import zospi_jax, jax, os; print(jax.devices()[0].platform, os.environ['JAX_PLATFORMS'])"
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split() == ["cpu", "cpu"]
+    assert "TPU" not in proc.stderr, proc.stderr[-2000:]
+
+
+def test_the_tpu_quieting_leaves_every_other_machine_alone(monkeypatch):
+    """JAX_PLATFORMS is set only where libtpu is installed, jax not yet imported, the variable
+    unset, and neither a TPU nor a GPU device node exists."""
+    from zospi_jax import quiet_imports
+
+    monkeypatch.delenv("JAX_PLATFORMS", raising=False)
+    monkeypatch.delitem(sys.modules, "jax")
+    monkeypatch.setattr(quiet_imports.importlib.util, "find_spec", lambda name: object())  # libtpu "installed"
+    for tpu, gpu, expected in ((False, False, True), (True, False, False), (False, True, False)):
+        nodes = quiet_imports.TPU_DEVICE_NODES * tpu + quiet_imports.GPU_DEVICE_NODES * gpu
+        monkeypatch.setattr(quiet_imports, "_present", lambda patterns, nodes=nodes: bool(set(patterns) & set(nodes)))
+        monkeypatch.delenv("JAX_PLATFORMS", raising=False)
+        assert quiet_imports.skip_absent_tpu() is expected
+        assert os.environ.get("JAX_PLATFORMS") == ("cpu" if expected else None)
+    monkeypatch.setenv("JAX_PLATFORMS", "cuda")  # the user's choice stands
+    monkeypatch.setattr(quiet_imports, "_present", lambda patterns: False)
+    assert quiet_imports.skip_absent_tpu() is False and os.environ["JAX_PLATFORMS"] == "cuda"
+    monkeypatch.delenv("JAX_PLATFORMS")
+    monkeypatch.setattr(quiet_imports.importlib.util, "find_spec", lambda name: None)  # no libtpu
+    assert quiet_imports.skip_absent_tpu() is False and "JAX_PLATFORMS" not in os.environ

@@ -15,6 +15,7 @@ if not os.environ.get("DISPLAY"):
 from zospi_jax import quiet_imports  # noqa: E402
 
 quiet_imports.install()  # mujoco.mjx's Warp lines, whenever MuJoCo is imported from now on
+quiet_imports.skip_absent_tpu()  # libtpu's warnings where it is installed and no TPU (or GPU) is present
 
 _EXPORTS = {
     "Config": "zospi_jax.config", "ConfigError": "zospi_jax.config", "HyperParams": "zospi_jax.config",

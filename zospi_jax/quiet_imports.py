@@ -3,13 +3,18 @@
 whenever: ``import zospi_jax`` installs an import hook for ``mujoco.mjx.warp`` that runs that one
 module with its standard output captured, drops exactly those lines and writes every other one
 back. It costs nothing until MuJoCo is imported, so ``zospi --help`` starts without jax or brax;
-an import of brax before ``zospi_jax`` has printed them already (import ``zospi_jax`` first)."""
+an import of brax before ``zospi_jax`` has printed them already (import ``zospi_jax`` first).
+
+``skip_absent_tpu`` holds back libtpu's start-up warnings on a machine with libtpu but no TPU."""
 
 from __future__ import annotations
 
 import contextlib
+import glob
 import importlib.abc
+import importlib.util
 import io
+import os
 import re
 import sys
 
@@ -54,3 +59,32 @@ def install() -> None:
     """Puts the hook first on ``sys.meta_path``; idempotent."""
     if not any(isinstance(f, _QuietWarp) for f in sys.meta_path):
         sys.meta_path.insert(0, _QuietWarp())
+
+
+TPU_DEVICE_NODES = ("/dev/accel*", "/dev/vfio/[0-9]*")
+"""Where a TPU VM's chips appear (the nodes jax's own hardware check looks for)."""
+GPU_DEVICE_NODES = ("/dev/nvidia[0-9]*", "/dev/kfd")
+"""Where an NVIDIA or AMD GPU appears."""
+
+
+def _present(patterns: tuple[str, ...]) -> bool:
+    return any(glob.glob(pattern) for pattern in patterns)
+
+
+def skip_absent_tpu() -> bool:
+    """With libtpu installed (``pip install -e '.[tpu]'``, for ``zospi bench --tpu``) on a machine
+    that has no TPU, jax's first backend start loads libtpu, which prints a screen of
+    ``could not determine TPU accelerator type`` warnings to standard error (jax-ml/jax#11668).
+    On such a machine with no GPU either, this sets ``JAX_PLATFORMS=cpu`` before jax is imported:
+    the CPU is then the only backend jax starts, as it would be anyway, and libtpu still compiles
+    for TPU topologies (``zospi_jax.run.tpu``). Nothing changes where ``JAX_PLATFORMS`` is set,
+    jax is already imported, libtpu is absent, or a TPU or GPU device node exists. Returns
+    whether it set the variable."""
+    if "JAX_PLATFORMS" in os.environ or "jax" in sys.modules:
+        return False
+    if importlib.util.find_spec("libtpu") is None:
+        return False
+    if _present(TPU_DEVICE_NODES) or _present(GPU_DEVICE_NODES):
+        return False
+    os.environ["JAX_PLATFORMS"] = "cpu"
+    return True
