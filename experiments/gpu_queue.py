@@ -84,6 +84,8 @@ from typing import Any, Callable, Literal
 
 import tyro
 
+from zospi_jax.storage.files import write_json, written
+
 ROOT = Path(__file__).resolve().parents[1]
 STEPS = 300_000
 LOCO_CHECKPOINTS = ("runs/*/checkpoints/*", "runs/*-state/*", "envs-*/runs/*/checkpoints/*", "envs-*/runs/*-state/*")
@@ -405,10 +407,7 @@ def load_state(state: Path) -> dict[str, Any]:
 
 
 def save_state(state: Path, q: dict[str, Any]) -> None:
-    state.mkdir(parents=True, exist_ok=True)
-    tmp = state / "queue.json.tmp"
-    tmp.write_text(json.dumps(q, indent=1))
-    tmp.replace(state / "queue.json")
+    write_json(state / "queue.json", q, indent=1)
 
 
 def _utc() -> str:
@@ -549,15 +548,13 @@ def write_archive(path: Path, queue: list[Cell], state: Path, q: dict[str, Any],
     save_state(state, q)
     manifest = dict(generation=q["generation"], written_utc=_utc(), left_out=left_out)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with tarfile.open(tmp, "w:gz") as tar:
+    with written(path) as tmp, tarfile.open(tmp, "w:gz") as tar:
         for name, text in (("queue.json", json.dumps(q, indent=1)), ("archive.json", json.dumps(manifest, indent=1))):
             info = tarfile.TarInfo(name)
             info.size, info.mtime = len(text.encode()), int(time.time())
             tar.addfile(info, io.BytesIO(text.encode()))
         for p in include:
             tar.add(p, arcname=p.relative_to(state).as_posix())
-    tmp.replace(path)
     manifest["mib"] = path.stat().st_size / 2**20
     return manifest
 

@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from zospi_jax.core.networks import Critic, apply_critics, init_critics
-from zospi_jax.core.sampling import best_candidates, sample_candidates, zeroth_order_targets
+from zospi_jax.core.sampling import best_candidates, sample_candidates, zeroth_order_search
+
+
+def zeroth_order_targets(key, obs, current, score, **kwargs):
+    """(a+, its score) of ``zeroth_order_search``."""
+    result = zeroth_order_search(key, obs, current, score, **kwargs)
+    return result.action, result.score
 
 
 @pytest.mark.parametrize("dist", ["gaussian", "uniform"])

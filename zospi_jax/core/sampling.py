@@ -215,15 +215,3 @@ def zeroth_order_search(
     targets = best_candidates(candidates, scores)
     return SearchResult(jax.lax.stop_gradient(targets), jnp.max(scores, axis=1), scores[:, 0],
                         jnp.argmax(scores, axis=1))
-
-
-def zeroth_order_targets(
-    key: jax.Array,
-    obs: jax.Array,
-    current_actions: jax.Array,
-    score_fn: Callable[[jax.Array, jax.Array], jax.Array],
-    **kwargs,
-) -> tuple[jax.Array, jax.Array]:
-    """``zeroth_order_search`` as (a+ [B, A] with its gradient stopped, the best scores [B])."""
-    result = zeroth_order_search(key, obs, current_actions, score_fn, **kwargs)
-    return result.action, result.score

@@ -671,12 +671,3 @@ def _progress(total: int, enabled: bool, desc: str | None):
 
     return tqdm(total=total, unit="step", unit_scale=True, disable=not enabled, desc=desc,
                 dynamic_ncols=True, file=sys.stderr, smoothing=0.3)
-
-
-def read_history(run_dir: Path) -> dict[str, list]:
-    """``metrics.csv`` of a run folder as columns of floats."""
-    with (Path(run_dir) / "metrics.csv").open() as f:
-        rows = list(csv.DictReader(f))
-    return {k: [float(r[k]) for r in rows] for k in (rows[0] if rows else {})}
-
-
