@@ -116,7 +116,7 @@ def cell_config(env: str, method: str, setting: str, args: Args) -> Config:
         values["updates_per_step"] = SETTINGS[setting]["updates_per_interaction"] * 4
         if env == "maze16":
             values.update(env_kwargs={"size": 8}, episode_length=0)
-    config = Config(**values)
+    config = Config.from_dict(values, drop_foreign=True)  # BASE and the smoke sizes serve every algorithm
     if method == "zospi+xi":  # the perturbation network as wide as the actor
         config = config.replace(perturb_hidden="x".join(map(str, config.actor_hidden)))
     return config

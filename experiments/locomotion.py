@@ -153,8 +153,8 @@ def config_for(task: str, algo: str, args) -> Config:
         settings.update(num_envs=args.num_envs, updates_per_step=args.num_envs)
     if getattr(args, "updates_per_step", 0):
         settings.update(updates_per_step=args.updates_per_step)
-    config = Config(env=task, algo=algo, total_steps=args.steps, eval_every=args.eval_every or args.steps // 10 or 1,
-                    **settings)
+    config = Config.from_dict(dict(env=task, algo=algo, total_steps=args.steps,  # the preset serves every algo
+                                   eval_every=args.eval_every or args.steps // 10 or 1, **settings), drop_foreign=True)
     extra = settings_mapping(getattr(args, "algo_kwargs", ()))
     unknown = sorted(set(extra) - all_setting_names())
     if unknown:

@@ -115,7 +115,7 @@ def cell_config(cell: str, args: Args) -> Config:
                       actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=min(values.get("n_global", 2), 2))
         if args.study == "maze":
             values.update(env_kwargs={"size": 8}, ensemble_size=2)
-    return Config.from_dict(values)
+    return Config.from_dict(values, drop_foreign=True)  # a base shared by the cells' algorithms
 
 
 def run_cell(cell: str, args: Args) -> dict:

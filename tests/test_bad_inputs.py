@@ -54,6 +54,11 @@ BAD = [
     ("train --zo-search nope", "setting zo_search must be one of sample, refine; got 'nope'"),
     ("train --keep-checkpoints 0", "keep_checkpoints must be a positive integer, got 0"),
     ("train --episode-length -1", "episode_length must be >= 0, got -1"),
+    ("train --algo td3 --algo-kwargs n_local=10", "algo td3 does not declare n_local: a setting of zospi, zospi_ucb"),
+    ("train --algo sac --n-global 10", "algo sac does not declare n_global: a setting of zospi, zospi_ucb"),
+    ("train --algo zospi_ucb --perturb-phi 0.05", "algo zospi_ucb does not declare perturb_phi: a setting of zospi"),
+    ("train --config-file td3.yaml", "algo td3 does not declare n_global: a setting of zospi, zospi_ucb"),
+    ("bench --algo ddpg --zo-mask", "algo ddpg does not declare zo_mask: a setting of zospi, zospi_ucb"),
     ("bench --population 0", "--population must be >= 1, got 0"),
     ("bench --against nosuch", "--against: unknown algorithm 'nosuch'"),
     ("eval nosuchdir", "'nosuchdir' does not exist"),
@@ -80,6 +85,7 @@ def test_every_bad_input_is_one_error_line_and_exit_2(tmp_path, monkeypatch):
     (tmp_path / "existing").mkdir()
     (tmp_path / "existing" / "metrics.csv").write_text("env_steps,eval_return\n1,2\n")
     (tmp_path / "bad.yaml").write_text("total_steps: [unclosed\n")
+    (tmp_path / "td3.yaml").write_text("algo: td3\nn_global: 10\n")  # the file's own algorithm: explicit
     (tmp_path / "norun").mkdir()
     write_run_config(tmp_path / "norun", Config(), {}, [])  # a run folder whose checkpoints are gone
     before = _tree(tmp_path)
@@ -175,3 +181,35 @@ def test_a_shape_error_in_a_users_algorithm_is_one_error_before_anything_is_writ
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("zospi: error: algo broken_k") and "training broken_k" not in err[0]
     assert not (tmp_path / "cli-run").exists()
+
+
+def test_a_preset_or_file_for_another_algorithm_runs_with_one_note_naming_what_it_drops(tmp_path, monkeypatch):
+    """A preset (or a config file) written for ZOSPI, run with --algo td3: its ZOSPI settings are
+    not TD3's, so they are dropped with one note line, and the run is TD3 with the shared values."""
+    from zospi_jax.cli import _layered_config
+
+    monkeypatch.chdir(tmp_path)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        config = _layered_config("authors", None, ["--algo", "td3"])
+    (line,) = err.getvalue().splitlines()
+    assert line.startswith("zospi: note: preset authors: dropped ") and "n_global" in line and "perturb_phi" in line
+    assert "which algo td3 does not declare" in line
+    authors = Config.from_preset("authors")
+    assert config.algo == "td3" and config.algo_kwargs == () and config.actor_lr == authors.actor_lr
+    (tmp_path / "zospi.yaml").write_text("algo: zospi\nn_global: 10\nbatch_size: 32\n")
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        config = _layered_config(None, "zospi.yaml", ["--algo=ddpg"])
+    assert "config file zospi.yaml: dropped n_global" in err.getvalue() and config.batch_size == 32
+    assert config.algo == "ddpg"
+    with pytest.warns(UserWarning, match="preset authors: dropped .*which algo sac does not declare"):
+        assert Config.from_preset("authors", algo="sac").algo == "sac"
+
+
+def test_changing_the_algorithm_keeps_the_settings_both_declare_and_drops_the_rest():
+    zospi = Config(n_global=10, actor_every=2)
+    assert zospi.replace(algo="td3").algo_kwargs == ()  # actor_every=2 is TD3's default
+    assert zospi.replace(algo="zospi_ucb").algo_kwargs == ("actor_every=2", "n_global=10")
+    with pytest.raises(ConfigError, match="algo td3 does not declare n_local"):
+        zospi.replace(algo="td3", n_local=3)

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 from test_config import _tree_hash
 
-from zospi_jax import Config, cli, train
+from zospi_jax import Config, ConfigError, cli, train
 from zospi_jax.core import guards
 from zospi_jax.storage import checkpointing
 from zospi_jax.core.training import make_trainer
@@ -286,7 +286,9 @@ def test_a_run_folder_of_an_earlier_version_loads_resumes_and_evaluates(referenc
     ref_dir, _ = reference
     old_keys = json.loads(OLD_RUN_CONFIG.read_text())["config"]
     assert "n_global" in old_keys and "ensemble_size" in old_keys and "algo_kwargs" not in old_keys
-    assert Config.from_dict(old_keys) == Config()  # the default job's config, read today
+    assert Config.from_dict(old_keys, drop_foreign=True) == Config()  # the default job's config, read today
+    with pytest.raises(ConfigError, match="algo zospi does not declare ensemble_size"):  # only as a saved config
+        Config.from_dict(old_keys)
     run = tmp_path / "old"
     train(Config(**{**TINY, "total_steps": 320}), run_dir=run, progress=False)
     record = json.loads((run / "config.json").read_text())

@@ -149,7 +149,7 @@ def test_every_config_the_repository_stores_still_loads():
     loaded, flat = 0, 0
     for path in sorted(root.rglob("*.json")):
         for values in _stored_configs(json.loads(path.read_text())):
-            config = Config.from_dict(values)
+            config = Config.from_dict(values, drop_foreign=True)  # as run folders are read
             loaded += 1
             flat += "n_global" in values
             assert config.algo == values["algo"] and config.total_steps == values["total_steps"], path

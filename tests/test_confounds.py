@@ -62,7 +62,7 @@ def test_a_rerun_from_todays_code_trains_what_the_page_and_the_stored_cells_say(
         resolved = {k: str(v) for k, v in resolved_settings(today).items()}
         assert {k: row[k] for k in resolved} == resolved, (env, name)
         if (env, name) in stored:
-            assert Config.from_dict(stored[(env, name)]["config"]) == today, (env, name)
+            assert Config.from_dict(stored[(env, name)]["config"], drop_foreign=True) == today, (env, name)
 
 
 def test_confounds_script_writes_its_cells_pairs_them_and_adds_seeds(tmp_path, capsys):

@@ -15,6 +15,11 @@ from zospi_jax.core.networks import Actor, Critic, init_critics
 OBS, ACT, B = 3, 2, 64
 
 
+
+def _config(**values):
+    """A Config from values shared by several algorithms: each drops the others' settings."""
+    return Config.from_dict(values, drop_foreign=True)
+
 def _linear_critics(action_weight: float, k: int = 2, spread: float = 0.0):
     """Q_k(s, a) = action_weight * sum(a) (+ k * spread * sum(a)): a critic with no hidden layer."""
     critic = Critic(())
@@ -26,8 +31,8 @@ def _linear_critics(action_weight: float, k: int = 2, spread: float = 0.0):
 
 
 def _zospi_aux(algo, critic, critics, **changes):
-    config = Config(algo=algo, n_local=20, n_global=20, local_std=0.01, ensemble_size=critics["params"]["MLP_0"][
-        "Dense_0"]["kernel"].shape[0], **changes)
+    ensemble = {"ensemble_size": critics["params"]["MLP_0"]["Dense_0"]["kernel"].shape[0]} if algo == "zospi_ucb" else {}
+    config = Config(algo=algo, n_local=20, n_global=20, local_std=0.01, **ensemble, **changes)
     actor = Actor((8,), ACT)
     nets = Networks(actor, critic, -1.0, 1.0)
     params = actor.init(jax.random.PRNGKey(1), jnp.zeros(OBS))
@@ -100,7 +105,7 @@ SMALL = dict(total_steps=1200, eval_every=400, start_steps=400, num_envs=4, batc
 def test_diagnostics_reach_metrics_csv_and_tensorboard(tmp_path, algo):
     from tbparse import SummaryReader
 
-    result = train(Config(algo=algo, **SMALL), run_dir=tmp_path / "run", progress=False)
+    result = train(_config(algo=algo, **SMALL), run_dir=tmp_path / "run", progress=False)
     names = get_algorithm(algo).diagnostics
     with (tmp_path / "run" / "metrics.csv").open() as f:
         rows = list(csv.DictReader(f))

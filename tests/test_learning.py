@@ -25,6 +25,11 @@ PROBE = dict(num_envs=8, total_steps=4000, eval_every=1000, start_steps=1000, ba
              eval_episodes=4, n_local=16, n_global=16, actor_hidden=(32, 32), critic_hidden=(64, 64))
 
 
+
+def _config(**values):
+    """A Config from values shared by several algorithms: each drops the others' settings."""
+    return Config.from_dict(values, drop_foreign=True)
+
 def _probe_population(variant, seeds=8):
     """Seeds 0..seeds-1 of experiments/probes.py's (variant, probe_two_peak) cell, 20k steps:
     (final greedy actions [seeds], found the optimum within its tolerance [seeds])."""
@@ -84,7 +89,7 @@ print(json.dumps(dict(eval_return=result.metrics["eval_return"].tolist(),
 
 @pytest.mark.parametrize("algo", ["td3", "ddpg"])
 def test_td3_and_ddpg_learn_something_on_the_maze(algo):
-    result = train(Config(algo=algo, **MAZE), progress=False)
+    result = train(_config(algo=algo, **MAZE), progress=False)
     assert result.metrics["eval_return"][-1] > result.metrics["eval_return"][0] + 200
     assert np.all(np.isfinite(result.metrics["critic_loss"]))
 
@@ -105,7 +110,7 @@ def test_same_seed_same_result_and_different_seed_differs():
 
 @pytest.mark.parametrize("algo", ["zospi", "td3", "ddpg"])
 def test_training_chunk_traces_once(algo, chunk_traced_once):
-    chunk, state, hp = chunk_traced_once(Config(algo=algo, **SMALL))
+    chunk, state, hp = chunk_traced_once(_config(algo=algo, **SMALL))
     for _ in range(3):
         state, metrics = chunk(state, hp)
     assert int(state.env_steps) == 1200 and int(state.update_steps) > 0
@@ -129,7 +134,7 @@ def test_a_population_trained_chunk_by_chunk_keeps_the_schedule_conds_and_equals
     # pool's redraw) branch on
     # the step counters; vmap turns a cond on a batched predicate into a select that runs both
     # branches. trainer_population_axes keeps the counters unbatched for a materialised population.
-    config = Config(algo=algo, **SMALL)
+    config = _config(algo=algo, **SMALL)
     trainer, hp = make_trainer(config), config.hyperparams()
     keys = jax.random.split(jax.random.PRNGKey(0), 2)
     axes = trainer_population_axes(trainer, hp)

@@ -141,7 +141,9 @@ def test_the_authors_preset_turns_it_on_and_bad_values_are_refused():
     assert Config.from_preset("authors").algo_settings.perturb_phi == 0.05
     with pytest.raises(ConfigError, match=r"setting perturb_phi must be in \[0, 1\]"):
         Config(algo_kwargs={"perturb_phi": -0.1})
-    # zospi_ucb has no perturbation network: zospi's setting is dropped, a name nobody declares refused.
-    assert Config(algo="zospi_ucb", algo_kwargs={"perturb_phi": 0.05}).algo_kwargs == ()
+    # zospi_ucb has no perturbation network: zospi's setting is refused naming zospi, and so is a name
+    # nobody declares.
+    with pytest.raises(ConfigError, match="algo zospi_ucb does not declare perturb_phi: a setting of zospi "):
+        Config(algo="zospi_ucb", algo_kwargs={"perturb_phi": 0.05})
     with pytest.raises(ConfigError, match="algo zospi has no setting 'perturb_ph'"):
         Config(algo_kwargs={"perturb_ph": 0.05})

@@ -77,7 +77,7 @@ def test_an_unregistered_env_object_trains_to_its_optimum_in_its_own_box(tmp_pat
 
 def test_env_object_that_ends_its_episodes_stores_termination_and_its_actions_stay_in_the_box():
     # 20 iterations of uniform actions (start_steps), then 20 of the actor plus noise of 5 half-ranges.
-    config = Config(**{**TINY, "algo": "td3", "start_steps": 160, "expl_noise": 5.0})
+    config = Config.from_dict({**TINY, "algo": "td3", "start_steps": 160, "expl_noise": 5.0}, drop_foreign=True)
     actions, terminated = _replay_actions(config, BoxTarget(), 40)
     assert np.all(terminated == 1.0)  # done from the env itself is termination, not truncation
     assert np.all(actions >= np.array(LOW)) and np.all(actions <= np.array(HIGH))
@@ -236,8 +236,8 @@ def test_zospi_envs_builds_an_env_given_by_name_and_refuses_an_unknown_one(capsy
 def test_a_population_trains_on_an_env_object():
     from zospi_jax.run.population import member_metrics, train_population
 
-    config = Config(**{**TINY, "algo": "td3", "total_steps": 160, "eval_every": 80, "start_steps": 80,
-                       "updates_per_step": 1, "batch_size": 16})
+    config = Config.from_dict({**TINY, "algo": "td3", "total_steps": 160, "eval_every": 80, "start_steps": 80,
+                               "updates_per_step": 1, "batch_size": 16}, drop_foreign=True)
     metrics = member_metrics(train_population(config, seeds=[0, 1], env=BoxTarget()))
     assert sorted(metrics) == [0, 1] and all(m["env_steps"].tolist() == [80, 160] for m in metrics.values())
     assert all(np.all(m["eval_return"] <= 0.0) for m in metrics.values())  # the optimum is 0

@@ -132,7 +132,8 @@ def test_bad_sac_settings_are_refused_before_anything_compiles(kwargs, message):
         Config(algo="sac", algo_kwargs=kwargs)
     with pytest.raises(ConfigError, match="algo td3 has no setting .not_a_setting.; its settings: actor_every, target_every"):
         Config(algo="td3", algo_kwargs={"not_a_setting": 0.1})
-    assert Config(algo="td3", algo_kwargs={"alpha": 0.1}).algo_kwargs == ()  # sac's own: td3 drops it
+    with pytest.raises(ConfigError, match=r"algo td3 does not declare alpha: a setting of sac \(td3's own: actor_every"):
+        Config(algo="td3", algo_kwargs={"alpha": 0.1})  # sac's own: an error for td3, naming whose it is
 
 
 def test_sac_learns_the_soft_value_of_the_constant_probe_and_its_saved_policy_acts_greedily(tmp_path):

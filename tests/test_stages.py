@@ -14,6 +14,11 @@ SMALL = dict(env_kwargs={"size": 8}, num_envs=3, eval_every=24, total_steps=240,
              eval_episodes=1, actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=2, updates_per_step=2)
 
 
+
+def _config(**values):
+    """A Config from values shared by several algorithms: each drops the others' settings."""
+    return Config.from_dict(values, drop_foreign=True)
+
 def _leaves(tree):
     return [np.asarray(x) for x in jax.tree.leaves(tree)]
 
@@ -77,7 +82,8 @@ def test_learn_does_nothing_during_warm_up():
 
 
 def test_learn_runs_updates_per_step_updates_and_polyak_averages_the_targets():
-    config = Config(**{**SMALL, "algo": "td3", "updates_per_step": 1, "actor_every": 1, "target_every": 1, "tau": 0.25})
+    config = Config.from_dict({**SMALL, "algo": "td3", "updates_per_step": 1, "actor_every": 1, "target_every": 1, "tau": 0.25},
+                              drop_foreign=True)  # SMALL's zospi sizes are not td3's
     parts, hp, state = _filled_state(config)
     after, losses, learned, diagnostics, actor_steps = jax.jit(make_learn(parts).learn)(state, hp, jax.random.PRNGKey(2))
     assert float(learned) == 1.0 and int(after.update_steps) == 1 and np.all(np.isfinite(np.asarray(losses)))
@@ -88,7 +94,7 @@ def test_learn_runs_updates_per_step_updates_and_polyak_averages_the_targets():
         np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
     for a, b in zip(_leaves(after.actor_target), _leaves(state.actor_target)):
         assert not np.array_equal(a, b)  # the actor stepped, and its target followed
-    two = Config(**{**SMALL, "algo": "td3", "updates_per_step": 3})
+    two = Config.from_dict({**SMALL, "algo": "td3", "updates_per_step": 3}, drop_foreign=True)
     parts, hp, state = _filled_state(two)
     after, _, _, _, actor_steps = jax.jit(make_learn(parts).learn)(state, hp, jax.random.PRNGKey(2))
     assert int(after.update_steps) == 3 and float(actor_steps) == 2.0  # td3: the actor on updates 0 and 2
@@ -110,14 +116,14 @@ def _count_steps(config, updates: int = 6):
 def test_every_algorithm_steps_its_actor_and_targets_on_its_own_schedule():
     # The defaults: ZOSPI's actor on every update and its targets every 2 (the authors' code),
     # TD3 both every 2, DDPG and ZOSPI-UCB both on every update.
-    assert _count_steps(Config(**SMALL, algo="zospi")) == (6, 3)
-    assert _count_steps(Config(**SMALL, algo="td3")) == (3, 3)
-    assert _count_steps(Config(**SMALL, algo="ddpg")) == (6, 6)
-    assert _count_steps(Config(**SMALL, algo="zospi_ucb")) == (6, 6)
+    assert _count_steps(_config(**SMALL, algo="zospi")) == (6, 3)
+    assert _count_steps(_config(**SMALL, algo="td3")) == (3, 3)
+    assert _count_steps(_config(**SMALL, algo="ddpg")) == (6, 6)
+    assert _count_steps(_config(**SMALL, algo="zospi_ucb")) == (6, 6)
     # Each is a setting of its own: TD3 with ZOSPI's schedule, ZOSPI with TD3's.
-    assert _count_steps(Config(**SMALL, algo="td3", actor_every=1)) == (6, 3)
-    assert _count_steps(Config(**SMALL, algo="zospi", algo_kwargs={"actor_every": 2})) == (3, 3)
-    assert _count_steps(Config(**SMALL, algo="zospi_ucb", target_every=3)) == (6, 2)
+    assert _count_steps(_config(**SMALL, algo="td3", actor_every=1)) == (6, 3)
+    assert _count_steps(_config(**SMALL, algo="zospi", algo_kwargs={"actor_every": 2})) == (3, 3)
+    assert _count_steps(_config(**SMALL, algo="zospi_ucb", target_every=3)) == (6, 2)
 
 
 def test_the_older_policy_delay_sets_each_algorithms_own_schedule():

@@ -192,8 +192,11 @@ def test_bad_ucb_settings_are_refused(values, message):
     with pytest.raises(ConfigError) as err:
         Config(algo="zospi_ucb", **values)
     assert message in str(err.value)
-    # They are zospi_ucb's own settings: another algorithm never reads them, and drops them.
-    assert Config(algo="td3", **values).algo_kwargs == ()
+    # They are zospi_ucb's own settings: given to an algorithm that does not declare them, an error
+    # that says whose they are; from a layer shared by several algorithms, dropped.
+    with pytest.raises(ConfigError, match=r"algo td3 does not declare .*of zospi"):
+        Config(algo="td3", **values)
+    assert Config.from_dict({"algo": "td3", **values}, drop_foreign=True).algo_kwargs == ()
 
 
 def test_ucb_fields_static_and_traced():

@@ -197,10 +197,49 @@ def _setting_flags(argv: list[str]) -> tuple[list[str], dict]:
     return rest, found
 
 
+def _peek_algo(argv: list[str]) -> str | None:
+    """The value of ``--algo`` in ``argv`` (left there for the parser), or None."""
+    for i, token in enumerate(argv):
+        if token == "--":
+            break
+        if token.startswith("--algo="):
+            return token.partition("=")[2]
+        if token == "--algo" and i + 1 < len(argv):
+            return argv[i + 1]
+    return None
+
+
+def _layered_config(preset: str | None, config_file: str | None, argv: list[str]):
+    """The config of a preset, then a config file, then (for the algorithm) ``--algo`` in
+    ``argv``: the Config the flags are parsed over. A layer's settings that the final algorithm
+    does not declare (a preset written for ZOSPI run with ``--algo td3``) are dropped with one
+    ``zospi: note:`` line; given explicitly (a flag, or the file of the same algorithm), they are
+    an error (``Config``)."""
+    from zospi_jax.algos import DEFAULT_ALGORITHM
+    from zospi_jax.config import Config, drop_foreign_settings, dropped_line, preset_values, read_config_file
+
+    preset_layer = preset_values(preset) if preset else {}
+    file_layer = read_config_file(config_file) if config_file else {}
+    flag_algo = _peek_algo(argv)
+    algo = flag_algo or file_layer.get("algo") or preset_layer.get("algo") or DEFAULT_ALGORITHM
+
+    def without_foreign(layer: dict, name: str) -> dict:
+        kept, dropped = drop_foreign_settings({**layer, "algo": algo})
+        if dropped:
+            print(f"zospi: note: {name}: {dropped_line(algo, dropped)}", file=sys.stderr)
+        return {k: v for k, v in kept.items() if k != "algo" or "algo" in layer}
+
+    if preset_layer:
+        preset_layer = without_foreign(preset_layer, f"preset {preset}")
+    if file_layer and flag_algo and file_layer.get("algo", DEFAULT_ALGORITHM) != flag_algo:
+        file_layer = without_foreign(file_layer, f"config file {config_file}")
+    return Config.from_dict({**preset_layer, **file_layer, **({"algo": flag_algo} if flag_algo else {})})
+
+
 def _train(argv: list[str]) -> int:
     import tyro
 
-    from zospi_jax.config import Config, ConfigError, check_budget, check_env, read_config_file
+    from zospi_jax.config import ConfigError, check_budget, check_env
 
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--preset")
@@ -225,10 +264,10 @@ def _train(argv: list[str]) -> int:
     try:
         if opts.resume:
             base = run_config(Path(opts.resume))
+            if _peek_algo(rest):  # parsed, so that the resume check below names what changed
+                base = base.replace(algo=_peek_algo(rest))
         else:
-            # Precedence: preset < config file < flags.
-            values = read_config_file(opts.config_file) if opts.config_file else {}
-            base = Config.from_preset(opts.preset, **values) if opts.preset else Config.from_dict(values)
+            base = _layered_config(opts.preset, opts.config_file, rest)  # preset < config file < flags
         rest, settings = _setting_flags(rest)
         config = parse_config(rest, base, "zospi train", f"Train one agent.\n\n{RUN_OPTIONS}")
         config = config.replace(**settings) if settings else config
@@ -303,7 +342,7 @@ def _bench(argv: list[str]) -> int:
     import tyro
 
     from zospi_jax.algos import algorithm_names
-    from zospi_jax.config import Config, ConfigError, check_env, read_config_file
+    from zospi_jax.config import ConfigError, check_env
 
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--preset")
@@ -325,8 +364,7 @@ def _bench(argv: list[str]) -> int:
     if opts.out and not Path(opts.out).resolve().parent.is_dir():
         return _error(f"--out {opts.out!r}: its folder does not exist")
     try:
-        values = read_config_file(opts.config_file) if opts.config_file else {}
-        base = Config.from_preset(opts.preset, **values) if opts.preset else Config.from_dict(values)
+        base = _layered_config(opts.preset, opts.config_file, rest)  # preset < config file < flags
         rest, settings = _setting_flags(rest)
         config = parse_config(rest, base, "zospi bench",
                               f"Measure what training a config costs on this machine.\n\n{BENCH_OPTIONS}")

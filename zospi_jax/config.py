@@ -11,8 +11,9 @@ module's settings dataclass (``zospi_jax.algos``; ``zospi algos`` lists them), h
 ``algo_kwargs``. Every spelling of older versions still works: ``Config(n_global=10)``,
 ``config.replace(n_global=10)``, a YAML key ``n_global: 10``, ``--n-global 10`` on the command
 line and the config.json of an older run folder all set the chosen algorithm's setting, and
-``config.n_global`` reads it. A setting that only another algorithm declares changes nothing and
-is dropped (a preset written for one algorithm may run another).
+``config.n_global`` reads it. A setting that only another algorithm declares is an error that
+names whose it is; a preset written for one algorithm may still run another (its other
+settings are dropped with one warning), and so may an older run folder's config.json.
 
 Fields split in two kinds (after rejax's ``algorithm.py``):
 
@@ -40,7 +41,8 @@ import flax.struct
 import jax.numpy as jnp
 
 from zospi_jax.envs import BRAX_BACKENDS, DEFAULT_ENV, EnvError, EnvInfo, check_env_kwargs, get_spec, make_env, wrap_env
-from zospi_jax.algos import DEFAULT_ALGORITHM, AlgorithmError, all_older_setting_names, all_setting_names, get_algorithm
+from zospi_jax.algos import (DEFAULT_ALGORITHM, AlgorithmError, algorithms_declaring, all_older_setting_names,
+                             all_setting_names, get_algorithm)
 from zospi_jax.presets import PresetError, load_preset
 
 
@@ -249,14 +251,28 @@ class Config(metaclass=_TakesSettingsByName):
 
     def replace(self, **changes) -> "Config":
         """A copy with ``changes``: fields, or settings of the algorithm by name. A change of
-        ``algo`` keeps the settings the new algorithm also declares and drops the others."""
+        ``algo`` keeps this config's settings that the new algorithm also declares and drops the
+        others; a setting in ``changes`` that the (new) algorithm does not declare is an error."""
+        if "algo" in changes and changes["algo"] != self.algo and "algo_kwargs" not in changes:
+            try:
+                own = set(get_algorithm(changes["algo"]).setting_names)
+            except (AlgorithmError, TypeError):
+                own = set()  # the bad name is the error Config(...) reports
+            kept = [item for item in self.algo_kwargs if item.partition("=")[0] in own]
+            return dataclasses.replace(self, **{**changes, "algo_kwargs": tuple(kept)})
         return dataclasses.replace(self, **changes)  # Config(...) folds and checks the keys
 
     @classmethod
-    def from_dict(cls, values: dict[str, Any]) -> "Config":
+    def from_dict(cls, values: dict[str, Any], *, drop_foreign: bool = False) -> "Config":
         """Builds a config from plain values (a parsed YAML/JSON file), checking every key
-        and type."""
-        return cls(**coerce_values(values))
+        and type. A setting only other algorithms declare is an error naming whose it is, unless
+        ``drop_foreign``: values shared by several algorithms (an experiment's base), or the
+        config.json of a run folder, whose older versions stored every algorithm's settings as
+        fields; then they are dropped (``drop_foreign_settings``)."""
+        values = coerce_values(values)
+        if drop_foreign:
+            values = drop_foreign_settings(values)[0]
+        return cls(**values)
 
     @classmethod
     def from_file(cls, path: str | Path) -> "Config":
@@ -266,8 +282,18 @@ class Config(metaclass=_TakesSettingsByName):
     @classmethod
     def from_preset(cls, name: str, **overrides) -> "Config":
         """Preset ``name`` (``zospi_jax/presets/NAME.yaml``; ``zospi presets`` lists them) with
-        ``overrides`` (Config fields) on top."""
-        return cls.from_dict({**preset_values(name), **overrides})
+        ``overrides`` (Config fields) on top. A preset written for another algorithm still runs:
+        its settings that the chosen algorithm does not declare are dropped, with one
+        ``UserWarning`` naming them (``drop_foreign_settings``); an override is explicit, and such a
+        setting there is an error."""
+        import warnings
+
+        preset = preset_values(name)
+        algo = overrides.get("algo", preset.get("algo", DEFAULT_ALGORITHM))
+        kept, dropped = drop_foreign_settings({**preset, "algo": algo})
+        if dropped:
+            warnings.warn(f"preset {name}: {dropped_line(algo, dropped)}", UserWarning, stacklevel=2)
+        return cls.from_dict({**{k: v for k, v in kept.items() if k in preset}, **overrides})
 
 
 def preset_values(name: str) -> dict[str, Any]:
@@ -383,8 +409,8 @@ def spread_algorithm_settings(values: dict[str, Any]) -> dict[str, Any]:
 def fold_algorithm_settings(values: dict[str, Any]) -> dict[str, Any]:
     """Config values with every setting of the chosen algorithm given by name (``n_global=10``)
     moved into ``algo_kwargs`` (where it wins over an entry of the same name). A setting that
-    only other algorithms declare, by name or in ``algo_kwargs``, is dropped: a preset or a
-    config written for one algorithm may run another. Other unknown keys are left for
+    only other algorithms declare, by name or in ``algo_kwargs``, is an error naming whose it is
+    (``drop_foreign_settings`` is for presets and saved configs). Other unknown keys are left for
     ``_check_keys``, unknown ``algo_kwargs`` for the algorithm's check."""
     fields = _fields()
     flat = {k: v for k, v in values.items() if k not in fields}
@@ -403,9 +429,53 @@ def fold_algorithm_settings(values: dict[str, Any]) -> dict[str, Any]:
             if name not in flat and name not in kwargs:  # the setting's own name wins
                 flat[name] = value
     others = all_setting_names() - own
-    kept = {k: v for k, v in values.items() if k in fields or k not in own | others}
-    kwargs = {k: v for k, v in {**kwargs, **flat}.items() if k in own or (k not in others and k in kwargs)}
+    foreign = sorted((set(flat) | set(kwargs)) & others)
+    if foreign:
+        raise ConfigError(foreign_settings_message(algorithm.name, foreign))
+    kept = {k: v for k, v in values.items() if k in fields or k not in own}
+    kwargs = {k: v for k, v in {**kwargs, **flat}.items() if k in own or k in kwargs}
     return {**kept, "algo_kwargs": kwargs}
+
+
+def foreign_settings_message(algo: str, names: list[str]) -> str:
+    """The error for settings given explicitly to ``algo`` that only other algorithms declare."""
+    groups: dict[tuple[str, ...], list[str]] = {}
+    for name in names:
+        groups.setdefault(algorithms_declaring(name), []).append(name)
+    whose = "; ".join(f"{', '.join(group)}: {'settings' if len(group) > 1 else 'a setting'} of {', '.join(owners)}"
+                      for owners, group in groups.items())
+    own = get_algorithm(algo).setting_names
+    return f"algo {algo} does not declare {whose} ({algo}'s own: {', '.join(own) or 'none'}; zospi algos)"
+
+
+def drop_foreign_settings(values: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
+    """Config values (``coerce_values``' form: settings by name) without the settings that only
+    algorithms other than ``values["algo"]`` declare, and the names dropped: a preset written
+    for another algorithm, or the config.json of an older version. An unknown algorithm is left
+    for ``Config`` to report."""
+    try:
+        own = set(get_algorithm(values.get("algo", DEFAULT_ALGORITHM)).setting_names)
+    except (AlgorithmError, TypeError):
+        return values, []
+    others = all_setting_names() - own
+    fields = _fields()
+    dropped = sorted(k for k in values if k not in fields and k in others)
+    kwargs = values.get("algo_kwargs")
+    out = {k: v for k, v in values.items() if k not in dropped}
+    if kwargs:
+        try:
+            mapping = settings_mapping(kwargs)
+        except (TypeError, ValueError, ConfigError):
+            return out, dropped
+        dropped += sorted(k for k in mapping if k in others)
+        out["algo_kwargs"] = {k: v for k, v in mapping.items() if k not in others}
+    return out, dropped
+
+
+def dropped_line(algo: str, dropped: list[str]) -> str:
+    """One line naming the settings dropped because ``algo`` does not declare them."""
+    return (f"dropped {', '.join(dropped)}: setting(s) of {', '.join(sorted({a for n in dropped for a in algorithms_declaring(n)}))}, "
+            f"which algo {algo} does not declare")
 
 
 def read_algo_settings(algo: Any, algo_kwargs: tuple[str, ...]) -> Any:

@@ -10,8 +10,8 @@ import pkgutil
 
 from zospi_jax.algos.base import (LearnerView, Networks, Schedule, Transition, deterministic_actor,
                                   make_critic_loss, make_noisy_behaviour, make_policy_next_value)
-from zospi_jax.algos.registry import (Algorithm, AlgorithmError, ExtraState, algorithm_names, all_older_setting_names,
-                                      all_setting_names, get_algorithm, register_algorithm)
+from zospi_jax.algos.registry import (Algorithm, AlgorithmError, ExtraState, algorithm_names, algorithms_declaring,
+                                      all_older_setting_names, all_setting_names, get_algorithm, register_algorithm)
 
 _MACHINERY = {"base", "registry"}
 BUILT_INS = tuple(m.name for m in sorted(pkgutil.iter_modules(__path__), key=lambda m: (not m.name.startswith("zospi"), m.name))

@@ -171,6 +171,11 @@ def all_setting_names() -> frozenset[str]:
     return frozenset(n for algorithm in _REGISTRY.values() for n in algorithm.setting_names)
 
 
+def algorithms_declaring(name: str) -> tuple[str, ...]:
+    """The registered algorithms that declare the setting ``name``."""
+    return tuple(a.name for a in _REGISTRY.values() if name in a.setting_names)
+
+
 def all_older_setting_names() -> frozenset[str]:
     """Every older name some registered algorithm reads (``Algorithm.older_settings``)."""
     return frozenset(n for algorithm in _REGISTRY.values() for n in algorithm.older_settings)

@@ -75,7 +75,7 @@ def _curve(path: Path, metric: str = "eval_return") -> tuple[np.ndarray, np.ndar
 
 def _config(values, where: Path) -> dict:
     try:
-        return Config.from_dict(values).to_dict()
+        return Config.from_dict(values, drop_foreign=True).to_dict()
     except (ConfigError, TypeError) as err:
         raise CompareError(f"{str(where)!r} holds no valid config ({err})") from None
 

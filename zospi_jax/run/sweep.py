@@ -129,6 +129,15 @@ def _cell(value) -> str:
     return repr(value) if isinstance(value, float) else str(value)
 
 
+def _changed(base: Config, changes: dict[str, Any]) -> Config:
+    """``base`` with a sweep file's ``changes`` (plain values): a change of ``algo`` keeps the
+    base's settings that the new algorithm declares (``Config.replace``); a setting the member's
+    algorithm does not declare, given in ``changes``, is an error."""
+    if isinstance(changes.get("algo"), str):
+        base = base.replace(algo=changes["algo"])
+    return Config.from_dict({**base.to_dict(), **changes})
+
+
 def load_sweep(path: str | Path) -> Sweep:
     """Parses and resolves a sweep file into its members (every config validated).
 
@@ -150,7 +159,7 @@ def load_sweep(path: str | Path) -> Sweep:
     if unknown:
         raise _err(f"unknown key(s) {', '.join(unknown)}; allowed: {', '.join(SWEEP_KEYS)}")
     base = Config.from_file(path.parent / spec["base_file"]) if "base_file" in spec else Config()
-    base = Config.from_dict({**base.to_dict(), **(spec.get("base") or {})})
+    base = _changed(base, spec.get("base") or {})
     seeds = _seeds(spec.get("seeds", 1))
     grid = spec.get("grid") or {}
     if not isinstance(grid, dict) or not all(isinstance(v, list) and v for v in grid.values()):
@@ -175,7 +184,7 @@ def load_sweep(path: str | Path) -> Sweep:
             label = " ".join([variant_label] * bool(variant_label) + [f"{k}={_fmt(v)}" for k, v in {**g, **d}.items()])
             setting = len(members) // len(seeds)
             for seed in seeds:
-                config = Config.from_dict({**base.to_dict(), **changes, "seed": seed})
+                config = _changed(base, {**changes, "seed": seed})
                 members.append(Member(f"s{setting:03d}-seed{seed}", label or "base", seed, changes, config))
     for config in {(m.config.env, m.config.env_kwargs): m.config for m in members}.values():
         check_env(config)  # an unregistered env or a setting it does not take, before any training

@@ -215,7 +215,7 @@ def run_members(run_dir: Path) -> list[Config]:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError, TypeError, KeyError, AttributeError) as err:
         raise CheckpointError(f"{str(path)!r} is not a zospi run config ({_first_line(err)})") from None
     try:
-        return [Config.from_dict(v) for v in values]
+        return [Config.from_dict(v, drop_foreign=True) for v in values]
     except ConfigError as err:
         raise CheckpointError(f"{str(path)!r}: {err}") from None
 
@@ -343,7 +343,7 @@ def resume_point(run_dir: Path, members: Config | list[Config], abstract_state, 
             f"{DAMAGED}/ when the run writes its step again")
     path = directory / str(step)
     try:
-        saved = [Config.from_dict(v) for v in (meta.get("members") or [meta["config"]])]
+        saved = [Config.from_dict(v, drop_foreign=True) for v in (meta.get("members") or [meta["config"]])]
     except (ConfigError, KeyError, TypeError) as err:
         raise CheckpointError(f"checkpoint {str(path)!r} holds no valid config ({err})") from None
     allowed = _check_all(run_dir, saved, members)

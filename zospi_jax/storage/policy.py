@@ -250,7 +250,7 @@ def _restore(path: Path, what: str) -> dict:
 
 def _config(values, where: Path) -> Config:
     try:
-        return Config.from_dict(values)
+        return Config.from_dict(values, drop_foreign=True)
     except (ConfigError, TypeError) as err:
         raise PolicyError(f"{str(where)!r} holds no valid config ({err})") from None
 
