@@ -39,6 +39,9 @@ commands:
   envs     list every registered env: observation/action sizes, time limit, source (zospi envs --help)
   bench    what a training config costs here: compile time, step/collect/learn times, steps/s, memory
            (zospi bench --help; every zospi train flag, plus --population N and --against ALGO ...)
+
+every command takes --plugin MODULE_OR_FILE (repeatable): a module that registers your own algorithms
+or envs; installed packages declare theirs under the entry-point group zospi_jax
 """
 
 RUN_OPTIONS = """run options (besides the config fields below):
@@ -51,6 +54,8 @@ RUN_OPTIONS = """run options (besides the config fields below):
   --start-over         with --resume: a run folder that holds no checkpoint yet trains its
                        saved config from step 0 (without it, that is an error)
   --overwrite          delete an existing run folder given by --run-dir and start afresh
+  --plugin MODULE      import a module (or a .py file) that registers algorithms or envs first;
+                       any command takes it, and a run folder remembers it (docs/design.md)
   --no-progress        no progress bar
   --no-tensorboard     no TensorBoard event files in the run folder
 
@@ -263,6 +268,7 @@ def _train(argv: list[str]) -> int:
 
     try:
         if opts.resume:
+            _load_recorded(opts.resume)
             base = run_config(Path(opts.resume))
             if _peek_algo(rest):  # parsed, so that the resume check below names what changed
                 base = base.replace(algo=_peek_algo(rest))
@@ -273,7 +279,7 @@ def _train(argv: list[str]) -> int:
         config = config.replace(**settings) if settings else config
         check_budget(config)
         check_env(config)
-    except (ConfigError, CheckpointError) as err:
+    except (ConfigError, CheckpointError, ImportError) as err:
         return _error(str(err))
     if opts.resume:
         run_dir = Path(opts.resume)
@@ -427,9 +433,10 @@ def _eval(argv: list[str]) -> int:
     from zospi_jax.storage.policy import PolicyError
 
     try:
+        _load_recorded(opts.run_dir)
         r = evaluate_saved(opts.run_dir, episodes=opts.episodes, seed=opts.seed, step=opts.checkpoint,
                            member=opts.member, env=opts.env, out=opts.out)
-    except PolicyError as err:
+    except (PolicyError, ImportError) as err:
         return _error(str(err))
     at = f" at {r['env_steps']} steps" if r["env_steps"] is not None else ""
     print(f"{r['env']}: return {r['return_mean']:.2f} +- {r['return_std']:.2f}, episode length "
@@ -453,9 +460,10 @@ def _render(argv: list[str]) -> int:
     from zospi_jax.analysis.render import RenderError, render_policy
 
     try:
+        _load_recorded(opts.run_dir)
         out = render_policy(opts.run_dir, opts.out, episodes=opts.episodes, steps=opts.steps, step=opts.checkpoint,
                             member=opts.member, seed=opts.seed, width=opts.width, height=opts.height)
-    except (PolicyError, RenderError) as err:
+    except (PolicyError, RenderError, ImportError) as err:
         return _error(str(err))
     print(f"wrote {out}")
     return 0
@@ -473,8 +481,9 @@ def _compare(argv: list[str]) -> int:
     from zospi_jax.analysis.compare import CompareError, compare
 
     try:
+        _load_recorded(*opts.runs)
         figure, table_file, text = compare(opts.runs, opts.out, opts.metric)
-    except CompareError as err:
+    except (CompareError, ImportError) as err:
         return _error(str(err))
     print(text, end="")
     print(f"wrote {figure} and {table_file}")
@@ -547,12 +556,52 @@ def _bound_text(bound) -> str:
     return f"{bound:g}" if isinstance(bound, float) else "(" + ", ".join(f"{b:g}" for b in bound) + ")"
 
 
+def _load_plugins(argv: list[str]) -> list[str]:
+    """Imports the installed packages' plug-ins (entry-point group ``zospi_jax``) and each
+    ``--plugin MODULE_OR_FILE`` of ``argv``; returns ``argv`` without those flags."""
+    from zospi_jax import plugins
+
+    rest, wanted, i = [], [], 0
+    while i < len(argv):
+        token = argv[i]
+        if token == "--":
+            rest.extend(argv[i:])
+            break
+        if token == "--plugin":
+            if i + 1 >= len(argv):
+                raise plugins.PluginError("--plugin needs a module name or a .py file")
+            wanted.append(argv[i + 1])
+            i += 2
+            continue
+        if token.startswith("--plugin="):
+            wanted.append(token.partition("=")[2])
+        else:
+            rest.append(token)
+        i += 1
+    plugins.load_entry_points()
+    for spec in wanted:
+        plugins.load(spec)
+    return rest
+
+
+def _load_recorded(*paths: str) -> None:
+    """The plug-ins that trained the runs at ``paths``, imported again (``plugins.load_recorded``)."""
+    from zospi_jax import plugins
+
+    for path in paths:
+        plugins.load_recorded(path)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
         print(USAGE, end="")
         return 0 if argv else 2
     command, rest = argv[0], argv[1:]
+    try:
+        rest = _load_plugins(rest)
+    except ImportError as err:  # plugins.PluginError
+        return _error(str(err))
     if command == "train":
         return _train(rest)
     if command == "presets":

@@ -153,6 +153,9 @@ def register_algorithm(algorithm: Algorithm, *, replace: bool = False) -> Algori
     if algorithm.name in _REGISTRY and not replace:
         raise AlgorithmError(f"algo {algorithm.name!r} is registered already; pass replace=True to replace it")
     _REGISTRY[algorithm.name] = algorithm
+    from zospi_jax import plugins
+
+    plugins.note_registration("algo", algorithm.name)  # a run folder records the plug-in it came from
     return algorithm
 
 
@@ -161,7 +164,8 @@ def get_algorithm(name: str) -> Algorithm:
     closest registered ones."""
     if name not in _REGISTRY:
         close = difflib.get_close_matches(name, list(_REGISTRY), n=3)
-        hint = f" (did you mean {', '.join(close)}?)" if close else ""
+        hint = (f" (did you mean {', '.join(close)}? " if close else " (") + \
+            "an algorithm of your own: import its module first, or give zospi --plugin MODULE_OR_FILE)"
         raise AlgorithmError(f"algo must be one of {', '.join(_REGISTRY)}; got {name!r}{hint}")
     return _REGISTRY[name]
 

@@ -152,6 +152,9 @@ def register_env(name: str, factory: Callable[..., Env], *, episode_length: int 
         raise EnvError(f"facts of env {name!r} must give the time limit and action box that the registration "
                        "leaves to the built env")
     _REGISTRY[name] = spec
+    from zospi_jax import plugins
+
+    plugins.note_registration("env", name)  # a run folder records the plug-in it came from
     return spec
 
 

@@ -232,11 +232,14 @@ def write_run_config(run_dir: Path, members: Config | list[Config], versions: di
                      env_class: str | None = None, env: dict | None = None) -> None:
     """Writes ``config.json`` atomically: the config (a population's first member), the env's
     class name and what the env object is (``envs.describe_env``: class, import path, backend,
-    which for an env object passed in may differ from the config's ``backend``), every member's
-    config when there are several, the versions and the resume record."""
+    which for an env object passed in may differ from the config's ``backend``), the plug-ins
+    its algorithm and env came from (``plugins.for_config``), every member's config when there
+    are several, the versions and the resume record."""
+    from zospi_jax import plugins
+
     members = [members] if isinstance(members, Config) else list(members)
-    record = {"config": members[0].to_dict(), "env_class": env_class, "env": env, "versions": versions,
-              "resumes": resumes}
+    record = {"config": members[0].to_dict(), "env_class": env_class, "env": env,
+              "plugins": plugins.for_config(members[0]), "versions": versions, "resumes": resumes}
     if len(members) > 1:
         record["members"] = [m.to_dict() for m in members]
     files.write_json(run_dir / "config.json", record)
