@@ -1,6 +1,6 @@
 """The TPU page's data: every figure compiled here for TPU chips with libtpu, none run on one.
 
-    python -m experiments.tpu [--out docs/data/tpu] [--only matmul jobs precision slices layouts tiles]
+    python -m experiments.tpu [--out docs/data/tpu] [--only matmul jobs precision slices layouts tiles solver]
 
 Writes one JSON per item into ``--out`` (kept when it exists, so an interrupted run goes on where
 it stopped; ``--fresh`` recompiles), each with its provenance (command, versions, libtpu, commit):
@@ -15,7 +15,9 @@ it stopped; ``--fresh`` recompiles), each with its provenance (command, versions
   ``driver.prepare``: per-chip memory and the collectives;
 * ``layouts-<env>-<algo>.json``: bytes per update with the default argument layouts against the
   loop's (``estimate_parts(loop_layouts=...)``);
-* ``tiles-<candidates>.json``: a ZOSPI update of the default job at 101 and 128 candidates.
+* ``tiles-<candidates>.json``: a ZOSPI update of the default job at 101 and 128 candidates;
+* ``solver-hopper-zospi-<setting>.json``: the locomotion preset's parts with the task's own MJX
+  solver and with CG and a sparse Jacobian.
 """
 
 from __future__ import annotations
@@ -154,10 +156,26 @@ def tiles(out: Path, fresh: bool) -> None:
                           "parts_estimate": {k: dataclasses.asdict(p) for k, p in parts.items()}})
 
 
+def solver(out: Path, fresh: bool) -> None:
+    """The MJX solver settings on the hopper locomotion preset (ZOSPI, v5e): the task's own and the
+    CG + sparse-Jacobian ones (the MJX docs' choice on TPU, and tests/test_tpu.py's)."""
+    target = tpu.resolve("v5e")
+    for setting, changes in (("task-default", {}), ("cg-sparse", dict(mjx_solver="cg", mjx_jacobian="sparse"))):
+        name = f"solver-hopper-zospi-{setting}.json"
+        if (out / name).exists() and not fresh:
+            continue
+        config = job_config("hopper", algo="zospi", **changes)
+        parts, state_bytes = tpu.estimate_parts(config, target)
+        write(out, name, {"config": config.to_dict(), "target": target.topology, "setting": setting,
+                          "state_bytes": state_bytes,
+                          "parts_estimate": tpu._none_for_nan({k: dataclasses.asdict(p) for k, p in parts.items()})})
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="docs/data/tpu")
-    parser.add_argument("--only", nargs="+", default=["jobs", "matmul", "slices", "layouts", "precision", "tiles"])
+    parser.add_argument("--only", nargs="+",
+                        default=["jobs", "matmul", "slices", "layouts", "precision", "tiles", "solver"])
     parser.add_argument("--fresh", action="store_true")
     opts = parser.parse_args(argv)
     out = Path(opts.out)

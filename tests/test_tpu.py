@@ -48,6 +48,16 @@ def test_missing_libtpu_names_the_install_line(monkeypatch, capsys):
 
 
 @needs_libtpu
+def test_a_negative_or_missing_cost_model_time_is_no_estimate_and_prints_n_a():
+    """The TPU cost model answers a negative optimal_seconds for MJX's Newton solver loop (the
+    hopper locomotion preset's collect: -8.37 s): no rate may be derived from it."""
+    assert tpu.usable_estimate(1.5e-4) == 1.5e-4
+    for bad in (-8.37, 0.0, None, float("inf"), float("nan"), "x"):
+        assert math.isnan(tpu.usable_estimate(bad)), bad
+    assert tpu._est(float("nan"), "9.4f") == "      n/a" and tpu._est(0.25, "9.4f") == "   0.2500"
+    assert tpu._none_for_nan({"a": [float("nan"), 1.0], "b": float("nan")}) == {"a": [None, 1.0], "b": None}
+
+
 def test_cost_analysis_counts_a_loop_body_once():
     """Why every part is estimated from a program of one iteration: a scan of 10 matmuls is
     charged the flops of one."""

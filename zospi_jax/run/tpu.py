@@ -202,7 +202,8 @@ class Compiled:
     flops: float
     bytes_accessed: float
     estimated_s: float
-    """XLA's estimate (``cost_analysis()['optimal_seconds']``), loop bodies counted once."""
+    """XLA's estimate (``cost_analysis()['optimal_seconds']``), loop bodies counted once; nan
+    where the cost model gives none (``usable_estimate``)."""
     argument_bytes: int
     output_bytes: int
     alias_bytes: int
@@ -217,6 +218,19 @@ class Compiled:
         return self.argument_bytes + self.output_bytes - self.alias_bytes + self.temp_bytes + self.code_bytes
 
 
+def usable_estimate(optimal_seconds: Any) -> float:
+    """XLA's time estimate as seconds, or nan where the cost model gives none: a missing, non-finite,
+    zero or negative ``optimal_seconds``. The TPU cost model returns a negative figure for programs
+    whose while loops run a number of times only known at run time (MJX's Newton solver with its
+    line search, compiled for the brax tasks' own settings: docs/results/tpu.md), so such a
+    figure is no time at all, and every rate derived from it is left out (printed n/a)."""
+    try:
+        value = float(optimal_seconds)
+    except (TypeError, ValueError):
+        return float("nan")
+    return value if math.isfinite(value) and value > 0 else float("nan")
+
+
 def compile_for(jitted: Any, *args: Any, clock: Callable[[], float] = time.perf_counter) -> Compiled:
     """Lowers and compiles ``jitted`` on abstract ``args`` (placed on compile-only devices)."""
     start = clock()
@@ -228,7 +242,7 @@ def compile_for(jitted: Any, *args: Any, clock: Callable[[], float] = time.perf_
     text = compiled.as_text()
     counts = {op: len(re.findall(rf"= \S+ {op}(?:-start)?\(", text)) for op in COLLECTIVES}
     return Compiled(seconds, float(cost.get("flops", 0.0)), float(cost.get("bytes accessed", 0.0)),
-                    float(cost.get("optimal_seconds", float("nan"))), int(memory.argument_size_in_bytes),
+                    usable_estimate(cost.get("optimal_seconds")), int(memory.argument_size_in_bytes),
                     int(memory.output_size_in_bytes), int(memory.alias_size_in_bytes),
                     int(memory.temp_size_in_bytes), int(memory.generated_code_size_in_bytes),
                     {k: v for k, v in counts.items() if v})
@@ -313,7 +327,7 @@ class TpuReport:
         for r in self.rows:
             for name, p in r.parts.items():
                 lines.append(f"{r.algo:<10} {name:<8} {p.compile_s:>9.1f} {p.flops / 1e9:>9.3f} "
-                             f"{p.bytes_accessed / 1e6:>11.2f} {1e3 * p.estimated_s:>9.4f}  {p.how}")
+                             f"{p.bytes_accessed / 1e6:>11.2f} {_est(1e3 * p.estimated_s, '9.4f')}  {p.how}")
         lines.append(f"{'algo':<10} {'chunk compile s':>15} {'HBM per chip':>14} {'per member':>11} {'fits':>4} "
                      f"{'est. largest pop/chip':>21} {'est. env steps/s/chip':>21} {'est. updates/s/chip':>19} "
                      f"{'est. x first':>12}  collectives")
@@ -323,8 +337,11 @@ class TpuReport:
             lines.append(f"{r.algo:<10} {r.chunk.compile_s:>15.1f} "
                          f"{_gib(r.chunk.peak_bytes) + ' of ' + _gib(r.hbm_bytes, 3):>14} {_mib(r.member_bytes):>11} "
                          f"{'yes' if r.fits else 'NO':>4} {r.largest_population_per_chip:>21} "
-                         f"{r.steps_per_s_per_chip(c.num_envs):>21.0f} "
-                         f"{r.updates_per_s_per_chip(c.updates_per_step):>19.0f} {ratios[r.algo]:>12.2f}  {coll}")
+                         f"{_est(r.steps_per_s_per_chip(c.num_envs), '21.0f')} "
+                         f"{_est(r.updates_per_s_per_chip(c.updates_per_step), '19.0f')} "
+                         f"{_est(ratios[r.algo], '12.2f')}  {coll}")
+        if any(math.isnan(p.estimated_s) for r in self.rows for p in r.parts.values()):
+            lines.append(NO_ESTIMATE)
         return "\n".join(lines) + "\n"
 
     def to_dict(self) -> dict[str, Any]:
@@ -342,6 +359,7 @@ class TpuReport:
                 "updates_per_s_per_chip_estimate": r.updates_per_s_per_chip(c.updates_per_step),
                 "step_over_first_estimate": self.ratios()[r.algo],
             })
+        rows = _none_for_nan(rows)
         return {"kind": "XLA TPU compiler estimates (compiled on this machine, not run on a TPU)",
                 "config": c.to_dict(), "population": self.population,
                 "target": {"topology": t.topology, "generation": t.generation.name, "device_kind": t.device_kind,
@@ -349,6 +367,28 @@ class TpuReport:
                            "hbm_source": t.hbm_source, "published_peak_bf16_tflops_per_chip":
                                t.generation.peak_bf16_tflops},
                 "rows": rows}
+
+
+NO_ESTIMATE = ("n/a = XLA's cost model gave no time for that program (a negative or missing optimal_seconds: "
+               "while loops whose trip count is known only at run time, such as MJX's Newton solver); the rates "
+               "that need it are left out. --mjx-solver cg --mjx-jacobian sparse compile to programs it estimates.")
+
+
+def _est(value: float, spec: str) -> str:
+    """An estimate in its column, or n/a where there is none."""
+    width = int(spec.split(".")[0])
+    return f"{'n/a':>{width}}" if math.isnan(value) else f"{value:>{spec}}"
+
+
+def _none_for_nan(value: Any) -> Any:
+    """JSON has no nan: a missing estimate is null."""
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _none_for_nan(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_none_for_nan(v) for v in value]
+    return value
 
 
 def _gib(n: float, digits: int = 2) -> str:
