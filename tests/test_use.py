@@ -115,7 +115,8 @@ def test_population_policy_round_trip_per_member(maze_run, tmp_path):
     other = jax.tree.map(lambda x: x * 0.5, s.actor_params)
     stacked = s.replace(actor_params=jax.tree.map(lambda a, b: jnp.stack([a, b]), s.actor_params, other),
                         obs_stats=jax.tree.map(lambda x: jnp.stack([x, x]), s.obs_stats))
-    save_population_policies(tmp_path / "pop", stacked, result.config, versions(), seeds=[0, 1])
+    save_population_policies(tmp_path / "pop", stacked, result.config, versions(), seeds=[0, 1], observation_size=2,
+                             action_size=2)
     obs = jnp.array([[0.3, -0.2]])
     for member, params in enumerate((s.actor_params, other)):
         saved = read_policy(tmp_path / "pop", member=member)
@@ -229,7 +230,8 @@ def test_render_hopper_with_mujoco(tmp_path):
     config = Config(env="hopper", actor_hidden=(8,), critic_hidden=(8,), num_envs=2, eval_every=16, total_steps=32,
                     buffer_size=64, batch_size=8, start_steps=8, n_local=2, n_global=2)
     params = Actor((8,), 3).init(jax.random.PRNGKey(0), jnp.zeros(11))  # untrained: any policy draws
-    save_policy(tmp_path / "policies" / "0", params, init_stats(11), config, {}, env_steps=0)
+    save_policy(tmp_path / "policies" / "0", params, init_stats(11), config, {}, env_steps=0, observation_size=11,
+                action_size=3)
     frames, fps = render_frames(tmp_path, steps=8, width=64, height=48)
     # Every 4th of the 0.008 s physics steps (about 30 frames/s): steps 0 and 4, then the last one.
     assert len(frames) == 3 and fps == pytest.approx(31.25)

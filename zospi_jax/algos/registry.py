@@ -62,7 +62,12 @@ class Algorithm:
     """``(nets, config) -> next_value(view, next_obs, key, hp)``: the critic target's next value."""
     make_actor: Callable[[RunConfig, int, Any, Any], Any] = deterministic_actor
     """``(config, action_size, action_low, action_high) -> flax module`` whose ``apply(params,
-    obs)`` is the greedy action (evaluation, saved policies)."""
+    obs)`` is the greedy action (evaluation, saved policies). Its parameters may have any
+    structure: nothing outside the algorithm reads their names."""
+    policy_params: Callable[[Any], Any] = lambda actor_params: actor_params
+    """``(actor_params) -> params``: what of the actor's parameters a saved policy keeps (all of
+    them by default); the saved policy acts by ``make_actor(...).apply(kept, obs)``. It selects
+    from the tree, so it works alike on a population's stacked parameters."""
     make_behaviour: Callable[[Networks, RunConfig], Callable] = make_noisy_behaviour
     """``(nets, config) -> behaviour_action(key, actor_params, obs, hp, random_phase)``: the
     action taken while collecting (``random_phase``: the warm-up, uniform actions)."""

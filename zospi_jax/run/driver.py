@@ -184,6 +184,22 @@ def check_program(program: Program) -> None:
         text = str(err).strip().splitlines()[0] if str(err).strip() else ""
         raise ConfigError(f"algo {config.algo} on env {config.env}: the training program does not trace{where}: "
                           f"{type(err).__name__}: {text[:300]}") from err
+    _check_policy_params(config, state)
+
+
+def _check_policy_params(config: Config, state) -> None:
+    """What a saved policy will keep (the algorithm's ``policy_params`` of the actor's parameters)
+    is traced too, so that a run whose policy could not be saved stops before it trains."""
+    algorithm = get_algorithm(config.algo)
+    try:
+        kept = jax.eval_shape(algorithm.policy_params, state.actor_params)
+    except Exception as err:
+        raise ConfigError(f"algo {config.algo}: policy_params fails on the actor's parameters, so no policy could "
+                          f"be saved: {type(err).__name__}: {str(err).strip()[:300]}") from err
+    leaves = jax.tree.leaves(kept)
+    if not leaves or not all(isinstance(x, jax.ShapeDtypeStruct) for x in leaves):
+        raise ConfigError(f"algo {config.algo}: policy_params must return a non-empty tree of the actor's arrays, "
+                          f"got {type(kept).__name__}")
 
 
 @dataclass(frozen=True)
@@ -612,10 +628,12 @@ def save_policy(run_dir: Path, program: Program, state) -> Path:
     (``zospi_jax.storage.policy``'s format, read back by ``policy.load_policy``)."""
     steps = int(np.asarray(state.env_steps).reshape(-1)[0])
     path = Path(run_dir) / policy.POLICIES / str(steps)
+    env_info = program.trainer.env_info
+    sizes = dict(observation_size=env_info.observation_size, action_size=env_info.action_size)
     if program.population:
         return policy.save_population_policies(path, state, program.members[0], versions(),
-                                               seeds=[m.seed for m in program.members])
-    return policy.save_run_policy(run_dir, state, program.members[0], versions())
+                                               seeds=[m.seed for m in program.members], **sizes)
+    return policy.save_run_policy(run_dir, state, program.members[0], versions(), **sizes)
 
 
 def _member_metrics(chunk_metrics: ChunkMetrics, program: Program) -> dict[str, np.ndarray]:

@@ -77,3 +77,15 @@ def _per_task(path: Path, restore, read_config) -> OldPolicy:
         members = None
     steps = result.get("steps") or [None]
     return OldPolicy(actor, tree.get("obs_stats"), config, path, "locomotion", steps[-1], members)
+
+
+def sizes(actor: Any) -> tuple[int | None, int | None]:
+    """(observation size, action size) of an old layout's actor: those layouts were all written by
+    the deterministic MLP actor (``MLP_0`` of ``Dense_0`` .. ``Dense_n``), and kept no sizes of their
+    own. (None, None) for anything else."""
+    try:
+        mlp = actor["params"]["MLP_0"]
+        kernels = [mlp[f"Dense_{i}"]["kernel"] for i in range(len(mlp))]
+        return int(kernels[0].shape[-2]), int(kernels[-1].shape[-1])
+    except (KeyError, TypeError, IndexError, AttributeError):
+        return None, None

@@ -82,14 +82,17 @@ class SavedPolicy:
 
 # --- writing -------------------------------------------------------------------------------------
 def save_policy(path: str | Path, actor_params: Params, obs_stats: RunningStats, config: Config,
-                versions: dict[str, str], *, env_steps: int | None = None, members: int | None = None,
-                action_low: float = -1.0, action_high: float = 1.0, extra: dict[str, Any] | None = None) -> Path:
+                versions: dict[str, str], *, observation_size: int, action_size: int, env_steps: int | None = None,
+                members: int | None = None, action_low: float = -1.0, action_high: float = 1.0,
+                extra: dict[str, Any] | None = None) -> Path:
     """Writes one policy folder (replacing one already at ``path``).
 
     Args:
         path: the policy folder.
         actor_params: the actor's parameters; with ``members``, every leaf stacked on a leading
-            member axis of that size.
+            member axis of that size. The folder keeps what the algorithm's ``policy_params``
+            selects (all of them by default).
+        observation_size, action_size: the env's (the trainer's ``env_info``).
         obs_stats: the observation statistics (stacked the same way).
         config: the run's config (for a population: the config shared by its members; their
             traced hyper-parameters do not change the actor).
@@ -108,9 +111,9 @@ def save_policy(path: str | Path, actor_params: Params, obs_stats: RunningStats,
     import orbax.checkpoint as ocp
 
     path = Path(path).resolve()
+    actor_params = get_algorithm(config.algo).policy_params(actor_params)
     actor_params, obs_stats = jax.device_get((actor_params, obs_stats))
-    kernels = _kernels(actor_params)
-    observation_size, action_size = int(kernels[0].shape[-2]), int(kernels[-1].shape[-1])
+    observation_size, action_size = int(observation_size), int(action_size)
     meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "config": config.to_dict(), "versions": versions,
             "env_steps": None if env_steps is None else int(env_steps), "members": members,
             "observation_size": observation_size, "action_size": action_size,
@@ -123,20 +126,22 @@ def save_policy(path: str | Path, actor_params: Params, obs_stats: RunningStats,
     return path
 
 
-def save_run_policy(run_dir: str | Path, state, config: Config, versions: dict[str, str]) -> Path:
+def save_run_policy(run_dir: str | Path, state, config: Config, versions: dict[str, str], *, observation_size: int,
+                    action_size: int) -> Path:
     """Writes ``state``'s policy as ``run_dir/policies/<env_steps>/`` (``runner.train``'s saver)."""
     steps = int(state.env_steps)
     return save_policy(Path(run_dir) / POLICIES / str(steps), state.actor_params, state.obs_stats, config, versions,
-                       env_steps=steps)
+                       env_steps=steps, observation_size=observation_size, action_size=action_size)
 
 
 def save_population_policies(path: str | Path, states, config: Config, versions: dict[str, str], *,
-                             seeds: list[int] | None = None) -> Path:
+                             observation_size: int, action_size: int, seeds: list[int] | None = None) -> Path:
     """Writes a vmapped population's policies (a leading member axis) as one policy folder."""
     members = int(jax.tree.leaves(states.actor_params)[0].shape[0])
     steps = np.asarray(states.env_steps).reshape(-1)[0]  # shared by all members (population_axes)
     return save_policy(path, states.actor_params, states.obs_stats, config, versions, env_steps=int(steps),
-                       members=members, extra={"seeds": seeds} if seeds is not None else None)
+                       members=members, extra={"seeds": seeds} if seeds is not None else None,
+                       observation_size=observation_size, action_size=action_size)
 
 
 # --- reading -------------------------------------------------------------------------------------
@@ -227,7 +232,7 @@ def _find(path: Path, step: int | None) -> SavedPolicy:
         raise PolicyError(str(err)) from None
     if old is not None:
         return _checked(old.actor, old.obs_stats, old.config, old.path, old.layout, old.env_steps, old.members,
-                        -1.0, 1.0)
+                        -1.0, 1.0, *legacy.sizes(old.actor))
     raise PolicyError(f"{str(path)!r} holds no saved policy (no {POLICY_FILE}, {POLICIES}/, checkpoints/ or params/)")
 
 
@@ -268,7 +273,8 @@ def _read_policy_folder(path: Path) -> SavedPolicy:
     config = _config(meta.get("config"), path / POLICY_FILE)
     tree = _restore(path / "params", "policy parameters")
     return _checked(tree.get("actor"), tree.get("obs_stats"), config, path, "policy", meta.get("env_steps"),
-                    meta.get("members"), meta["action_low"], meta["action_high"])
+                    meta.get("members"), meta["action_low"], meta["action_high"], meta.get("observation_size"),
+                    meta.get("action_size"))
 
 
 def _read_checkpoint(run_dir: Path, step: int) -> SavedPolicy:
@@ -284,17 +290,10 @@ def _read_checkpoint(run_dir: Path, step: int) -> SavedPolicy:
     except checkpointing.CheckpointError as err:
         raise PolicyError(str(err)) from None
     config = _config(meta.get("config"), run_dir / "checkpoints" / str(step))
-    return _checked(state.actor_params, _stats_dict(state.obs_stats), config, run_dir / "checkpoints" / str(step),
-                    "checkpoint", int(state.env_steps), None, trainer.env_info.action_low,
-                    trainer.env_info.action_high)
-
-
-def _kernels(actor_params) -> list:
-    try:
-        mlp = actor_params["params"]["MLP_0"]
-        return [mlp[f"Dense_{i}"]["kernel"] for i in range(len(mlp))]
-    except (KeyError, TypeError):
-        return []
+    return _checked(get_algorithm(config.algo).policy_params(state.actor_params), _stats_dict(state.obs_stats), config,
+                    run_dir / "checkpoints" / str(step), "checkpoint", int(state.env_steps), None,
+                    trainer.env_info.action_low, trainer.env_info.action_high, trainer.env_info.observation_size,
+                    trainer.env_info.action_size)
 
 
 def _stats_dict(stats) -> dict | None:
@@ -305,22 +304,25 @@ def _stats_dict(stats) -> dict | None:
     return dict(stats)
 
 
-def _checked(actor, stats, config: Config, path: Path, layout: str, env_steps, members, low, high) -> SavedPolicy:
-    """Checks the arrays against the actor ``config`` describes (the sizes are read from the first
-    and last kernels) and wraps them; refuses anything else before it is used."""
-    kernels = _kernels(actor)
-    if not kernels:
-        raise PolicyError(f"{str(path)!r} holds no actor parameters of a zospi actor")
+def _checked(actor, stats, config: Config, path: Path, layout: str, env_steps, members, low, high,
+             observation_size, action_size) -> SavedPolicy:
+    """Checks the arrays against the policy parameters of the actor that ``config``'s algorithm
+    builds for these sizes (``make_actor``, then ``policy_params``: any structure) and wraps them;
+    refuses anything else before it is used."""
+    if not actor or not isinstance(observation_size, int) or not isinstance(action_size, int):
+        raise PolicyError(f"{str(path)!r} holds no actor parameters of a zospi actor, or not its sizes")
     lead = () if members is None else (int(members),)
-    observation_size, action_size = int(kernels[0].shape[-2]), int(kernels[-1].shape[-1])
-    model = get_algorithm(config.algo).make_actor(config, action_size, low, high)
-    expected = jax.eval_shape(model.init, jax.random.PRNGKey(0), jnp.zeros((observation_size,)))
+    algorithm = get_algorithm(config.algo)
+    model = algorithm.make_actor(config, action_size, low, high)
+    expected = jax.eval_shape(lambda: algorithm.policy_params(model.init(jax.random.PRNGKey(0),
+                                                                         jnp.zeros((observation_size,)))))
     expected_shapes = jax.tree.map(lambda x: lead + tuple(x.shape), expected)
     got_shapes = jax.tree.map(lambda x: tuple(np.shape(x)), actor)
     if jax.tree.structure(expected_shapes) != jax.tree.structure(got_shapes) or expected_shapes != got_shapes:
-        raise PolicyError(f"{str(path)!r}: the actor parameters do not fit the config's actor_hidden "
-                          f"{list(config.actor_hidden)} (found kernels of shapes "
-                          f"{[tuple(np.shape(k)) for k in kernels]})")
+        found = [tuple(np.shape(x)) for x in jax.tree.leaves(actor)]
+        raise PolicyError(f"{str(path)!r}: the actor parameters do not fit the actor of algo {config.algo} with "
+                          f"actor_hidden {list(config.actor_hidden)}, {observation_size} observations and "
+                          f"{action_size} actions (found arrays of shapes {found})")
     if stats is not None:
         stats = dict(stats)
         want = {"count": lead, "mean": lead + (observation_size,), "m2": lead + (observation_size,)}
