@@ -1,6 +1,6 @@
 """The TPU page's data: every figure compiled here for TPU chips with libtpu, none run on one.
 
-    python -m experiments.tpu [--out docs/data/tpu] [--only matmul jobs precision slices layouts tiles solver]
+    python -m experiments.tpu [--out docs/data/tpu] [--only matmul jobs precision slices layouts tiles widths solver]
 
 Writes one JSON per item into ``--out`` (kept when it exists, so an interrupted run goes on where
 it stopped; ``--fresh`` recompiles), each with its provenance (command, versions, libtpu, commit):
@@ -16,6 +16,7 @@ it stopped; ``--fresh`` recompiles), each with its provenance (command, versions
 * ``layouts-<env>-<algo>.json``: bytes per update with the default argument layouts against the
   loop's (``estimate_parts(loop_layouts=...)``);
 * ``tiles-<candidates>.json``: a ZOSPI update of the default job at 101 and 128 candidates;
+* ``widths-128-<algo>.json``: the default job's parts at widths 128 (a full lane tile) for 64;
 * ``solver-hopper-zospi-<setting>.json``: the locomotion preset's parts with the task's own MJX
   solver and with CG and a sparse Jacobian.
 """
@@ -156,6 +157,20 @@ def tiles(out: Path, fresh: bool) -> None:
                           "parts_estimate": {k: dataclasses.asdict(p) for k, p in parts.items()}})
 
 
+def widths(out: Path, fresh: bool) -> None:
+    """The default job's ZOSPI and TD3 updates at widths 128 (a full lane tile) beside the default 64."""
+    target = tpu.resolve("v5e")
+    for algo in ("zospi", "td3"):
+        name = f"widths-128-{algo}.json"
+        if (out / name).exists() and not fresh:
+            continue
+        config = Config(algo=algo, actor_hidden=(128, 128), critic_hidden=(128, 128))
+        parts, state_bytes = tpu.estimate_parts(config, target)
+        write(out, name, {"config": config.to_dict(), "target": target.topology, "widths": 128,
+                          "state_bytes": state_bytes,
+                          "parts_estimate": tpu._none_for_nan({k: dataclasses.asdict(p) for k, p in parts.items()})})
+
+
 def solver(out: Path, fresh: bool) -> None:
     """The MJX solver settings on the hopper locomotion preset (ZOSPI, v5e): the task's own and the
     CG + sparse-Jacobian ones (the MJX docs' choice on TPU, and tests/test_tpu.py's)."""
@@ -175,7 +190,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="docs/data/tpu")
     parser.add_argument("--only", nargs="+",
-                        default=["jobs", "matmul", "slices", "layouts", "precision", "tiles", "solver"])
+                        default=["jobs", "matmul", "slices", "layouts", "precision", "tiles", "widths", "solver"])
     parser.add_argument("--fresh", action="store_true")
     opts = parser.parse_args(argv)
     out = Path(opts.out)
