@@ -88,6 +88,9 @@ class Schedule:
     bootstrap_keep: Callable[[Any], jax.Array] | None = None
     """``(hp) -> p``: draw a [num_critics] Bernoulli(p) bootstrap mask per transition at
     insertion, p read from the traced values (``hp.algo["mask_prob"]``, say); None: no masks."""
+    actor_target: bool = True
+    """Whether the algorithm reads a target actor (TD3's pi'(s')); False: only the critics'
+    targets are Polyak-averaged (SAC's next action comes from the online actor)."""
 
     @property
     def bootstrap_masks(self) -> bool:
@@ -142,6 +145,22 @@ def make_policy_next_value(nets: Networks, smoothing: bool, act: Callable | None
         return jnp.min(apply_critics(nets.critic, view.critic_target, next_obs, next_action), axis=0)
 
     return policy_next_value
+
+
+def default_critic(config: RunConfig) -> Critic:
+    """One critic member: the MLP of ``config.critic_hidden`` on (s, a) (``networks.Critic``); the
+    trainer stacks ``Schedule.num_critics`` of them."""
+    return Critic(tuple(config.critic_hidden))
+
+
+def default_optimizers(config: RunConfig):
+    """(actor's, critics') optax transforms before the learning rate: Adam's moment estimates.
+    The trainer scales their output by ``-actor_lr`` and ``-critic_lr`` (traced), so an algorithm's
+    own transforms are swept like the built-ins' learning rates."""
+    import optax
+
+    del config
+    return optax.scale_by_adam(), optax.scale_by_adam()
 
 
 def deterministic_actor(config: RunConfig, action_size: int, action_low, action_high) -> Actor:

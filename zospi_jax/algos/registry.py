@@ -22,8 +22,8 @@ import typing
 from dataclasses import dataclass
 from typing import Any, Callable, NamedTuple
 
-from zospi_jax.algos.base import (ActorLoss, Networks, NextValue, RunConfig, Schedule, Traced,
-                                  deterministic_actor, make_noisy_behaviour)
+from zospi_jax.algos.base import (ActorLoss, Networks, NextValue, RunConfig, Schedule, Traced, default_critic,
+                                  default_optimizers, deterministic_actor, make_critic_loss, make_noisy_behaviour)
 
 
 class AlgorithmError(ValueError):
@@ -68,6 +68,19 @@ class Algorithm:
     """``(actor_params) -> params``: what of the actor's parameters a saved policy keeps (all of
     them by default); the saved policy acts by ``make_actor(...).apply(kept, obs)``. It selects
     from the tree, so it works alike on a population's stacked parameters."""
+    make_critic: Callable[[RunConfig], Any] = default_critic
+    """``(config) -> flax module`` of ONE critic, ``apply(params, obs [B, O], action [B, A]) -> Q [B]``;
+    the trainer initialises ``Schedule.num_critics`` of them as one stacked ensemble (``nets.critic``,
+    applied with ``networks.apply_critics``). The zeroth-order algorithms' fast candidate scoring
+    reads the default critic's layers; an algorithm with a critic of its own scores through its
+    ``apply``."""
+    make_critic_loss: Callable[[Networks, NextValue], Callable] = make_critic_loss
+    """``(nets, next_value) -> critic_loss(critic_params, view, batch, key, hp) -> (loss, q_mean)``:
+    the loss of the stacked critics (default: each critic's squared TD error to r + gamma * (1 -
+    terminated) * next value, summed over critics; ``next_value`` is ``make_next_value``'s)."""
+    make_optimizers: Callable[[RunConfig], tuple] = default_optimizers
+    """``(config) -> (actor transform, critic transform)``, optax, before the learning rate
+    (default: Adam's moments for both)."""
     make_behaviour: Callable[[Networks, RunConfig], Callable] = make_noisy_behaviour
     """``(nets, config) -> behaviour_action(key, actor_params, obs, hp, random_phase)``: the
     action taken while collecting (``random_phase``: the warm-up, uniform actions)."""

@@ -195,7 +195,7 @@ def make_behaviour(nets: Networks, config: RunConfig):
 SAC = register_algorithm(Algorithm(
     name="sac",
     summary="soft actor-critic: squashed Gaussian actor, twin critics, tuned entropy temperature",
-    schedule=lambda config: Schedule(num_critics=2),
+    schedule=lambda config: Schedule(num_critics=2, actor_target=False),  # its next action comes from pi itself
     make_actor_loss=make_actor_loss,
     make_next_value=make_next_value,
     make_actor=make_actor,

@@ -34,11 +34,11 @@ from brax.envs.base import Env
 from zospi_jax.envs import EnvInfo
 from zospi_jax.envs.mjx_options import apply_mjx_options
 from zospi_jax.core import guards
-from zospi_jax.algos import Algorithm, LearnerView, Networks, Schedule, Transition, get_algorithm, make_critic_loss
+from zospi_jax.algos import Algorithm, LearnerView, Networks, Schedule, Transition, get_algorithm
 from zospi_jax.core.bootstrap import draw_masks
 from zospi_jax.core.normalization import RunningStats, init_stats, normalize, update_stats
 from zospi_jax.config import Config, HyperParams, resolve_env
-from zospi_jax.core.networks import Critic, Params, as_box, init_critics
+from zospi_jax.core.networks import Params, as_box, init_critics
 from zospi_jax.core.replay import make_replay
 
 
@@ -217,8 +217,11 @@ class Parts(NamedTuple):
     schedule: Schedule
     replay: Any
     """flashbax buffer (``init / add / sample``) of ``Transition``s."""
-    optimizer: optax.GradientTransformation
-    """Adam's moment estimates; the learning rate (traced) is applied after it."""
+    actor_optimizer: optax.GradientTransformation
+    """The algorithm's actor transform (Adam's moment estimates by default); the learning rate
+    (traced) is applied after it."""
+    critic_optimizer: optax.GradientTransformation
+    """Likewise for the critics."""
     critic_loss: Any
     actor_loss: Any
     extra: Any
@@ -252,14 +255,15 @@ def make_parts(config: Config, env: Env | EnvInfo | None = None) -> Parts:
     algorithm = get_algorithm(config.algo)
     nets = Networks(
         actor=algorithm.make_actor(config, env_info.env.action_size, low, high),
-        critic=Critic(config.critic_hidden),
+        critic=algorithm.make_critic(config),
         action_low=as_box(low),
         action_high=as_box(high),
     )
+    actor_optimizer, critic_optimizer = algorithm.make_optimizers(config)
     return Parts(
         config=config, env_info=env_info, nets=nets, algorithm=algorithm, schedule=algorithm.schedule(config),
-        replay=make_replay(config), optimizer=optax.scale_by_adam(),
-        critic_loss=make_critic_loss(nets, algorithm.make_next_value(nets, config)),
+        replay=make_replay(config), actor_optimizer=actor_optimizer, critic_optimizer=critic_optimizer,
+        critic_loss=algorithm.make_critic_loss(nets, algorithm.make_next_value(nets, config)),
         actor_loss=algorithm.make_actor_loss(nets, config),
         extra=algorithm.make_extra(nets, config) if algorithm.make_extra is not None else None,
     )
@@ -295,8 +299,8 @@ def make_init(parts: Parts):
             actor_target=actor_params,
             critic_params=critic_params,
             critic_target=critic_params,
-            actor_opt=parts.optimizer.init(actor_params),
-            critic_opt=parts.optimizer.init(critic_params),
+            actor_opt=parts.actor_optimizer.init(actor_params),
+            critic_opt=parts.critic_optimizer.init(critic_params),
             replay=parts.replay.init(example),
             env_state=jax.tree.map(lambda x: x[0], pools),
             reset_pool=jax.tree.map(lambda x: x[1], pools),
@@ -402,7 +406,7 @@ class Learn(NamedTuple):
 def make_learn(parts: Parts) -> Learn:
     """The learning stage: critic update, the algorithm's actor step on its schedule, and the
     Polyak-averaged targets (``optax.incremental_update``)."""
-    config, spec, optimizer = parts.config, parts.schedule, parts.optimizer
+    config, spec = parts.config, parts.schedule
     names = parts.algorithm.diagnostics if config.diagnostics else ()
 
     def update(state, key, hp):
@@ -412,13 +416,13 @@ def make_learn(parts: Parts) -> Learn:
                               next_obs=parts.norm(state.obs_stats, batch.next_obs))
         (critic_loss, q_mean), critic_grads = jax.value_and_grad(parts.critic_loss, has_aux=True)(
             state.critic_params, state.view(), batch, k_critic, hp)
-        critic_params, critic_opt = _adam_step(optimizer, state.critic_params, state.critic_opt, critic_grads,
-                                               hp.critic_lr)
+        critic_params, critic_opt = _adam_step(parts.critic_optimizer, state.critic_params, state.critic_opt,
+                                               critic_grads, hp.critic_lr)
 
         def actor_step(_):
             (loss, aux), grads = jax.value_and_grad(parts.actor_loss, has_aux=True)(
                 state.actor_params, state.view(critic_params), batch.obs, k_actor, hp)
-            params, opt = _adam_step(optimizer, state.actor_params, state.actor_opt, grads, hp.actor_lr)
+            params, opt = _adam_step(parts.actor_optimizer, state.actor_params, state.actor_opt, grads, hp.actor_lr)
             extra = parts.extra.update(state.extra, aux, hp) if parts.extra is not None else state.extra
             diagnostics = jnp.stack([jnp.asarray(aux[n], jnp.float32) for n in names]) if names else jnp.zeros((0,))
             return params, opt, loss, extra, diagnostics
@@ -429,12 +433,20 @@ def make_learn(parts: Parts) -> Learn:
         stepped = state.update_steps % spec.actor_every == 0
         actor_params, actor_opt, actor_loss, extra, diagnostics = jax.lax.cond(stepped, actor_step, no_actor_step,
                                                                                None)
-        actor_target, critic_target = jax.lax.cond(
-            state.update_steps % spec.target_every == 0,
-            lambda: (optax.incremental_update(actor_params, state.actor_target, hp.tau),
-                     optax.incremental_update(critic_params, state.critic_target, hp.tau)),
-            lambda: (state.actor_target, state.critic_target),
-        )
+        def polyak(target, online):
+            return optax.incremental_update(online, target, hp.tau)
+
+        if spec.actor_target:
+            actor_target, critic_target = jax.lax.cond(
+                state.update_steps % spec.target_every == 0,
+                lambda: (polyak(state.actor_target, actor_params), polyak(state.critic_target, critic_params)),
+                lambda: (state.actor_target, state.critic_target),
+            )
+        else:  # the algorithm reads no target actor: only the critics' targets move
+            actor_target = state.actor_target
+            critic_target = jax.lax.cond(state.update_steps % spec.target_every == 0,
+                                         lambda: polyak(state.critic_target, critic_params),
+                                         lambda: state.critic_target)
         state = state.replace(
             actor_params=actor_params, actor_target=actor_target,
             critic_params=critic_params, critic_target=critic_target,
