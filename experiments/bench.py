@@ -42,7 +42,7 @@ from experiments.common import ScriptError, exit_on_script_error, report_head, r
 from zospi_jax import Config
 from zospi_jax.algos import algorithm_names
 from zospi_jax.run.bench import best_time, time_parts
-from zospi_jax.core.training import make_train, make_trainer
+from zospi_jax.trainer import make_train, make_trainer
 
 NETWORKS = dict(batch_size=256, actor_hidden=(256, 256), critic_hidden=(256, 256))
 SMALL_NETWORKS = dict(batch_size=16, actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=2)

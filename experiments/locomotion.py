@@ -59,7 +59,7 @@ from zospi_jax.storage import checkpointing, policy
 from zospi_jax.config import preset_values, settings_mapping
 from zospi_jax.algos import algorithm_names, all_setting_names, get_algorithm
 from zospi_jax.storage.provenance import versions
-from zospi_jax.core.training import greedy_episode_terms, make_trainer
+from zospi_jax.trainer import greedy_episode_terms, make_trainer
 
 TASKS = ("hopper", "walker2d", "halfcheetah", "ant", "humanoid")
 # The paper's returns at 300k interactions (gym MuJoCo -v2), read from its learning-curve figure.

@@ -47,7 +47,7 @@ from zospi_jax.envs import make_env
 from zospi_jax import Config
 from zospi_jax.run.population import train_population
 from zospi_jax.run.runner import versions
-from zospi_jax.core.training import make_trainer
+from zospi_jax.trainer import make_trainer
 
 VARIANTS = {"zospi": ("maze", {}), "authors": ("authors", {}), "refine": ("refine", {}), "td3": ("maze", {"algo": "td3"})}
 """variant -> (preset, changes on top of it)."""

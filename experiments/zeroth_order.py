@@ -120,7 +120,7 @@ def cell_config(cell: str, args: Args) -> Config:
 
 def run_cell(cell: str, args: Args) -> dict:
     from zospi_jax.envs import make_env
-    from zospi_jax.core.training import make_trainer
+    from zospi_jax.trainer import make_trainer
 
     config = cell_config(cell, args)
     start = time.perf_counter()

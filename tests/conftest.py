@@ -78,7 +78,7 @@ def chunk_traced_once():
     import chex
     import jax
 
-    from zospi_jax.core.training import make_trainer
+    from zospi_jax.trainer import make_trainer
 
     def build(config):
         trainer = make_trainer(config)

@@ -161,7 +161,7 @@ def test_training_step_benchmark_figures_from_known_costs(tmp_path, capsys, monk
 def test_overhead_parts_redraw_the_reset_pool_only_when_asked():
     from experiments import bench
     from zospi_jax import Config
-    from zospi_jax.core.training import make_trainer
+    from zospi_jax.trainer import make_trainer
 
     trainer = make_trainer(Config(env=MAZE, num_envs=4, reset_refresh=2, **bench.SMALL_NETWORKS))
     state = trainer.init(jax.random.PRNGKey(0), trainer.config.hyperparams())

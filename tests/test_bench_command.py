@@ -81,7 +81,7 @@ def test_bench_command_checks_first_then_writes_json_with_provenance(tmp_path, c
 def test_learn_is_timed_as_the_step_runs_it(monkeypatch):
     """The learn part is the trainer's own learning stage, the function the step calls, not a
     program of its own: so the parts and the whole measure the same code."""
-    from zospi_jax.core import training
+    from zospi_jax import trainer as training
     from zospi_jax.run import bench as bench_module
 
     seen = []

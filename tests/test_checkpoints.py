@@ -22,7 +22,7 @@ from test_config import _tree_hash
 from zospi_jax import Config, ConfigError, cli, train
 from zospi_jax.core import guards
 from zospi_jax.storage import checkpointing
-from zospi_jax.core.training import make_trainer
+from zospi_jax.trainer import make_trainer
 
 # 4 chunks of 160 steps; a periodic checkpoint after every chunk; buffer_size fixed so that
 # total_steps is safe to change on resume.

@@ -21,7 +21,7 @@ PROBE = dict(env="probe_quadratic", num_envs=8, total_steps=4000, eval_every=100
 
 
 def test_the_plugins_critics_are_its_own_and_its_target_takes_a_random_pair():
-    from zospi_jax.core.training import make_trainer
+    from zospi_jax.trainer import make_trainer
 
     trainer = make_trainer(Config(algo="redq_like", **PROBE))
     state = jax.eval_shape(trainer.init, jax.random.PRNGKey(0), trainer.config.hyperparams())
@@ -74,7 +74,7 @@ def test_it_trains_on_a_probe_as_a_population_saves_evaluates_and_resumes(tmp_pa
 
 
 def test_targets_move_only_where_the_algorithm_reads_them():
-    from zospi_jax.core.training import make_learn, make_trainer
+    from zospi_jax.trainer import make_learn, make_trainer
 
     for algo, actor_target_moves in (("sac", False), ("td3", True)):
         config = Config.from_dict({**PROBE, "algo": algo, "updates_per_step": 1, "target_every": 1, "actor_every": 1},

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from zospi_jax import Config
-from zospi_jax.core.training import make_trainer
+from zospi_jax.trainer import make_trainer
 
 
 def _collect(config: Config):
@@ -118,7 +118,7 @@ class _Countdown:
 
 
 def test_evaluation_stops_with_the_last_episode_and_masks_rewards_after_each_end():
-    from zospi_jax.core.training import greedy_episodes
+    from zospi_jax.trainer import greedy_episodes
 
     env = _Countdown()
     run = jax.jit(lambda keys, cap: greedy_episodes(env, lambda obs: obs * 0.0, jax.vmap(env.reset)(keys), cap),

@@ -10,7 +10,7 @@ import pytest
 from jax import export
 
 from zospi_jax import Config
-from zospi_jax.core.training import make_trainer
+from zospi_jax.trainer import make_trainer
 
 TINY = dict(total_steps=16, eval_every=8, num_envs=2, batch_size=4, buffer_size=64, start_steps=4, eval_episodes=1,
             actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=2, ensemble_size=2, updates_per_step=1)

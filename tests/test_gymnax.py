@@ -10,7 +10,7 @@ gymnax = pytest.importorskip("gymnax")
 
 from zospi_jax.envs import make_env  # noqa: E402
 from zospi_jax import Config, ConfigError  # noqa: E402
-from zospi_jax.core.training import make_trainer  # noqa: E402
+from zospi_jax.trainer import make_trainer  # noqa: E402
 
 PENDULUM, CAR = "gymnax/Pendulum-v1", "gymnax/MountainCarContinuous-v0"
 

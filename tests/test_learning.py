@@ -19,7 +19,7 @@ from zospi_jax.envs import make_env
 from zospi_jax import Config, train
 from zospi_jax.run.population import train_population
 from zospi_jax.core.networks import apply_critics
-from zospi_jax.core.training import make_train, make_trainer, trainer_population_axes
+from zospi_jax.trainer import make_train, make_trainer, trainer_population_axes
 
 PROBE = dict(num_envs=8, total_steps=4000, eval_every=1000, start_steps=1000, batch_size=64, updates_per_step=4,
              eval_episodes=4, n_local=16, n_global=16, actor_hidden=(32, 32), critic_hidden=(64, 64))

@@ -18,7 +18,7 @@ def test_the_wheel_installs_envs_as_zospi_jax_envs_and_no_top_level_envs(tmp_pat
     (wheel,) = dist.glob("zospi_jax-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
     assert {"zospi_jax/envs/__init__.py", "zospi_jax/envs/maze.py", "zospi_jax/envs/maze_drawing.py",
-            "zospi_jax/algos/sac.py", "zospi_jax/core/training.py", "zospi_jax/run/driver.py",
+            "zospi_jax/algos/sac.py", "zospi_jax/trainer.py", "zospi_jax/run/driver.py",
             "zospi_jax/storage/policy.py", "zospi_jax/analysis/render.py", "zospi_jax/presets/maze.yaml"} <= names
     assert not [n for n in names if n.split("/")[0] in ("envs", "experiments", "tests")]
     site = tmp_path / "site"

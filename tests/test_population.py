@@ -18,7 +18,7 @@ from zospi_jax.run.population import (
     STATIC_FIELDS, TRACED_FIELDS, PopulationMemoryError, device_capacity, estimate_memory, expand_members,
     group_members, static_key, train_group, train_population,
 )
-from zospi_jax.core.training import make_train, make_trainer
+from zospi_jax.trainer import make_train, make_trainer
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = dict(total_steps=1200, eval_every=400, start_steps=400, eval_episodes=4, env_kwargs={"size": 8}, batch_size=32,
@@ -98,7 +98,7 @@ from jax.sharding import PartitionSpec
 from zospi_jax import Config
 from zospi_jax.run import driver
 from zospi_jax.run.driver import POPULATION_AXIS
-from zospi_jax.core.training import make_train
+from zospi_jax.trainer import make_train
 config = Config(**{small})
 assert jax.local_device_count() == 4
 members = [config.replace(seed=s, local_std=v) for v in (0.1, 0.5) for s in (0, 1, 2)]

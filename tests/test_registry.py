@@ -11,7 +11,7 @@ import zospi_jax.envs as envs
 from zospi_jax.envs import EnvError, env_names, make_env, register_env, wrap_env
 from zospi_jax import Config, ConfigError, train
 from zospi_jax.config import check_env
-from zospi_jax.core.training import make_trainer
+from zospi_jax.trainer import make_trainer
 
 LOW, HIGH = (-2.0, 0.0), (2.0, 1.0)
 BEST = np.array([1.5, 0.8])

@@ -99,7 +99,7 @@ def test_bfloat16_scoring_keeps_float32_output_layer_and_picks_near_best():
     """score_dtype=bfloat16: hidden layers cast, output layer float32, a+ nearly as good as float32's."""
     from zospi_jax import Config
     from zospi_jax.core.networks import low_precision_hidden, score_candidates
-    from zospi_jax.core.training import make_trainer
+    from zospi_jax.trainer import make_trainer
 
     config = Config(batch_size=64, n_local=20, n_global=20, actor_hidden=(32, 32), critic_hidden=(32, 32),
                     score_dtype="bfloat16")

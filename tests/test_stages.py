@@ -8,7 +8,7 @@ import numpy as np
 import optax
 
 from zospi_jax import Config
-from zospi_jax.core.training import make_collect, make_init, make_learn, make_parts
+from zospi_jax.trainer import make_collect, make_init, make_learn, make_parts
 
 SMALL = dict(env_kwargs={"size": 8}, num_envs=3, eval_every=24, total_steps=240, start_steps=6, batch_size=4, buffer_size=64,
              eval_episodes=1, actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=2, updates_per_step=2)

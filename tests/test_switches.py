@@ -13,7 +13,7 @@ from zospi_jax.algos.zospi import make_actor_loss as make_zospi_actor_loss
 from zospi_jax.config import ConfigError
 from zospi_jax.core.networks import Actor, Critic, init_critics
 from zospi_jax.core.sampling import refine_points, sample_candidates, zeroth_order_search
-from zospi_jax.core.training import make_train
+from zospi_jax.trainer import make_train
 
 OBS, ACT, BATCH = 3, 2, 32
 

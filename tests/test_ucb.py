@@ -259,7 +259,7 @@ def test_zospi_ucb_learns_the_maze(optimised):
 import json
 from zospi_jax import Config
 from zospi_jax.run.population import member_metrics, train_population
-from zospi_jax.core.training import make_trainer
+from zospi_jax.trainer import make_trainer
 config = Config(**{settings!r})
 metrics = member_metrics(train_population(config, seeds=[0, 1]))
 print(json.dumps(dict(returns=[m["eval_return"].tolist() for m in metrics.values()],

@@ -88,7 +88,7 @@ def test_no_tensorboard_and_a_resume_that_replaces_the_stale_events_after_its_ch
 
 def test_train_saves_a_policy_with_every_checkpoint_that_acts_like_the_trainer(maze_run):
     from zospi_jax.storage.policy import policy_steps
-    from zospi_jax.core.training import make_trainer
+    from zospi_jax.trainer import make_trainer
 
     run_dir, _, result = maze_run
     assert policy_steps(run_dir) == [400, 800, 1200]
@@ -108,7 +108,7 @@ def test_train_saves_a_policy_with_every_checkpoint_that_acts_like_the_trainer(m
 
 def test_population_policy_round_trip_per_member(maze_run, tmp_path):
     from zospi_jax.run.runner import versions
-    from zospi_jax.core.training import make_trainer
+    from zospi_jax.trainer import make_trainer
 
     _, _, result = maze_run
     s = result.state

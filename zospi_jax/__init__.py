@@ -20,7 +20,7 @@ quiet_imports.skip_absent_tpu()  # libtpu's warnings where it is installed and n
 _EXPORTS = {
     "Config": "zospi_jax.config", "ConfigError": "zospi_jax.config", "HyperParams": "zospi_jax.config",
     "TrainResult": "zospi_jax.run.runner", "train": "zospi_jax.run.runner",
-    "make_train": "zospi_jax.core.training", "make_trainer": "zospi_jax.core.training",
+    "make_train": "zospi_jax.trainer", "make_trainer": "zospi_jax.trainer",
     "BenchReport": "zospi_jax.run.bench", "bench": "zospi_jax.run.bench",
 }
 """What ``from zospi_jax import NAME`` gives, imported on first use (PEP 562): ``zospi --help``

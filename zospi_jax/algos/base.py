@@ -2,7 +2,7 @@
 learner's state that losses read, the shared critic loss and the deterministic-policy pieces.
 
 An algorithm (``zospi_jax.algos.registry.Algorithm``) supplies closures over ``Networks`` and the
-run's config; the trainer (``zospi_jax.core.training``) calls them inside one jitted update:
+run's config; the trainer (``zospi_jax.trainer``) calls them inside one jitted update:
 
 * ``next_value(view, next_obs, key, hp) -> [B] or [K, B]``: what the critic target bootstraps
   from (one value shared by all critics, or one per critic);

@@ -57,7 +57,7 @@ def evaluate_saved(path: str | Path, *, episodes: int = 64, seed: int = 0, step:
     saved = read_policy(path, step=step, member=member)
     info = env_for(saved, env)
     act = saved.act_fn()
-    from zospi_jax.core.training import greedy_episode_terms
+    from zospi_jax.trainer import greedy_episode_terms
 
     @jax.jit
     def run(key):

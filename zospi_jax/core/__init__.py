@@ -1,1 +1,1 @@
-"""The pure jitted core: networks, candidate sampling, replay, observation normalisation, bootstrap masks, the non-finite guard and the training step (one scanned program). Nothing here does Python I/O."""
+"""The pure pieces below the algorithms: networks, candidate sampling, replay, observation normalisation, bootstrap masks and the non-finite guard. They import nothing else of the package; the trainer (``zospi_jax.trainer``) composes them with an algorithm into one scanned program. Nothing here does Python I/O."""

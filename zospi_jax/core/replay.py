@@ -7,14 +7,15 @@ over the filled part.
 
 from __future__ import annotations
 
+from typing import Any
+
 import flashbax
 
-from zospi_jax.config import Config
 
-
-def make_replay(config: Config):
-    """An item buffer holding ``config.replay_capacity`` transitions; adds come in batches of
-    ``num_envs``; samples are ``batch_size`` transitions drawn uniformly."""
+def make_replay(config: Any):
+    """An item buffer holding ``config.replay_capacity`` transitions (anything with the Config's
+    ``replay_capacity`` and ``batch_size``); adds come in batches of ``num_envs``; samples are
+    ``batch_size`` transitions drawn uniformly."""
     return flashbax.make_item_buffer(
         max_length=config.replay_capacity,
         min_length=min(config.batch_size, config.replay_capacity),

@@ -34,7 +34,7 @@ import jax.numpy as jnp
 from zospi_jax.config import Config
 from zospi_jax.run.population import device_capacity, estimate_memory
 from zospi_jax.core.replay import make_replay
-from zospi_jax.core.training import make_trainer, trainer_population_axes
+from zospi_jax.trainer import make_trainer, trainer_population_axes
 
 if TYPE_CHECKING:
     from zospi_jax.run.tpu import TpuReport

@@ -52,7 +52,7 @@ from zospi_jax.config import Config, ConfigError, check_budget
 from zospi_jax.envs import describe_env
 from zospi_jax.run.members import check_static, stack_inputs
 from zospi_jax.storage.provenance import versions
-from zospi_jax.core.training import ChunkMetrics, Trainer, TrainState, make_trainer, population_axes
+from zospi_jax.trainer import ChunkMetrics, Trainer, TrainState, make_trainer, population_axes
 
 METRIC_FIELDS = tuple(f.name for f in dataclasses.fields(ChunkMetrics) if f.name != "diagnostics")
 """The metrics every run reports; the algorithm's diagnostics follow them (``diagnostic_names``)."""

@@ -40,7 +40,7 @@ import numpy as np
 from zospi_jax.run import driver
 from zospi_jax.config import Config, ConfigError, HyperParams
 from zospi_jax.run.members import STATIC_FIELDS, TRACED_FIELDS, check_static, stack_inputs, static_key, traced_names
-from zospi_jax.core.training import TrainState, make_trainer
+from zospi_jax.trainer import TrainState, make_trainer
 
 
 class PopulationMemoryError(MemoryError):

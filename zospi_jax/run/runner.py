@@ -20,7 +20,7 @@ from zospi_jax.run import driver
 from zospi_jax.storage import checkpointing
 from zospi_jax.config import Config
 from zospi_jax.storage.provenance import versions  # noqa: F401  (re-exported: scripts record it)
-from zospi_jax.core.training import TrainState
+from zospi_jax.trainer import TrainState
 
 METRIC_FIELDS = driver.METRIC_FIELDS
 

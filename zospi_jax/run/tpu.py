@@ -424,7 +424,7 @@ def estimate_parts(config: Config, target: Target, *, members: int = 1, env: Any
     docstring); also one member's state bytes. ``loop_layouts=False`` compiles them with the
     default argument layouts instead (what the figures were before they were held to the loop's)."""
     from zospi_jax.core.replay import make_replay
-    from zospi_jax.core.training import make_trainer, trainer_population_axes
+    from zospi_jax.trainer import make_trainer, trainer_population_axes
     from zospi_jax.run.population import _tree_bytes
 
     chip = jax.sharding.SingleDeviceSharding(target.chip)

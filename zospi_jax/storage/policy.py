@@ -281,7 +281,7 @@ def _read_checkpoint(run_dir: Path, step: int) -> SavedPolicy:
     """The actor and statistics of a full-state checkpoint. Its shapes come from ``config.json``:
     a resume may change only fields that keep them (``checkpointing.SAFE_FIELDS``)."""
     from zospi_jax.storage import checkpointing
-    from zospi_jax.core.training import make_trainer
+    from zospi_jax.trainer import make_trainer
 
     try:
         trainer = make_trainer(checkpointing.run_config(run_dir))

@@ -15,6 +15,9 @@ pool, replay insert) and ``make_learn`` (critic and actor updates, targets); ``m
 is the greedy evaluation. ``make_parts`` builds what they share (env, networks, losses,
 optimiser, replay) once.
 
+It sits above the pure pieces (``zospi_jax.core``), the algorithms and the config, and imports
+them; none of them imports it.
+
 ``make_train(config)`` composes them into ``train(key, hp) -> (state, metrics)``, one
 function that ``jax.jit`` compiles whole and ``jax.vmap`` batches over seeds and over the
 traced hyper-parameters. ``zospi_jax.run.driver.run`` runs the same ``train_chunk`` from one Python
