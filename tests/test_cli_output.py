@@ -110,3 +110,14 @@ def test_the_tpu_quieting_leaves_every_other_machine_alone(monkeypatch):
     monkeypatch.delenv("JAX_PLATFORMS")
     monkeypatch.setattr(quiet_imports.importlib.util, "find_spec", lambda name: None)  # no libtpu
     assert quiet_imports.skip_absent_tpu() is False and "JAX_PLATFORMS" not in os.environ
+
+
+def test_a_plugin_that_imports_brax_first_prints_no_warp_lines(tmp_path):
+    """A user's env file imports brax before anything of zospi_jax (the natural order); loaded
+    by ``zospi ... --plugin``, it runs after the command has installed its import hook, so MuJoCo's
+    Warp lines are held back whatever the file's own order. (A Python script of one's own that
+    imports brax before zospi_jax has printed them already: import zospi_jax first.)"""
+    (tmp_path / "my_env.py").write_text("import brax\nimport mujoco.mjx\nfrom brax import envs\n")
+    proc = zospi(["algos", "--plugin", "my_env.py"], tmp_path)
+    assert_quiet(proc)
+    assert "zospi" in proc.stdout
