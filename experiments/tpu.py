@@ -27,6 +27,7 @@ import argparse
 import contextlib
 import dataclasses
 import json
+import math
 import time
 from pathlib import Path
 
@@ -186,14 +187,65 @@ def solver(out: Path, fresh: bool) -> None:
                           "parts_estimate": tpu._none_for_nan({k: dataclasses.asdict(p) for k, p in parts.items()})})
 
 
+ENV_LABELS = {"maze": "default job (maze)", "hopper": "hopper, locomotion preset (MJX)"}
+CHIP_ORDER = ("v5e", "v6e", "v4", "v5p")
+
+
+def _estimate(value):
+    """An estimate from a data file, or None: files written before ``tpu.usable_estimate`` hold the
+    cost model's negative answer for programs it cannot time."""
+    return value if isinstance(value, (int, float)) and math.isfinite(value) and value > 0 else None
+
+
+def _fmt(value, spec: str) -> str:
+    return "n/a" if value is None else format(value, spec)
+
+
+def table_rows(out: Path) -> list[str]:
+    """The one-chip table of docs/results/tpu.md, one markdown row per ``job-<env>-<algo>-<chip>.json``."""
+    rows = []
+    for env in JOBS:
+        for gen in CHIP_ORDER:
+            found = {}
+            for algo in ("zospi", "td3"):
+                path = out / f"job-{env}-{algo}-{gen}.json"
+                if path.exists():
+                    found[algo] = json.loads(path.read_text())
+            for algo, record in found.items():
+                row = record["rows"][0]
+                parts, config = row["parts_estimate"], record["config"]
+                update, step = _estimate(parts["update"]["estimated_s"]), _estimate(parts["step"]["estimated_s"])
+                learn = _estimate(parts["learn"]["estimated_s"])
+                ratio_update = ratio_step = None
+                if algo == "zospi" and "td3" in found:
+                    other = found["td3"]["rows"][0]["parts_estimate"]
+                    u2, s2 = _estimate(other["update"]["estimated_s"]), _estimate(other["step"]["estimated_s"])
+                    ratio_update = update / u2 if update and u2 else None
+                    ratio_step = step / s2 if step and s2 else None
+                members = row["members_per_chip"]
+                rows.append(
+                    f"| {'ZOSPI' if algo == 'zospi' else 'TD3'} | {ENV_LABELS[env]} | {gen} | "
+                    f"yes ({row['chunk']['compile_s']:.1f}) | {row['member_bytes'] / 2**20:.1f} MiB | "
+                    f"{row['largest_population_per_chip_estimate']} | {_fmt(update and 1e3 * update, '.4f')} | "
+                    f"{_fmt(learn and 1e3 * learn, '.4f')} | "
+                    f"{_fmt(step and 1e3 * step, '.4f')} | {_fmt(step and config['num_envs'] * members / step, ',.0f')} | "
+                    f"{_fmt(step and config['updates_per_step'] * members / step, ',.0f')} | "
+                    f"{_fmt(ratio_update, '.2f') if algo == 'zospi' else ''} | {_fmt(ratio_step, '.2f') if algo == 'zospi' else ''} |")
+    return rows
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="docs/data/tpu")
     parser.add_argument("--only", nargs="+",
                         default=["jobs", "matmul", "slices", "layouts", "precision", "tiles", "widths", "solver"])
     parser.add_argument("--fresh", action="store_true")
+    parser.add_argument("--table", action="store_true", help="print the page's one-chip table from --out and stop")
     opts = parser.parse_args(argv)
     out = Path(opts.out)
+    if opts.table:
+        print("\n".join(table_rows(out)))
+        return
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     for item in opts.only:
