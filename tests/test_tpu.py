@@ -49,8 +49,9 @@ def test_missing_libtpu_names_the_install_line(monkeypatch, capsys):
 
 @needs_libtpu
 def test_a_negative_or_missing_cost_model_time_is_no_estimate_and_prints_n_a():
-    """The TPU cost model answers a negative optimal_seconds for MJX's Newton solver loop (the
-    hopper locomotion preset's collect: -8.37 s): no rate may be derived from it."""
+    """The TPU cost model answers a negative optimal_seconds for programs with custom calls it
+    cannot cost (the hopper locomotion preset's collect, MJX's Newton solver: -8.37 s): no rate may
+    be derived from it."""
     assert tpu.usable_estimate(1.5e-4) == 1.5e-4
     for bad in (-8.37, 0.0, None, float("inf"), float("nan"), "x"):
         assert math.isnan(tpu.usable_estimate(bad)), bad

@@ -220,10 +220,12 @@ class Compiled:
 
 def usable_estimate(optimal_seconds: Any) -> float:
     """XLA's time estimate as seconds, or nan where the cost model gives none: a missing, non-finite,
-    zero or negative ``optimal_seconds``. The TPU cost model returns a negative figure for programs
-    whose while loops run a number of times only known at run time (MJX's Newton solver with its
-    line search, compiled for the brax tasks' own settings: docs/results/tpu.md), so such a
-    figure is no time at all, and every rate derived from it is left out (printed n/a)."""
+    zero or negative ``optimal_seconds``. The TPU cost model returns a negative figure, about -1 s
+    for each, for programs holding custom calls it cannot cost: MJX's Newton solver (the brax
+    tasks' own setting) compiles to Cholesky and triangular-inverse custom calls (-8.37 s for
+    hopper's physics step), and 8 members of the default job stacked on one chip read their replay
+    buffer through two ConcatBitcast custom calls (-2.0 s for an update): docs/results/tpu.md. Such
+    a figure is no time at all, and every rate derived from it is left out (printed n/a)."""
     try:
         value = float(optimal_seconds)
     except (TypeError, ValueError):
@@ -369,9 +371,10 @@ class TpuReport:
                 "rows": rows}
 
 
-NO_ESTIMATE = ("n/a = XLA's cost model gave no time for that program (a negative or missing optimal_seconds: "
-               "while loops whose trip count is known only at run time, such as MJX's Newton solver); the rates "
-               "that need it are left out. --mjx-solver cg --mjx-jacobian sparse compile to programs it estimates.")
+NO_ESTIMATE = ("n/a = XLA's cost model gave no time for that program (a negative or missing optimal_seconds: it "
+               "holds custom calls the model cannot cost, such as the Cholesky of MJX's Newton solver, where "
+               "--mjx-solver cg --mjx-jacobian sparse avoids them, or the ConcatBitcast of several members' replay "
+               "buffers on one chip); the rates that need it are left out.")
 
 
 def _est(value: float, spec: str) -> str:
