@@ -75,7 +75,7 @@ def task_config(task: str, algo: str, smoke: bool = False) -> Config:
                       actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=2, buffer_size=800)
         if task == "maze":
             values["env_kwargs"] = {"size": 8}
-    return Config(**values)
+    return Config.from_dict(values, drop_foreign=True)  # one base for every algorithm
 
 
 def run_cell(task: str, algo: str, args: Args) -> dict:

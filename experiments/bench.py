@@ -175,9 +175,10 @@ def profile(env_name: str, backend: str, algo: str, num_envs: int, updates_per_s
     (``collect``: the same with learning switched off), ``updates`` (``learn``: the updates alone),
     ``sampling`` (replay sampling alone), and ``physics`` (bare ``vmap(env.step)`` on the same number
     of envs). Population members are vmapped."""
-    config = Config(env=env_name, backend=backend, algo=algo, num_envs=num_envs, updates_per_step=updates_per_step,
-                    eval_episodes=1, total_steps=num_envs, eval_every=num_envs,
-                    buffer_size=max(sizes["batch_size"], 256), **sizes)  # time_parts sizes the replay itself
+    config = Config.from_dict(dict(  # the sizes serve every algorithm; time_parts sizes the replay itself
+        env=env_name, backend=backend, algo=algo, num_envs=num_envs, updates_per_step=updates_per_step,
+        eval_episodes=1, total_steps=num_envs, eval_every=num_envs, buffer_size=max(sizes["batch_size"], 256),
+        **sizes), drop_foreign=True)
     timed_parts = time_parts(config, population=population, iterations=iterations, repeats=2,
                              parts=tuple(PROFILE_PARTS))
     seconds = {PROFILE_PARTS[k]: v for k, v in timed_parts.items()}
@@ -207,9 +208,9 @@ def e2e_this_project(steps: int, population: int, backend: str, algo: str = "zos
     ``time_evaluation`` also times the final greedy evaluation again on its own (``eval_s``: the
     128 episodes of the trained policies, best of two calls after a warm-up), the part of
     ``run_s`` that is not training."""
-    config = Config(env=env, backend=backend, algo=algo, num_envs=1, total_steps=steps, eval_every=steps,
+    config = Config.from_dict(dict(env=env, backend=backend, algo=algo, num_envs=1, total_steps=steps, eval_every=steps,
                     eval_episodes=128, updates_per_step=1, start_steps=min(10_000, steps // 2),
-                    actor_lr=3e-4, critic_lr=3e-4, **sizes)
+                    actor_lr=3e-4, critic_lr=3e-4, **sizes), drop_foreign=True)
     train = jax.jit(jax.vmap(make_train(config)))
     keys = jax.random.split(jax.random.PRNGKey(0), population)
     hp = jax.tree.map(lambda x: jnp.broadcast_to(x, (population,)), config.hyperparams())

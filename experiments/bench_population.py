@@ -75,7 +75,7 @@ def config_for(args: Args) -> Config:
     """The benchmark's maze config at ``args``' budget; ``ScriptError`` if Config refuses it."""
     settings = {**BENCH, **(SMALL if args.small else {}), "total_steps": args.total_steps}
     try:
-        return Config(**settings)
+        return Config.from_dict(settings, drop_foreign=True)
     except ConfigError as err:
         raise ScriptError(f"--total-steps {args.total_steps}: {err}") from None
 

@@ -43,10 +43,10 @@ def bench_config(algo: str, batch: int, candidates: int, hidden: int, score_dtyp
     """The maze config of one setting: ``updates`` updates per vectorised step, so that one timed
     iteration of ``zospi_jax.run.bench.time_parts`` is ``updates`` updates."""
     n_global = (candidates - 1) // 2
-    return Config(algo=algo, batch_size=batch, n_local=candidates - 1 - n_global, n_global=n_global,
+    return Config.from_dict(dict(algo=algo, batch_size=batch, n_local=candidates - 1 - n_global, n_global=n_global,
                   actor_hidden=(hidden, hidden), critic_hidden=(hidden, hidden), buffer_size=4096,
                   total_steps=4096, num_envs=8, eval_every=4096, score_dtype=score_dtype, diagnostics=diagnostics,
-                  updates_per_step=updates)
+                  updates_per_step=updates), drop_foreign=True)
 
 
 def time_scoring(batch: int, candidates: int, updates: int, repeats: int, hidden: int, score_dtype: str) -> float:

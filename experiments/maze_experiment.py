@@ -159,12 +159,12 @@ def project_config(args: Args, algo: str) -> Config:
     """This project's config for ``algo``: the Config defaults (or SMOKE) at the given step count,
     with ``--ucb-settings`` for zospi_ucb."""
     extra = ucb_settings(args) if algo == "zospi_ucb" else {}
-    return Config(algo=algo, total_steps=args.total_steps, eval_every=args.eval_every,
-                  **{**maze_settings(args), **extra})
+    return Config.from_dict(dict(algo=algo, total_steps=args.total_steps, eval_every=args.eval_every,
+                  **{**maze_settings(args), **extra}), drop_foreign=True)
 
 
 def make_maze(args: Args) -> FourSolutionMaze:
-    return FourSolutionMaze(**Config(**maze_settings(args)).env_settings)
+    return FourSolutionMaze(**Config.from_dict(maze_settings(args), drop_foreign=True).env_settings)
 
 
 # --- scores shared by every method ---------------------------------------------------------------

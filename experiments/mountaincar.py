@@ -61,9 +61,10 @@ class Args:
 def config(args: Args, algo: str) -> Config:
     """The shared settings, sized for a small CPU: 4 envs, one update per two interactions, small
     networks, 25 local and 25 global candidates (the action is one-dimensional)."""
-    return Config(env=ENV, algo=algo, total_steps=args.total_steps, eval_every=args.eval_every, num_envs=4,
+    return Config.from_dict(dict(env=ENV, algo=algo, total_steps=args.total_steps, eval_every=args.eval_every, num_envs=4,
                   start_steps=min(5_000, args.total_steps // 2), eval_episodes=8, batch_size=64,
-                  updates_per_step=2, actor_hidden=(32, 32), critic_hidden=(32, 32), n_local=25, n_global=25)
+                  updates_per_step=2, actor_hidden=(32, 32), critic_hidden=(32, 32), n_local=25, n_global=25),
+                            drop_foreign=True)  # the candidate counts are the zeroth-order algorithms' only
 
 
 def interval(scores: np.ndarray, reps: int = 10_000, seed: int = 0) -> tuple[float, float]:

@@ -15,10 +15,10 @@ from zospi_jax.core.networks import Actor, Critic, init_critics
 OBS, ACT, B = 3, 2, 64
 
 
-
 def _config(**values):
     """A Config from values shared by several algorithms: each drops the others' settings."""
     return Config.from_dict(values, drop_foreign=True)
+
 
 def _linear_critics(action_weight: float, k: int = 2, spread: float = 0.0):
     """Q_k(s, a) = action_weight * sum(a) (+ k * spread * sum(a)): a critic with no hidden layer."""

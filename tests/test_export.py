@@ -23,7 +23,7 @@ CASES = {
 
 @pytest.mark.parametrize("case", list(CASES))
 def test_training_chunk_lowers_for_tpu_and_cuda(case):
-    config = Config(**TINY, **CASES[case])
+    config = Config.from_dict({**TINY, **CASES[case]}, drop_foreign=True)  # TINY serves both algorithms
     trainer = make_trainer(config)
     hp = config.hyperparams()
     state = jax.eval_shape(trainer.init, jax.random.PRNGKey(0), hp)

@@ -25,10 +25,10 @@ PROBE = dict(num_envs=8, total_steps=4000, eval_every=1000, start_steps=1000, ba
              eval_episodes=4, n_local=16, n_global=16, actor_hidden=(32, 32), critic_hidden=(64, 64))
 
 
-
 def _config(**values):
     """A Config from values shared by several algorithms: each drops the others' settings."""
     return Config.from_dict(values, drop_foreign=True)
+
 
 def _probe_population(variant, seeds=8):
     """Seeds 0..seeds-1 of experiments/probes.py's (variant, probe_two_peak) cell, 20k steps:
@@ -61,7 +61,7 @@ def test_gradient_ascent_gets_stuck_on_the_two_peaked_reward():
 
 
 def test_q_bootstraps_through_truncation():
-    config = Config(env="probe_constant", algo="td3", gamma=0.9, tau=0.05, **{**PROBE, "total_steps": 8000})
+    config = _config(env="probe_constant", algo="td3", gamma=0.9, tau=0.05, **{**PROBE, "total_steps": 8000})
     result = train(config, progress=False)
     q = apply_critics(make_trainer(config).nets.critic, result.state.critic_params, jnp.ones(1), jnp.zeros(1))
     np.testing.assert_allclose(np.asarray(q), 10.0, atol=0.5)

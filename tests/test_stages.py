@@ -14,10 +14,10 @@ SMALL = dict(env_kwargs={"size": 8}, num_envs=3, eval_every=24, total_steps=240,
              eval_episodes=1, actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=2, updates_per_step=2)
 
 
-
 def _config(**values):
     """A Config from values shared by several algorithms: each drops the others' settings."""
     return Config.from_dict(values, drop_foreign=True)
+
 
 def _leaves(tree):
     return [np.asarray(x) for x in jax.tree.leaves(tree)]

@@ -106,7 +106,7 @@ def test_chunk_compiles_for_v5e_and_fits(case):
 def test_population_shards_over_an_8_chip_slice_without_collectives():
     target = tpu.resolve("v5e:2x4")
     assert len(target.devices) == 8 and target.hosts == 1
-    config = Config(**TINY, env="four_solution_maze", env_kwargs={"size": 4})
+    config = Config.from_dict(dict(TINY, env="four_solution_maze", env_kwargs={"size": 4}), drop_foreign=True)
     members = [config.replace(seed=s) for s in range(16)]
     chunk = tpu.compile_chunk(members, target)
     single = tpu.compile_chunk(members[:2], tpu.resolve("v5e"))  # two members on one chip, as each of the eight holds
