@@ -169,7 +169,7 @@ def widths(out: Path, fresh: bool) -> None:
         parts, state_bytes = tpu.estimate_parts(config, target)
         write(out, name, {"config": config.to_dict(), "target": target.topology, "widths": 128,
                           "state_bytes": state_bytes,
-                          "parts_estimate": tpu._none_for_nan({k: dataclasses.asdict(p) for k, p in parts.items()})})
+                          "parts_estimate": tpu.none_for_nan({k: dataclasses.asdict(p) for k, p in parts.items()})})
 
 
 def solver(out: Path, fresh: bool) -> None:
@@ -184,7 +184,7 @@ def solver(out: Path, fresh: bool) -> None:
         parts, state_bytes = tpu.estimate_parts(config, target)
         write(out, name, {"config": config.to_dict(), "target": target.topology, "setting": setting,
                           "state_bytes": state_bytes,
-                          "parts_estimate": tpu._none_for_nan({k: dataclasses.asdict(p) for k, p in parts.items()})})
+                          "parts_estimate": tpu.none_for_nan({k: dataclasses.asdict(p) for k, p in parts.items()})})
 
 
 ENV_LABELS = {"maze": "default job (maze)", "hopper": "hopper, locomotion preset (MJX)"}
@@ -192,9 +192,10 @@ CHIP_ORDER = ("v5e", "v6e", "v4", "v5p")
 
 
 def _estimate(value):
-    """An estimate from a data file, or None: files written before ``tpu.usable_estimate`` hold the
-    cost model's negative answer for programs it cannot time."""
-    return value if isinstance(value, (int, float)) and math.isfinite(value) and value > 0 else None
+    """An estimate from a data file (``tpu.usable_estimate``'s rule), or None where there is none:
+    files written before that rule hold the cost model's negative answer, later ones null."""
+    seconds = tpu.usable_estimate(value)
+    return None if math.isnan(seconds) else seconds
 
 
 def _fmt(value, spec: str) -> str:

@@ -56,7 +56,7 @@ def test_a_negative_or_missing_cost_model_time_is_no_estimate_and_prints_n_a():
     for bad in (-8.37, 0.0, None, float("inf"), float("nan"), "x"):
         assert math.isnan(tpu.usable_estimate(bad)), bad
     assert tpu._est(float("nan"), "9.4f") == "      n/a" and tpu._est(0.25, "9.4f") == "   0.2500"
-    assert tpu._none_for_nan({"a": [float("nan"), 1.0], "b": float("nan")}) == {"a": [None, 1.0], "b": None}
+    assert tpu.none_for_nan({"a": [float("nan"), 1.0], "b": float("nan")}) == {"a": [None, 1.0], "b": None}
 
 
 def test_cost_analysis_counts_a_loop_body_once():

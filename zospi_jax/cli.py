@@ -221,7 +221,7 @@ def _layered_config(preset: str | None, config_file: str | None, argv: list[str]
     ``zospi: note:`` line; given explicitly (a flag, or the file of the same algorithm), they are
     an error (``Config``)."""
     from zospi_jax.algos import DEFAULT_ALGORITHM
-    from zospi_jax.config import Config, drop_foreign_settings, dropped_line, preset_values, read_config_file
+    from zospi_jax.config import Config, layer_for, preset_values, read_config_file
 
     preset_layer = preset_values(preset) if preset else {}
     file_layer = read_config_file(config_file) if config_file else {}
@@ -229,10 +229,10 @@ def _layered_config(preset: str | None, config_file: str | None, argv: list[str]
     algo = flag_algo or file_layer.get("algo") or preset_layer.get("algo") or DEFAULT_ALGORITHM
 
     def without_foreign(layer: dict, name: str) -> dict:
-        kept, dropped = drop_foreign_settings({**layer, "algo": algo})
-        if dropped:
-            print(f"zospi: note: {name}: {dropped_line(algo, dropped)}", file=sys.stderr)
-        return {k: v for k, v in kept.items() if k != "algo" or "algo" in layer}
+        kept, note = layer_for(layer, algo, name)
+        if note:
+            print(f"zospi: note: {note}", file=sys.stderr)
+        return kept
 
     if preset_layer:
         preset_layer = without_foreign(preset_layer, f"preset {preset}")
@@ -270,8 +270,9 @@ def _train(argv: list[str]) -> int:
         if opts.resume:
             _load_recorded(opts.resume)
             base = run_config(Path(opts.resume))
-            if _peek_algo(rest):  # parsed, so that the resume check below names what changed
-                base = base.replace(algo=_peek_algo(rest))
+            flag_algo = _peek_algo(rest)
+            if flag_algo:  # parsed, so that the resume check below names what changed
+                base = base.replace(algo=flag_algo)
         else:
             base = _layered_config(opts.preset, opts.config_file, rest)  # preset < config file < flags
         rest, settings = _setting_flags(rest)

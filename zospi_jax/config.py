@@ -289,11 +289,10 @@ class Config(metaclass=_TakesSettingsByName):
         import warnings
 
         preset = preset_values(name)
-        algo = overrides.get("algo", preset.get("algo", DEFAULT_ALGORITHM))
-        kept, dropped = drop_foreign_settings({**preset, "algo": algo})
-        if dropped:
-            warnings.warn(f"preset {name}: {dropped_line(algo, dropped)}", UserWarning, stacklevel=2)
-        return cls.from_dict({**{k: v for k, v in kept.items() if k in preset}, **overrides})
+        kept, note = layer_for(preset, overrides.get("algo", preset.get("algo", DEFAULT_ALGORITHM)), f"preset {name}")
+        if note:
+            warnings.warn(note, UserWarning, stacklevel=2)
+        return cls.from_dict({**kept, **overrides})
 
 
 def preset_values(name: str) -> dict[str, Any]:
@@ -470,6 +469,15 @@ def drop_foreign_settings(values: dict[str, Any]) -> tuple[dict[str, Any], list[
         dropped += sorted(k for k in mapping if k in others)
         out["algo_kwargs"] = {k: v for k, v in mapping.items() if k not in others}
     return out, dropped
+
+
+def layer_for(layer: dict[str, Any], algo: str, name: str) -> tuple[dict[str, Any], str | None]:
+    """A layer of values written for any algorithm (a preset, a config file) as ``algo`` runs it:
+    without the settings ``algo`` does not declare, and the one line that names them (None when
+    nothing is dropped). The layer's own ``algo``, if any, is kept."""
+    kept, dropped = drop_foreign_settings({**layer, "algo": algo})
+    kept = {k: v for k, v in kept.items() if k != "algo" or "algo" in layer}
+    return kept, f"{name}: {dropped_line(algo, dropped)}" if dropped else None
 
 
 def dropped_line(algo: str, dropped: list[str]) -> str:

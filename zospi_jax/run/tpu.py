@@ -361,7 +361,7 @@ class TpuReport:
                 "updates_per_s_per_chip_estimate": r.updates_per_s_per_chip(c.updates_per_step),
                 "step_over_first_estimate": self.ratios()[r.algo],
             })
-        rows = _none_for_nan(rows)
+        rows = none_for_nan(rows)
         return {"kind": "XLA TPU compiler estimates (compiled on this machine, not run on a TPU)",
                 "config": c.to_dict(), "population": self.population,
                 "target": {"topology": t.topology, "generation": t.generation.name, "device_kind": t.device_kind,
@@ -383,14 +383,14 @@ def _est(value: float, spec: str) -> str:
     return f"{'n/a':>{width}}" if math.isnan(value) else f"{value:>{spec}}"
 
 
-def _none_for_nan(value: Any) -> Any:
+def none_for_nan(value: Any) -> Any:
     """JSON has no nan: a missing estimate is null."""
     if isinstance(value, float) and math.isnan(value):
         return None
     if isinstance(value, dict):
-        return {k: _none_for_nan(v) for k, v in value.items()}
+        return {k: none_for_nan(v) for k, v in value.items()}
     if isinstance(value, list):
-        return [_none_for_nan(v) for v in value]
+        return [none_for_nan(v) for v in value]
     return value
 
 
