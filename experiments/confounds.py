@@ -118,7 +118,7 @@ def cell_config(env: str, method: str, setting: str, args: Args) -> Config:
             values.update(env_kwargs={"size": 8}, episode_length=0)
     config = Config.from_dict(values, drop_foreign=True)  # BASE and the smoke sizes serve every algorithm
     if method == "zospi+xi":  # the perturbation network as wide as the actor
-        config = config.replace(perturb_hidden="x".join(map(str, config.actor_hidden)))
+        config = config.with_settings(perturb_hidden="x".join(map(str, config.actor_hidden)))
     return config
 
 

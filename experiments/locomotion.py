@@ -56,8 +56,8 @@ from zospi_jax import Config, ConfigError
 from zospi_jax.analysis import stats
 from zospi_jax.run import driver
 from zospi_jax.storage import checkpointing, policy
-from zospi_jax.config import preset_values, settings_mapping
-from zospi_jax.algos import algorithm_names, all_setting_names, get_algorithm
+from zospi_jax.config import coerce_values, merge_layers, preset_values, settings_mapping
+from zospi_jax.algos import algorithm_names, all_setting_names
 from zospi_jax.storage.provenance import versions
 from zospi_jax.trainer import greedy_episode_terms, make_trainer
 
@@ -144,11 +144,11 @@ def config_for(task: str, algo: str, args) -> Config:
     settings = dict(SETTINGS)
     preset = getattr(args, "preset", None)
     if preset:
-        settings.update({k: v for k, v in preset_values(preset).items() if k not in _RUN_OWN})
+        settings = merge_layers(settings, {k: v for k, v in preset_values(preset).items() if k not in _RUN_OWN})
     if algo not in UNIFORM_EXPLORATION:
         settings["eps_uniform"] = 0.0
     if args.smoke:
-        settings.update(SMOKE)
+        settings = merge_layers(settings, coerce_values(SMOKE))
     if args.num_envs:  # one update per interaction at any width: num_envs updates per vectorised step
         settings.update(num_envs=args.num_envs, updates_per_step=args.num_envs)
     if getattr(args, "updates_per_step", 0):
@@ -159,8 +159,8 @@ def config_for(task: str, algo: str, args) -> Config:
     unknown = sorted(set(extra) - all_setting_names())
     if unknown:
         raise ConfigError(f"--algo-kwargs: no algorithm has a setting {unknown[0]!r} (zospi algos lists them)")
-    own = {k: v for k, v in extra.items() if k in get_algorithm(algo).setting_names}
-    return config.replace(**own) if own else config
+    own = {k: v for k, v in extra.items() if k in config.algorithm.setting_names}
+    return config.with_settings(**own) if own else config
 
 
 def run(task: str, algo: str, args: Args, run_file: Path | None = None, bar=None) -> dict:

@@ -53,7 +53,7 @@ from zospi_jax import Config
 from zospi_jax.analysis import outputs
 from zospi_jax.run import driver
 from zospi_jax.algos import algorithm_names
-from zospi_jax.config import ConfigError, coerce_values
+from zospi_jax.config import ConfigError, coerce_values, merge_layers
 from zospi_jax.run.brax_compat import install as install_brax_compat
 from zospi_jax.analysis.evaluation import greedy_policy, greedy_value
 from zospi_jax.storage.provenance import versions
@@ -159,8 +159,8 @@ def project_config(args: Args, algo: str) -> Config:
     """This project's config for ``algo``: the Config defaults (or SMOKE) at the given step count,
     with ``--ucb-settings`` for zospi_ucb."""
     extra = ucb_settings(args) if algo == "zospi_ucb" else {}
-    return Config.from_dict(dict(algo=algo, total_steps=args.total_steps, eval_every=args.eval_every,
-                  **{**maze_settings(args), **extra}), drop_foreign=True)
+    base = coerce_values(dict(algo=algo, total_steps=args.total_steps, eval_every=args.eval_every, **maze_settings(args)))
+    return Config.from_dict(merge_layers(base, extra), drop_foreign=True)
 
 
 def make_maze(args: Args) -> FourSolutionMaze:

@@ -152,7 +152,7 @@ def tiles(out: Path, fresh: bool) -> None:
         name = f"tiles-{candidates}.json"
         if (out / name).exists() and not fresh:
             continue
-        config = Config(n_global=n_global)
+        config = Config(algo_kwargs=dict(n_global=n_global))
         parts, _ = tpu.estimate_parts(config, target)
         write(out, name, {"config": config.to_dict(), "candidates": candidates, "target": target.topology,
                           "parts_estimate": {k: dataclasses.asdict(p) for k, p in parts.items()}})

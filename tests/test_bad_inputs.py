@@ -170,7 +170,7 @@ def test_a_shape_error_in_a_users_algorithm_is_one_error_before_anything_is_writ
                  batch_size=8, eval_episodes=1, actor_hidden=(8,), critic_hidden=(8,))
     with pytest.raises(ConfigError, match=r"algo broken_k on env four_solution_maze: the training program does not "
                                           r"trace \(at test_bad_inputs.py:\d+, in broken_loss\)"):
-        train(Config(**small), run_dir=tmp_path / "run", progress=False)
+        train(Config.from_dict(small), run_dir=tmp_path / "run", progress=False)
     assert not (tmp_path / "run").exists()
     monkeypatch.chdir(tmp_path)
     capsys.readouterr()
@@ -208,8 +208,8 @@ def test_a_preset_or_file_for_another_algorithm_runs_with_one_note_naming_what_i
 
 
 def test_changing_the_algorithm_keeps_the_settings_both_declare_and_drops_the_rest():
-    zospi = Config(n_global=10, actor_every=2)
+    zospi = Config(algo_kwargs=dict(n_global=10, actor_every=2))
     assert zospi.replace(algo="td3").algo_kwargs == ()  # actor_every=2 is TD3's default
     assert zospi.replace(algo="zospi_ucb").algo_kwargs == ("actor_every=2", "n_global=10")
     with pytest.raises(ConfigError, match="algo td3 does not declare n_local"):
-        zospi.replace(algo="td3", n_local=3)
+        zospi.replace(algo="td3").with_settings(n_local=3)

@@ -163,7 +163,7 @@ def test_overhead_parts_redraw_the_reset_pool_only_when_asked():
     from zospi_jax import Config
     from zospi_jax.trainer import make_trainer
 
-    trainer = make_trainer(Config(env=MAZE, num_envs=4, reset_refresh=2, **bench.SMALL_NETWORKS))
+    trainer = make_trainer(Config.from_dict(dict(env=MAZE, num_envs=4, reset_refresh=2, **bench.SMALL_NETWORKS)))
     state = trainer.init(jax.random.PRNGKey(0), trainer.config.hyperparams())
     before = jax.tree.leaves(state.reset_pool)
     for refresh in (False, True):

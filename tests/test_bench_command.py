@@ -29,7 +29,7 @@ def test_report_arithmetic_on_a_fake_clock():
     def say(line):  # td3's calls last twice as long as zospi's
         clock.dt = 1.0 if line.startswith("td3") else 0.5
 
-    report = bench(Config(**TINY), population=2, against=("td3",), iterations=4, repeats=2, clock=clock, say=say)
+    report = bench(Config.from_dict(TINY), population=2, against=("td3",), iterations=4, repeats=2, clock=clock, say=say)
     zospi, td3 = report.rows
     assert (zospi.algo, td3.algo) == ("zospi", "td3")
     assert zospi.compile_s == 0.5 and td3.compile_s == 1.0
@@ -93,11 +93,11 @@ def test_learn_is_timed_as_the_step_runs_it(monkeypatch):
         return learn
 
     monkeypatch.setattr(training, "make_learn", spy)
-    trainer = training.make_trainer(Config(**TINY))
+    trainer = training.make_trainer(Config.from_dict(TINY))
     assert trainer.learn is seen[-1]
     calls = []
     monkeypatch.setattr(bench_module, "make_trainer", lambda config, env=None: _counting(training.make_trainer(config, env), calls))
-    bench_module.time_parts(Config(**TINY), parts=("learn",), iterations=2, repeats=1)
+    bench_module.time_parts(Config.from_dict(TINY), parts=("learn",), iterations=2, repeats=1)
     assert calls == ["learn"]
 
 

@@ -72,7 +72,7 @@ def _assert_same_state(a, b):
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("ref") / "run"
-    result = train(Config(**TINY), run_dir=run_dir, progress=False)
+    result = train(Config.from_dict(TINY), run_dir=run_dir, progress=False)
     return run_dir, result
 
 
@@ -83,7 +83,7 @@ def test_checkpoint_holds_the_whole_state_and_keeps_the_newest(reference):
     _assert_same_state(state, jax.device_get(result.state))
     assert int(state.replay.current_index) == 640 % 1280 and int(state.env_steps) == 640
     assert meta["format_version"] == checkpointing.FORMAT_VERSION
-    assert Config.from_dict(meta["config"]) == Config(**TINY)
+    assert Config.from_dict(meta["config"]) == Config.from_dict(TINY)
     assert meta["versions"]["jax"] == jax.__version__
     np.testing.assert_array_equal(meta["metrics"]["eval_return"], result.metrics["eval_return"])
 
@@ -158,12 +158,12 @@ def test_guard_names_each_non_finite_quantity_and_keeps_the_first():
 
 
 def test_safe_and_rejected_config_changes():
-    saved = Config(**TINY)
+    saved = Config.from_dict(TINY)
     assert checkpointing.config_changes(saved, saved.replace(total_steps=960, keep_checkpoints=3)) == (
         [], {"total_steps": [640, 960], "keep_checkpoints": [2, 3]})
     rejected, _ = checkpointing.config_changes(saved, saved.replace(eval_every=320, actor_lr=3e-4))
     assert rejected == ["actor_lr", "eval_every"]
-    unsized = Config(**{**TINY, "buffer_size": 0})
+    unsized = Config.from_dict({**TINY, "buffer_size": 0})
     rejected, _ = checkpointing.config_changes(unsized, unsized.replace(total_steps=1280))
     assert rejected == ["total_steps (it sets the replay capacity while buffer_size is 0)"]
     assert checkpointing.due(0, 160, 160) and not checkpointing.due(160, 320, 400)
@@ -264,9 +264,9 @@ def test_python_api_rejects_a_used_run_folder_and_a_second_folder_for_a_resume(r
     used.mkdir()
     (used / "metrics.csv").write_text("keep me")
     with pytest.raises(checkpointing.CheckpointError, match="already exists and is not empty"):
-        train(Config(**TINY), run_dir=used, progress=False)
+        train(Config.from_dict(TINY), run_dir=used, progress=False)
     with pytest.raises(checkpointing.CheckpointError, match="continues in its own folder"):
-        train(Config(**TINY), run_dir=tmp_path / "elsewhere", resume_from=reference[0], progress=False)
+        train(Config.from_dict(TINY), run_dir=tmp_path / "elsewhere", resume_from=reference[0], progress=False)
     assert (used / "metrics.csv").read_text() == "keep me" and not (tmp_path / "elsewhere").exists()
 
 
@@ -290,7 +290,7 @@ def test_a_run_folder_of_an_earlier_version_loads_resumes_and_evaluates(referenc
     with pytest.raises(ConfigError, match="algo zospi does not declare ensemble_size"):  # only as a saved config
         Config.from_dict(old_keys)
     run = tmp_path / "old"
-    train(Config(**{**TINY, "total_steps": 320}), run_dir=run, progress=False)
+    train(Config.from_dict({**TINY, "total_steps": 320}), run_dir=run, progress=False)
     record = json.loads((run / "config.json").read_text())
     record["config"] = _in_the_old_form(record["config"])
     assert record["config"]["n_local"] == 4 and "algo_kwargs" not in record["config"]
@@ -299,7 +299,7 @@ def test_a_run_folder_of_an_earlier_version_loads_resumes_and_evaluates(referenc
         meta = json.loads(meta_file.read_text())
         meta["config"] = _in_the_old_form(meta["config"])
         meta_file.write_text(json.dumps(meta))
-    assert checkpointing.run_config(run) == Config(**{**TINY, "total_steps": 320})
+    assert checkpointing.run_config(run) == Config.from_dict({**TINY, "total_steps": 320})
     assert cli.main(["train", "--resume", str(run), "--total-steps", "640", "--no-progress"]) == 0
     _assert_same_state(_final(run)[0], _final(ref_dir)[0])  # as the uninterrupted run of today
     assert _rows(run) == _rows(ref_dir)

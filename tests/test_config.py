@@ -47,7 +47,7 @@ BAD_CONFIGS = [
 @pytest.mark.parametrize("values,message", BAD_CONFIGS)
 def test_bad_config_raises_named_error(values, message):
     with pytest.raises(ConfigError, match=None) as err:
-        Config(**values)
+        Config.from_dict(values)
     assert message in str(err.value)
 
 
@@ -78,7 +78,7 @@ def test_file_round_trip_and_hyperparams_are_traced_floats(tmp_path):
     assert set(HyperParams.field_names()) >= {"actor_lr", "critic_lr", "gamma", "tau"}
     assert all(getattr(hp, n).dtype.name == "float32" for n in HyperParams.field_names())
     assert hp.algo == {}  # td3 declares no traced settings
-    ucb = Config(algo="zospi_ucb", local_std=0.2, phi=2.0).hyperparams()
+    ucb = Config(algo="zospi_ucb", algo_kwargs=dict(local_std=0.2, phi=2.0)).hyperparams()
     assert set(ucb.algo) == {"local_std", "mask_prob", "phi"}
     assert float(ucb.algo["phi"]) == 2.0 and ucb.algo["local_std"].dtype.name == "float32"
 

@@ -23,7 +23,7 @@ PROBE = dict(env="probe_quadratic", num_envs=8, total_steps=4000, eval_every=100
 def test_the_plugins_critics_are_its_own_and_its_target_takes_a_random_pair():
     from zospi_jax.trainer import make_trainer
 
-    trainer = make_trainer(Config(algo="redq_like", **PROBE))
+    trainer = make_trainer(Config.from_dict(dict(algo="redq_like", **PROBE)))
     state = jax.eval_shape(trainer.init, jax.random.PRNGKey(0), trainer.config.hyperparams())
     layers = state.critic_params["params"]
     assert any(name.startswith("LayerNorm") for name in layers)
@@ -58,16 +58,16 @@ def test_it_trains_on_a_probe_as_a_population_saves_evaluates_and_resumes(tmp_pa
     from zospi_jax.analysis.evaluate_saved import evaluate_saved
     from zospi_jax.run.population import member_metrics, train_population
 
-    straight = train(Config(algo="redq_like", **PROBE), run_dir=tmp_path / "straight", progress=False)
+    straight = train(Config.from_dict(dict(algo="redq_like", **PROBE)), run_dir=tmp_path / "straight", progress=False)
     returns = np.asarray(straight.metrics["eval_return"])
     assert returns[-1] > 0.95 and returns[-1] > returns[0] + 0.3, returns  # it learns the probe
     assert evaluate_saved(tmp_path / "straight", episodes=4)["return_mean"] == pytest.approx(returns[-1], abs=0.05)
-    first = train(Config(algo="redq_like", **{**PROBE, "total_steps": 2000}), run_dir=tmp_path / "resumed",
+    first = train(Config.from_dict(dict(algo="redq_like", **{**PROBE, "total_steps": 2000})), run_dir=tmp_path / "resumed",
                   progress=False, tensorboard=False)
     assert len(first.metrics["eval_return"]) == 2
-    resumed = train(Config(algo="redq_like", **PROBE), resume_from=tmp_path / "resumed", progress=False)
+    resumed = train(Config.from_dict(dict(algo="redq_like", **PROBE)), resume_from=tmp_path / "resumed", progress=False)
     np.testing.assert_array_equal(np.asarray(resumed.metrics["eval_return"]), returns)  # bit for bit
-    rows = member_metrics(train_population(Config(algo="redq_like", **{**PROBE, "total_steps": 2000}), seeds=[0, 1]))
+    rows = member_metrics(train_population(Config.from_dict(dict(algo="redq_like", **{**PROBE, "total_steps": 2000})), seeds=[0, 1]))
     assert sorted(rows) == [0, 1] and all(np.all(np.isfinite(r["eval_return"])) for r in rows.values())
     # Member 0 of the population is seed 0's run: the same evaluations as the first two of the straight run.
     np.testing.assert_array_equal(rows[0]["eval_return"], returns[:2])

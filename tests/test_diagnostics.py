@@ -32,7 +32,7 @@ def _linear_critics(action_weight: float, k: int = 2, spread: float = 0.0):
 
 def _zospi_aux(algo, critic, critics, **changes):
     ensemble = {"ensemble_size": critics["params"]["MLP_0"]["Dense_0"]["kernel"].shape[0]} if algo == "zospi_ucb" else {}
-    config = Config(algo=algo, n_local=20, n_global=20, local_std=0.01, **ensemble, **changes)
+    config = Config.from_dict(dict(algo=algo, **ensemble, **changes, algo_kwargs=dict(n_local=20, n_global=20, local_std=0.01)))
     actor = Actor((8,), ACT)
     nets = Networks(actor, critic, -1.0, 1.0)
     params = actor.init(jax.random.PRNGKey(1), jnp.zeros(OBS))
@@ -125,18 +125,18 @@ def test_diagnostics_reach_metrics_csv_and_tensorboard(tmp_path, algo):
 def test_population_rows_carry_each_members_diagnostics_and_the_switch_removes_them():
     from zospi_jax.run.population import train_population
 
-    (result,) = train_population(Config(**SMALL), seeds=range(2))
+    (result,) = train_population(Config.from_dict(SMALL), seeds=range(2))
     assert result.metrics["zo_improved"].shape == (2, 3)
     assert not np.allclose(result.metrics["zo_gain"][:, 1:][0], result.metrics["zo_gain"][:, 1:][1])
-    off = train(Config(diagnostics=False, **SMALL), progress=False)
+    off = train(Config.from_dict(dict(diagnostics=False, **SMALL)), progress=False)
     assert "zo_improved" not in off.metrics and "eval_return" in off.metrics
 
 
 def test_compare_draws_any_metrics_column_and_lists_them_for_an_unknown_name(tmp_path):
     from zospi_jax.cli import main
 
-    train(Config(**SMALL), run_dir=tmp_path / "a", progress=False)
-    train(Config(seed=1, **SMALL), run_dir=tmp_path / "b", progress=False)
+    train(Config.from_dict(SMALL), run_dir=tmp_path / "a", progress=False)
+    train(Config.from_dict(dict(seed=1, **SMALL)), run_dir=tmp_path / "b", progress=False)
     assert main(["compare", str(tmp_path / "a"), str(tmp_path / "b"), "--metric", "zo_from_global",
                  "--out", str(tmp_path / "zo.png")]) == 0
     text = (tmp_path / "zo.md").read_text()

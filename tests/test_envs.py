@@ -23,8 +23,7 @@ def _collect(config: Config):
 
 
 def test_maze_truncation_keeps_true_final_observation():
-    config = Config(env_kwargs={"size": 4}, num_envs=2, eval_every=20, total_steps=20, start_steps=10_000, batch_size=4,
-                    eval_episodes=1, actor_hidden=(8,), critic_hidden=(8,), n_local=1, n_global=1)
+    config = Config(env_kwargs={"size": 4}, num_envs=2, eval_every=20, total_steps=20, start_steps=10_000, batch_size=4, eval_episodes=1, actor_hidden=(8,), critic_hidden=(8,), algo_kwargs=dict(n_local=1, n_global=1))
     tr, _ = _collect(config)  # episodes of 8 steps: truncation after steps 7 and 15
     assert np.all(tr.terminated == 0.0)
     for t in range(9):
@@ -35,8 +34,7 @@ def test_maze_truncation_keeps_true_final_observation():
 
 
 def test_finished_envs_restart_from_the_reset_pool_which_is_redrawn_every_reset_refresh_steps():
-    config = Config(env_kwargs={"size": 4}, num_envs=3, eval_every=24, total_steps=24, start_steps=10_000, batch_size=4,
-                    eval_episodes=1, actor_hidden=(8,), critic_hidden=(8,), n_local=1, n_global=1, reset_refresh=5)
+    config = Config(env_kwargs={"size": 4}, num_envs=3, eval_every=24, total_steps=24, start_steps=10_000, batch_size=4, eval_episodes=1, actor_hidden=(8,), critic_hidden=(8,), reset_refresh=5, algo_kwargs=dict(n_local=1, n_global=1))
     trainer, hp = make_trainer(config), config.hyperparams()
     state = trainer.init(jax.random.PRNGKey(0), hp)
     step = jax.jit(lambda s: trainer.iterate(s, hp, 1)[0])
@@ -56,9 +54,7 @@ def test_finished_envs_restart_from_the_reset_pool_which_is_redrawn_every_reset_
 @pytest.mark.slow
 @pytest.mark.parametrize("env", ["halfcheetah"])
 def test_brax_task_steps_inside_the_scan_and_bootstraps_through_the_time_limit(env):
-    config = Config(env=env, num_envs=2, eval_every=8, total_steps=8, episode_length=3, start_steps=10_000,
-                    batch_size=4, eval_episodes=1, actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=2,
-                    backend="positional" if env == "halfcheetah" else "mjx")
+    config = Config(env=env, num_envs=2, eval_every=8, total_steps=8, episode_length=3, start_steps=10_000, batch_size=4, eval_episodes=1, actor_hidden=(8,), critic_hidden=(8,), backend="positional" if env == "halfcheetah" else "mjx", algo_kwargs=dict(n_local=2, n_global=2))
     tr, state = _collect(config)
     assert tr.obs.shape[-1] == make_trainer(config).env_info.observation_size
     assert np.all(np.isfinite(tr.next_obs))
@@ -86,9 +82,7 @@ def test_running_observation_statistics_match_numpy():
 
 
 def test_normalize_obs_run_tracks_every_observation():
-    config = Config(env_kwargs={"size": 8}, total_steps=800, eval_every=400, start_steps=400, eval_episodes=4,
-                    batch_size=32, n_local=4, n_global=4, actor_hidden=(16,), critic_hidden=(16,),
-                    updates_per_step=1, normalize_obs=True)
+    config = Config(env_kwargs={"size": 8}, total_steps=800, eval_every=400, start_steps=400, eval_episodes=4, batch_size=32, actor_hidden=(16,), critic_hidden=(16,), updates_per_step=1, normalize_obs=True, algo_kwargs=dict(n_local=4, n_global=4))
     from zospi_jax import train
 
     result = train(config, progress=False)
@@ -141,8 +135,7 @@ def test_evaluation_stops_with_the_last_episode_and_masks_rewards_after_each_end
 
 
 def test_trainer_evaluation_equals_a_fixed_length_rollout_of_the_greedy_policy():
-    config = Config(env_kwargs={"size": 8}, num_envs=2, eval_every=8, total_steps=8, start_steps=10_000, batch_size=4,
-                    eval_episodes=5, actor_hidden=(8,), critic_hidden=(8,), n_local=1, n_global=1)
+    config = Config(env_kwargs={"size": 8}, num_envs=2, eval_every=8, total_steps=8, start_steps=10_000, batch_size=4, eval_episodes=5, actor_hidden=(8,), critic_hidden=(8,), algo_kwargs=dict(n_local=1, n_global=1))
     trainer, hp = make_trainer(config), config.hyperparams()
     env, length = trainer.env_info.env, trainer.env_info.episode_length
     for seed in range(2):

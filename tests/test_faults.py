@@ -118,7 +118,7 @@ def test_ten_kills_at_random_moments_end_as_the_uninterrupted_run(tmp_path):
     reference = Child(script, tmp_path / "reference", 0.0).finish()
 
     run_dir, rng = tmp_path / "killed", random.Random(0)
-    program = driver.prepare([Config(**SMALL)])
+    program = driver.prepare([Config.from_dict(SMALL)])
     kills, inside_writes, left_partial = 0, 0, 0
     while kills < 10:
         in_write = kills % 2 == 1  # every other kill inside a checkpoint write, the rest between chunks
@@ -150,7 +150,7 @@ def test_ten_kills_at_random_moments_end_as_the_uninterrupted_run(tmp_path):
 
 
 def _config() -> Config:
-    return Config(**{**SMALL, "total_steps": 400})
+    return Config.from_dict({**SMALL, "total_steps": 400})
 
 
 def _evaluations(result) -> list[float]:

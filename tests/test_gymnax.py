@@ -80,7 +80,7 @@ PENDULUM_ALGOS = {"td3": {}, "zospi": dict(n_local=10, n_global=10), "sac": {}} 
 def test_pendulum_is_solved_within_20k_steps(algo):
     from zospi_jax import train
 
-    result = train(Config(algo=algo, **PENDULUM_RUN, **PENDULUM_ALGOS[algo]), progress=False)
+    result = train(Config.from_dict(dict(algo=algo, **PENDULUM_RUN, **PENDULUM_ALGOS[algo])), progress=False)
     assert result.summary["final_eval_return"] >= -250.0  # random actions: about -1200
 
 

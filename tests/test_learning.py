@@ -99,9 +99,9 @@ SMALL = dict(total_steps=1200, eval_every=400, start_steps=400, eval_episodes=4,
 
 
 def test_same_seed_same_result_and_different_seed_differs():
-    a = train(Config(seed=3, **SMALL), progress=False)
-    b = train(Config(seed=3, **SMALL), progress=False)
-    c = train(Config(seed=4, **SMALL), progress=False)
+    a = train(Config.from_dict(dict(seed=3, **SMALL)), progress=False)
+    b = train(Config.from_dict(dict(seed=3, **SMALL)), progress=False)
+    c = train(Config.from_dict(dict(seed=4, **SMALL)), progress=False)
     chex.assert_trees_all_equal(a.state.actor_params, b.state.actor_params)
     np.testing.assert_array_equal(a.metrics["eval_return"], b.metrics["eval_return"])
     assert not np.array_equal(np.asarray(jax.tree.leaves(a.state.actor_params)[0]),
@@ -117,7 +117,7 @@ def test_training_chunk_traces_once(algo, chunk_traced_once):
 
 
 def test_fully_jitted_train_equals_the_python_loop_and_vmaps_over_seeds():
-    config = Config(**SMALL)
+    config = Config.from_dict(SMALL)
     hp = config.hyperparams()
     loop = train(config, progress=False)
     state, metrics = jax.jit(make_train(config))(jax.random.PRNGKey(config.seed), hp)

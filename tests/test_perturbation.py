@@ -17,8 +17,8 @@ OBS, ACT, B = 3, 2, 16
 
 
 def _setup(phi=0.05, low=-1.0, high=1.0, **config_changes):
-    config = Config(actor_hidden=(16,), critic_hidden=(16,), n_local=4, n_global=6,
-                    algo_kwargs={"perturb_phi": phi, "perturb_samples": 5}, **config_changes)
+    config = Config.from_dict(dict(actor_hidden=(16,), critic_hidden=(16,), n_local=4, n_global=6,
+                                   algo_kwargs={"perturb_phi": phi, "perturb_samples": 5}, **config_changes))
     actor = get_algorithm("zospi").make_actor(config, ACT, low, high)
     nets = Networks(actor, Critic((16,)), low, high)
     k = jax.random.split(jax.random.PRNGKey(0), 4)
@@ -114,8 +114,8 @@ SMALL = dict(total_steps=1200, eval_every=400, start_steps=400, num_envs=4, batc
 
 
 def test_phi_zero_is_todays_zospi_bit_for_bit():
-    plain = train(Config(**SMALL), progress=False)
-    off = train(Config(algo_kwargs={"perturb_phi": 0.0}, **SMALL), progress=False)
+    plain = train(Config.from_dict(SMALL), progress=False)
+    off = train(Config.from_dict(dict(algo_kwargs={"perturb_phi": 0.0}, **SMALL)), progress=False)
     np.testing.assert_array_equal(np.asarray(plain.metrics["eval_return"]), np.asarray(off.metrics["eval_return"]))
     jax.tree.map(np.testing.assert_array_equal, plain.state.actor_params, off.state.actor_params)
     assert set(plain.state.actor_params["params"]) == {"MLP_0"}
@@ -124,7 +124,7 @@ def test_phi_zero_is_todays_zospi_bit_for_bit():
 def test_a_run_with_the_perturbation_network_acts_and_saves_through_it(tmp_path):
     from zospi_jax.storage.policy import read_policy
 
-    config = Config(algo_kwargs={"perturb_phi": 0.05}, **SMALL)
+    config = Config.from_dict(dict(algo_kwargs={"perturb_phi": 0.05}, **SMALL))
     result = train(config, run_dir=tmp_path / "run", progress=False)
     params = result.state.actor_params
     assert set(params["params"]) == {"MLP_0", "perturb"} and np.all(np.isfinite(result.metrics["eval_return"]))

@@ -73,7 +73,7 @@ PROBE = dict(env="probe_quadratic", num_envs=8, total_steps=4000, eval_every=100
 def test_a_registered_algorithm_is_listed_validated_and_refuses_a_clash():
     assert "top_k_zospi" in algorithm_names()
     assert Config(algo="top_k_zospi", algo_kwargs={"k": 2}).algo_settings == TopKSettings(k=2)
-    assert Config(algo="top_k_zospi", k=2, n_global=8).algo_settings == TopKSettings(k=2, n_global=8)
+    assert Config(algo="top_k_zospi", k=2, algo_kwargs=dict(n_global=8)).algo_settings == TopKSettings(k=2, n_global=8)
     with pytest.raises(ConfigError, match="setting k must be >= 1"):
         Config(algo="top_k_zospi", algo_kwargs={"k": 0})
     with pytest.raises(ConfigError, match="did you mean top_k_zospi"):
@@ -85,8 +85,8 @@ def test_a_registered_algorithm_is_listed_validated_and_refuses_a_clash():
 def test_a_users_algorithm_trains_on_a_probe_and_differs_from_zospi():
     # probe_quadratic: one step, reward 1 - (a - 0.5)^2; the untrained actor scores 0.52 at 1000
     # steps (before any update); seed 0 reaches 1.000 at 2000 steps and stays (zospi: 0.997).
-    mine = train(Config(algo="top_k_zospi", algo_kwargs={"k": 4}, **PROBE), progress=False)
-    zospi = train(Config(algo="zospi", **PROBE), progress=False)
+    mine = train(Config.from_dict(dict(algo="top_k_zospi", algo_kwargs={"k": 4}, **PROBE)), progress=False)
+    zospi = train(Config.from_dict(dict(algo="zospi", **PROBE)), progress=False)
     returns = np.asarray(mine.metrics["eval_return"])
     assert np.all(np.isfinite(returns)) and returns[0] < 0.6 and returns[-1] > 0.98
     # Same seed, same draws up to the actor step: a different policy-improvement rule shows.
@@ -97,7 +97,7 @@ def test_a_users_algorithm_trains_on_a_probe_and_differs_from_zospi():
 def test_a_users_algorithm_runs_as_a_population():
     from zospi_jax.run.population import train_population
 
-    (result,) = train_population(Config(algo="top_k_zospi", **{**PROBE, "total_steps": 2000}), seeds=range(2))
+    (result,) = train_population(Config.from_dict(dict(algo="top_k_zospi", **{**PROBE, "total_steps": 2000})), seeds=range(2))
     returns = np.asarray(result.metrics["eval_return"])
     assert returns.shape == (2, 2) and not np.allclose(returns[0], returns[1])
 

@@ -47,7 +47,7 @@ def test_an_actor_of_any_structure_saves_loads_evaluates_and_renders(tmp_path):
     from zospi_jax.analysis.render import render_frames
     from zospi_jax.storage.policy import load_policy, read_policy
 
-    result = train(Config(algo="odd_actor_td3", **TINY), run_dir=tmp_path / "run", progress=False)
+    result = train(Config.from_dict(dict(algo="odd_actor_td3", **TINY)), run_dir=tmp_path / "run", progress=False)
     assert set(result.state.actor_params["params"]) == {"encoder", "head", "temperature"}
     act, config = load_policy(tmp_path / "run")
     obs = jnp.array([[0.3, -0.2]])
@@ -61,5 +61,5 @@ def test_an_actor_of_any_structure_saves_loads_evaluates_and_renders(tmp_path):
 
 def test_a_policy_that_could_not_be_saved_stops_the_run_before_it_trains(tmp_path):
     with pytest.raises(ConfigError, match="algo unsaveable_td3: policy_params fails on the actor's parameters"):
-        train(Config(algo="unsaveable_td3", **TINY), run_dir=tmp_path / "run", progress=False)
+        train(Config.from_dict(dict(algo="unsaveable_td3", **TINY)), run_dir=tmp_path / "run", progress=False)
     assert not (tmp_path / "run").exists()

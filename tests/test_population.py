@@ -30,7 +30,7 @@ def _leaves(tree):
 
 
 def test_every_member_equals_its_single_run():
-    config = Config(**SMALL)
+    config = Config.from_dict(SMALL)
     (group,) = train_population(config, seeds=[0, 1], sweep={"local_std": [0.1, 0.5]})
     assert [(c.seed, c.local_std) for c in group.configs] == [(0, 0.1), (1, 0.1), (0, 0.5), (1, 0.5)]
     assert group.metrics["eval_return"].shape == (4, config.num_chunks)
@@ -46,7 +46,7 @@ def test_every_member_equals_its_single_run():
 
 
 def test_a_population_of_one_is_the_plain_jitted_run():
-    config = Config(**SMALL, seed=5)
+    config = Config.from_dict(dict(**SMALL, seed=5))
     program = driver.prepare([config])
     np.testing.assert_array_equal(np.asarray(program.keys), np.asarray(jax.random.PRNGKey(5)))
     state = program.init(program.keys, program.hp)
@@ -61,9 +61,9 @@ def test_members_are_grouped_by_static_fields():
     assert "seed" not in STATIC_FIELDS and not set(STATIC_FIELDS) & set(TRACED_FIELDS)
     assert {"batch_size", "num_envs", "actor_hidden", "algo", "env", "algo_kwargs"} <= set(STATIC_FIELDS)
     # The algorithm's static settings are part of the key, its traced ones (local_std) are not.
-    key = dict(static_key(Config(**SMALL)))
+    key = dict(static_key(Config.from_dict(SMALL)))
     assert key["n_local"] == SMALL["n_local"] and key["local_dist"] == "gaussian" and "local_std" not in key
-    members = expand_members(Config(**SMALL), seeds=[0, 1],
+    members = expand_members(Config.from_dict(SMALL), seeds=[0, 1],
                              sweep={"local_std": [0.1, 0.3], "n_local": [4, 8], "actor_lr": [1e-3, 3e-4]})
     assert len(members) == 16
     groups = group_members(members)
@@ -74,18 +74,18 @@ def test_members_are_grouped_by_static_fields():
     with pytest.raises(ConfigError, match="differ in n_local"):
         train_group([members[groups[0][0]], members[groups[1][0]]])
     with pytest.raises(ConfigError, match="seeds"):
-        expand_members(Config(**SMALL), sweep={"seed": [1, 2]})
+        expand_members(Config.from_dict(SMALL), sweep={"seed": [1, 2]})
 
 
 def test_memory_estimate_counts_the_replay_and_refuses_an_impossible_population():
-    config = Config(**{**SMALL, "buffer_size": 1_000_000})
+    config = Config.from_dict({**SMALL, "buffer_size": 1_000_000})
     estimate = estimate_memory(config, 4)
     # A maze transition is obs 2 + action 2 + reward + next_obs 2 + terminated = 8 float32.
     assert 1_000_000 * 8 * 4 <= estimate.replay_bytes <= 1.01 * 1_000_000 * 8 * 4
     assert estimate.state_bytes > estimate.replay_bytes and estimate.fits
     capacity, source, shared = device_capacity(jax.devices()[0])
     assert shared and capacity == os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    huge = Config(**{**SMALL, "buffer_size": 500_000_000})
+    huge = Config.from_dict({**SMALL, "buffer_size": 500_000_000})
     members = [huge.replace(seed=s) for s in range(64)]
     assert not estimate_memory(huge, 64).fits
     with pytest.raises(PopulationMemoryError, match=r"64 member\(s\).*GiB.*the host .* has .*GiB"):

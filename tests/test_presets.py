@@ -52,10 +52,9 @@ def test_locomotion_script_reads_its_settings_from_the_preset():
                   buffer_size=1_000_000, eval_episodes=16, backend="mjx")
     args = SimpleNamespace(steps=300_000, eval_every=0, smoke=False, num_envs=0, updates_per_step=0, preset=None)
     run = dict(env="hopper", total_steps=300_000, eval_every=30_000)
-    assert config_for("hopper", "zospi", args) == Config(
-        algo="zospi", **run, **shared, n_local=50, n_global=50, local_dist="uniform", local_std=0.25, eps_uniform=0.1)
+    assert config_for("hopper", "zospi", args) == Config.from_dict(dict(algo="zospi", **run, **shared, eps_uniform=0.1, algo_kwargs=dict(n_local=50, n_global=50, local_dist="uniform", local_std=0.25)))
     for algo in ("td3", "sac", "ddpg"):  # no zospi settings, no uniform exploration
-        assert config_for("hopper", algo, args) == Config(algo=algo, **run, **shared)
+        assert config_for("hopper", algo, args) == Config.from_dict(dict(algo=algo, **run, **shared))
     # The authors preset: TD3 gets its shared values (batch 25, 10 updates per interaction, 25k
     # random steps) and none of its ZOSPI settings or its perturbation network.
     authors = config_for("hopper", "td3", SimpleNamespace(**{**vars(args), "preset": "authors"}))

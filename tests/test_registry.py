@@ -62,7 +62,7 @@ def _replay_actions(config, env, steps):
 
 
 def test_an_unregistered_env_object_trains_to_its_optimum_in_its_own_box(tmp_path):
-    config = Config(**TINY)
+    config = Config.from_dict(TINY)
     result = train(config, env=BoxTarget(), run_dir=tmp_path / "run", progress=False)
     assert result.summary["env_class"] == "BoxTarget" and result.summary["optimal_return"] == 0.0
     assert result.summary["final_eval_return"] > -0.1  # uniform actions: about -4.3
@@ -183,7 +183,7 @@ def test_maze_diagnostics_come_from_the_env_and_a_plain_env_offers_none():
     for name in envs.PROBE_ENVS:
         raw = make_env(name).raw
         assert not isinstance(raw, (KnownOptimum, PolicyScores, PolicyFigure)), name
-    trainer = make_trainer(Config(**{**TINY, "total_steps": 800}), env=BoxTarget())
+    trainer = make_trainer(Config.from_dict({**TINY, "total_steps": 800}), env=BoxTarget())
     state = trainer.init(jax.random.PRNGKey(0), trainer.config.hyperparams())
     assert diagnostics.summary(trainer, state) == {"optimal_return": 0.0}
 

@@ -116,8 +116,8 @@ def test_actor_loss_and_temperature_step_by_hand():
 def test_fixed_temperature_stays_and_a_tuned_one_moves():
     base = dict(env="probe_constant", total_steps=1200, eval_every=400, start_steps=400, num_envs=4, batch_size=32,
                 eval_episodes=2, actor_hidden=(8,), critic_hidden=(8,))
-    tuned = train(Config(algo="sac", **base), progress=False)
-    fixed = train(Config(algo="sac", algo_kwargs={"autotune": False, "init_alpha": 0.7}, **base), progress=False)
+    tuned = train(Config.from_dict(dict(algo="sac", **base)), progress=False)
+    fixed = train(Config.from_dict(dict(algo="sac", algo_kwargs={"autotune": False, "init_alpha": 0.7}, **base)), progress=False)
     assert float(fixed.state.extra["log_alpha"]) == pytest.approx(math.log(0.7))
     assert abs(float(tuned.state.extra["log_alpha"])) > 1e-3  # moved from log(1.0) = 0
 
@@ -166,5 +166,5 @@ def test_sac_climbs_the_single_peak_probe():
     # at 4000 (seed 1: 0.987); the entropy bonus keeps the greedy action a little off the peak.
     probe = dict(env="probe_quadratic", num_envs=8, total_steps=4000, eval_every=1000, start_steps=1000,
                  batch_size=64, updates_per_step=4, eval_episodes=4, actor_hidden=(32, 32), critic_hidden=(32, 32))
-    returns = np.asarray(train(Config(algo="sac", **probe), progress=False).metrics["eval_return"])
+    returns = np.asarray(train(Config.from_dict(dict(algo="sac", **probe)), progress=False).metrics["eval_return"])
     assert returns[0] < 0.6 and returns[-1] > 0.97

@@ -24,7 +24,7 @@ def _leaves(tree):
 
 
 def test_collect_steps_every_env_once_and_stores_the_true_transition():
-    config = Config(**SMALL)
+    config = Config.from_dict(SMALL)
     parts = make_parts(config)
     state = make_init(parts)(jax.random.PRNGKey(0), config.hyperparams())
     collect = jax.jit(make_collect(parts).collect)
@@ -48,7 +48,7 @@ def test_collect_steps_every_env_once_and_stores_the_true_transition():
 
 
 def test_behaviour_action_is_the_actor_plus_clipped_noise_after_warm_up():
-    config = Config(**SMALL, expl_noise=0.0)
+    config = Config.from_dict(dict(**SMALL, expl_noise=0.0))
     parts = make_parts(config)
     state = make_init(parts)(jax.random.PRNGKey(0), config.hyperparams())
     act = make_collect(parts).behaviour_action
@@ -71,7 +71,7 @@ def _filled_state(config):
 
 
 def test_learn_does_nothing_during_warm_up():
-    config = Config(**{**SMALL, "start_steps": 1000})
+    config = Config.from_dict({**SMALL, "start_steps": 1000})
     parts, hp, state = _filled_state(config)
     after, losses, learned, diagnostics, actor_steps = jax.jit(make_learn(parts).learn)(state, hp, jax.random.PRNGKey(2))
     assert float(learned) == 0.0 and int(after.update_steps) == 0 and float(actor_steps) == 0.0
@@ -139,4 +139,4 @@ def test_the_older_policy_delay_sets_each_algorithms_own_schedule():
     assert schedule(algo="zospi", policy_delay=3) == (1, 3)
     assert schedule(algo="ddpg", policy_delay=3) == (1, 1)  # it never changed DDPG
     assert schedule(algo="td3", policy_delay=3, algo_kwargs={"actor_every": 1}) == (1, 3)  # the new name wins
-    assert Config(algo="td3", policy_delay=2) == Config(algo="td3")
+    assert Config(algo="td3", algo_kwargs=dict(policy_delay=2)) == Config(algo="td3")

@@ -57,7 +57,7 @@ def test_defaults_are_todays_zeroth_order_step():
 ])
 def test_bad_switch_values_raise_a_named_error(values, message):
     with pytest.raises(ConfigError, match=message):
-        Config(**values)
+        Config.from_dict(values)
 
 
 def test_zo_critic_target_scores_with_the_target_critic_only():
@@ -65,13 +65,13 @@ def test_zo_critic_target_scores_with_the_target_critic_only():
     actor, critic = _params(nets, 0)
     _, other_critic = _params(nets, 1)
     for switch, changes in [("target", False), ("online", True)]:
-        config = Config(zo_critic=switch, n_local=8, n_global=8)
+        config = Config(algo_kwargs=dict(zo_critic=switch, n_local=8, n_global=8))
         base = _loss(config, nets, actor, critic, actor, critic)
         moved = _loss(config, nets, actor, other_critic, actor, critic)  # only the online critic changes
         assert (not np.allclose(base[0], moved[0])) == changes, switch
         assert (not np.allclose(base[1]["q"], moved[1]["q"])) == changes, switch
     # And the target critic is the one used: changing it changes a+.
-    config = Config(zo_critic="target", n_local=8, n_global=8)
+    config = Config(algo_kwargs=dict(zo_critic="target", n_local=8, n_global=8))
     assert not np.allclose(_loss(config, nets, actor, critic, actor, critic)[0],
                            _loss(config, nets, actor, critic, actor, other_critic)[0])
 
@@ -86,7 +86,7 @@ def test_zo_center_target_samples_around_the_target_actor():
     gap = float(jnp.mean(jnp.sum((nets.actor.apply(actor, obs) - nets.actor.apply(target_actor, obs)) ** 2, -1)))
     assert gap > 1e-2
     for switch, expected in [("online", 0.0), ("target", gap)]:
-        config = Config(zo_center=switch, n_local=8, n_global=0, local_std=1e-5)
+        config = Config(algo_kwargs=dict(zo_center=switch, n_local=8, n_global=0, local_std=1e-5))
         loss, _ = _loss(config, nets, actor, critic, target_actor, critic)
         np.testing.assert_allclose(float(loss), expected, atol=1e-6, rtol=1e-3)
 
@@ -96,7 +96,7 @@ def test_zo_mask_averages_only_over_the_improving_states():
     nets = _nets()
     actor, critic = _params(nets, 0)
     obs = jax.random.normal(jax.random.PRNGKey(100), (BATCH, OBS))
-    config = Config(zo_mask=True, n_local=0, n_global=1)
+    config = Config(algo_kwargs=dict(zo_mask=True, n_local=0, n_global=1))
     loss, _ = _loss(config, nets, actor, critic, actor, critic)
 
     first = jax.tree.map(lambda p: p[0], critic)
@@ -108,7 +108,7 @@ def test_zo_mask_averages_only_over_the_improving_states():
     assert 0 < improved.sum() < BATCH
     errors = np.sum((np.asarray(current) - np.asarray(found.action)) ** 2, -1)
     np.testing.assert_allclose(float(loss), errors[improved].mean(), rtol=1e-5)
-    unmasked, _ = _loss(config.replace(zo_mask=False), nets, actor, critic, actor, critic)
+    unmasked, _ = _loss(config.with_settings(zo_mask=False), nets, actor, critic, actor, critic)
     np.testing.assert_allclose(float(unmasked), errors.mean(), rtol=1e-5)
 
 
@@ -119,7 +119,7 @@ def test_zo_mask_with_no_improving_state_gives_zero_loss_and_gradient():
     kernel = critic["params"]["MLP_0"]["Dense_0"]["kernel"]
     critic = jax.tree.map(lambda x: x, critic)
     critic["params"]["MLP_0"]["Dense_0"]["kernel"] = kernel.at[:, OBS:].set(0.0)
-    config = Config(zo_mask=True, zo_center="target", n_local=8, n_global=8)
+    config = Config(algo_kwargs=dict(zo_mask=True, zo_center="target", n_local=8, n_global=8))
     target_actor, _ = _params(nets, 1)  # centre != pi(s): unmasked, the loss would be > 0
     obs = jax.random.normal(jax.random.PRNGKey(100), (BATCH, OBS))
     fn = make_zospi_actor_loss(nets, config)
@@ -128,7 +128,7 @@ def test_zo_mask_with_no_improving_state_gives_zero_loss_and_gradient():
                                                             config.hyperparams())
     assert float(loss) == 0.0
     assert all(bool(jnp.all(g == 0.0)) for g in jax.tree.leaves(grads))
-    loss_off, _ = make_zospi_actor_loss(nets, config.replace(zo_mask=False))(
+    loss_off, _ = make_zospi_actor_loss(nets, config.with_settings(zo_mask=False))(
         actor, view, obs, jax.random.PRNGKey(0), config.hyperparams())
     assert float(loss_off) > 1e-3
 
@@ -144,8 +144,8 @@ def test_global_range_and_clip_candidates_shape_the_global_box():
     today = np.asarray(sample_candidates(key, jnp.zeros(2), **kwargs))
     np.testing.assert_array_equal(today, sample_candidates(key, jnp.zeros(2), global_range=1.0, clip_global=False,
                                                            **kwargs))
-    assert Config(global_range=0.5, global_range_per_action_dim=True).global_half_width(6) == 3.0
-    assert Config(global_range=0.5).global_half_width(6) == 0.5
+    assert Config(algo_kwargs=dict(global_range=0.5, global_range_per_action_dim=True)).global_half_width(6) == 3.0
+    assert Config(algo_kwargs=dict(global_range=0.5)).global_half_width(6) == 0.5
 
 
 def test_global_range_reaches_the_actor_loss():
@@ -160,7 +160,7 @@ def test_global_range_reaches_the_actor_loss():
     current = np.asarray(nets.actor.apply(actor, obs))
 
     def loss(**switches):
-        config = Config(n_local=0, n_global=200, **switches)
+        config = Config.from_dict(dict(**switches, algo_kwargs=dict(n_local=0, n_global=200)))
         view = LearnerView(actor, actor, critic, critic, None)
         return float(make_zospi_actor_loss(nets, config)(actor, view, obs, jax.random.PRNGKey(0),
                                                          config.hyperparams())[0])
@@ -231,11 +231,7 @@ def test_refine_works_under_vmap_of_a_population():
 
 
 def test_every_switch_on_trains_a_vmapped_population():
-    config = Config(env="probe_two_peak", total_steps=320, eval_every=160, start_steps=80, num_envs=8,
-                    batch_size=16, updates_per_step=1, eval_episodes=2, n_local=4, n_global=4,
-                    actor_hidden=(8,), critic_hidden=(8,), zo_critic="target", zo_center="target", zo_mask=True,
-                    global_range=0.5, global_range_per_action_dim=True, clip_candidates=False,
-                    zo_search="refine", refine_steps=2, n_refine=3)
+    config = Config(env="probe_two_peak", total_steps=320, eval_every=160, start_steps=80, num_envs=8, batch_size=16, updates_per_step=1, eval_episodes=2, actor_hidden=(8,), critic_hidden=(8,), algo_kwargs=dict(n_local=4, n_global=4, zo_critic="target", zo_center="target", zo_mask=True, global_range=0.5, global_range_per_action_dim=True, clip_candidates=False, zo_search="refine", refine_steps=2, n_refine=3))
     keys = jax.random.split(jax.random.PRNGKey(0), 2)
     state, metrics = jax.jit(jax.vmap(make_train(config), in_axes=(0, None)))(keys, config.hyperparams())
     assert metrics.eval_return.shape == (2, 2)

@@ -95,7 +95,7 @@ def test_chunk_compiles_for_v5e_and_fits(case):
     """ZOSPI-UCB's chunk on the maze and on MJX hopper (ZOSPI's own is the default job's, above;
     ZOSPI-UCB runs the same zeroth-order search, over an ensemble)."""
     env, algo = case.split("-")
-    config = Config(algo=algo) if env == "maze" else Config(**HOPPER, algo=algo)
+    config = Config(algo=algo) if env == "maze" else Config.from_dict(dict(**HOPPER, algo=algo))
     target = tpu.resolve("v5e")
     chunk = tpu.compile_chunk([config], target)
     assert 0 < chunk.peak_bytes <= target.hbm_bytes

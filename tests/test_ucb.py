@@ -79,7 +79,7 @@ def test_masks_drop_exactly_the_masked_transitions_from_each_critics_loss():
     batch = Transition(obs=jax.random.normal(keys[1], (B, OBS)), action=jax.random.uniform(keys[2], (B, ACT)),
                        reward=jax.random.normal(keys[3], (B,)), next_obs=jnp.zeros((B, OBS)),
                        terminated=jnp.zeros(B), mask=mask)
-    config = Config(algo="zospi_ucb", ensemble_size=K, n_global=N_SAMPLES)
+    config = Config(algo="zospi_ucb", algo_kwargs=dict(ensemble_size=K, n_global=N_SAMPLES))
     loss_fn = make_critic_loss(nets, get_algorithm(config.algo).make_next_value(nets, config))
     hp, key = config.hyperparams(), jax.random.PRNGKey(6)
     view = LearnerView(actor_params, actor_params, params, params, None)
@@ -157,11 +157,11 @@ def test_masks_are_bernoulli_with_a_traced_probability():
 
 def test_actor_step_ranks_candidates_by_the_upper_bound():
     nets = _nets()
-    config = Config(algo="zospi_ucb", ensemble_size=K, n_local=8, n_global=8)
+    config = Config(algo="zospi_ucb", algo_kwargs=dict(ensemble_size=K, n_local=8, n_global=8))
     actor_params = nets.actor.init(jax.random.PRNGKey(10), jnp.zeros(OBS))
     obs, key = jax.random.normal(jax.random.PRNGKey(11), (B, OBS)), jax.random.PRNGKey(12)
     ucb = jax.jit(make_ucb_actor_loss(nets, config))
-    mean = jax.jit(make_zospi_actor_loss(nets, config.replace(algo="zospi", zo_score="mean")))
+    mean = jax.jit(make_zospi_actor_loss(nets, config.replace(algo="zospi").with_settings(zo_score="mean")))
     hp = config.hyperparams()
     params = _ensemble(13)
     # phi = 0: Q+ is the ensemble mean, so the same candidates win as with zo_score=mean.
@@ -190,18 +190,18 @@ BAD_UCB = [
 @pytest.mark.parametrize("values,message", BAD_UCB)
 def test_bad_ucb_settings_are_refused(values, message):
     with pytest.raises(ConfigError) as err:
-        Config(algo="zospi_ucb", **values)
+        Config.from_dict(dict(algo="zospi_ucb", **values))
     assert message in str(err.value)
     # They are zospi_ucb's own settings: given to an algorithm that does not declare them, an error
     # that says whose they are; from a layer shared by several algorithms, dropped.
     with pytest.raises(ConfigError, match=r"algo td3 does not declare .*of zospi"):
-        Config(algo="td3", **values)
+        Config.from_dict(dict(algo="td3", **values))
     assert Config.from_dict({"algo": "td3", **values}, drop_foreign=True).algo_kwargs == ()
 
 
 def test_ucb_fields_static_and_traced():
-    config = Config(algo="zospi_ucb", ensemble_size=3, n_global=7)
-    assert config.target_samples == 7 and config.replace(n_target_samples=11).target_samples == 11
+    config = Config(algo="zospi_ucb", algo_kwargs=dict(ensemble_size=3, n_global=7))
+    assert config.target_samples == 7 and config.with_settings(n_target_samples=11).target_samples == 11
     hp = config.hyperparams()
     assert hp.algo["phi"].dtype == jnp.float32 and hp.algo["mask_prob"].dtype == jnp.float32
     schedule = get_algorithm("zospi_ucb").schedule(config)
@@ -214,7 +214,7 @@ SMALL = dict(total_steps=1200, eval_every=400, start_steps=400, eval_episodes=4,
 
 
 def test_ucb_chunk_traces_once_and_stores_a_mask_per_transition(chunk_traced_once):
-    config = Config(algo="zospi_ucb", mask_prob=0.6, **SMALL)
+    config = Config.from_dict(dict(algo="zospi_ucb", **SMALL, algo_kwargs=dict(mask_prob=0.6)))
     chunk, state, hp = chunk_traced_once(config)
     for _ in range(3):
         state, metrics = chunk(state, hp)

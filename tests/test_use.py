@@ -31,7 +31,7 @@ def maze_run(tmp_path_factory):
 
     run_dir = tmp_path_factory.mktemp("use") / "run"
     rows = []
-    result = train(Config(**TINY), run_dir=run_dir, progress=False, log_fn=rows.append)
+    result = train(Config.from_dict(TINY), run_dir=run_dir, progress=False, log_fn=rows.append)
     return run_dir, rows, result
 
 
@@ -72,7 +72,7 @@ def test_no_tensorboard_and_a_resume_that_replaces_the_stale_events_after_its_ch
     from zospi_jax.run.runner import train
 
     run_dir = tmp_path / "run"
-    config = Config(**{**TINY, "total_steps": 800, "checkpoint_every": 0, "buffer_size": 1200})
+    config = Config.from_dict({**TINY, "total_steps": 800, "checkpoint_every": 0, "buffer_size": 1200})
     train(config, run_dir=run_dir, progress=False, tensorboard=False)
     assert (run_dir / "metrics.csv").is_file() and not list(run_dir.glob("events.out.*"))
     # What a run killed after its 800-step checkpoint would have left in TensorBoard.
@@ -227,8 +227,7 @@ def test_render_hopper_with_mujoco(tmp_path):
     from zospi_jax.storage.policy import save_policy
     from zospi_jax.analysis.render import render_frames
 
-    config = Config(env="hopper", actor_hidden=(8,), critic_hidden=(8,), num_envs=2, eval_every=16, total_steps=32,
-                    buffer_size=64, batch_size=8, start_steps=8, n_local=2, n_global=2)
+    config = Config(env="hopper", actor_hidden=(8,), critic_hidden=(8,), num_envs=2, eval_every=16, total_steps=32, buffer_size=64, batch_size=8, start_steps=8, algo_kwargs=dict(n_local=2, n_global=2))
     params = Actor((8,), 3).init(jax.random.PRNGKey(0), jnp.zeros(11))  # untrained: any policy draws
     save_policy(tmp_path / "policies" / "0", params, init_stats(11), config, {}, env_steps=0, observation_size=11,
                 action_size=3)
@@ -251,7 +250,7 @@ def test_render_without_gl_says_what_to_install():
 
 def _fake_run(path, returns, **fields):
     path.mkdir(parents=True)
-    config = Config(**fields).to_dict()
+    config = Config.from_dict(fields).to_dict()
     (path / "config.json").write_text(json.dumps({"config": config, "versions": {}, "resumes": []}))
     with (path / "metrics.csv").open("w", newline="") as f:
         writer = csv.writer(f)

@@ -37,7 +37,7 @@ def test_maze_study_records_each_seeds_nearest_region_fraction(tmp_path):
     schedule = {c: (configs[c].algo_settings.actor_every, configs[c].algo_settings.target_every) for c in configs}
     assert schedule["zospi-actor2"] == schedule["td3"] == (2, 2)  # TD3's critic updates, actor steps and targets
     assert schedule["zospi-global50"] == (1, 2) and schedule["zospi_ucb"] == (1, 1)
-    assert configs["zospi-actor2"].replace(actor_every=1) == configs["zospi-global50"]
+    assert configs["zospi-actor2"].with_settings(actor_every=1) == configs["zospi-global50"]
     with pytest.raises(ScriptError, match="cells of --study maze"):
         main(Args(out=tmp_path, study="maze", cells=("zospi-ucb",)))
     table = main(Args(out=tmp_path, study="maze", cells=("zospi_ucb", "td3"), seeds=2, smoke=True))

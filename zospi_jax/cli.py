@@ -152,7 +152,7 @@ def _new_run_dir(root: Path, env: str, algo: str) -> Path:
 def _setting_flags(argv: list[str]) -> tuple[list[str], dict]:
     """Takes the algorithms' settings out of ``argv``, given by name (``--n-global 10``,
     ``--n-global=10``, ``--zo-mask``, ``--no-zo-mask``) or as ``--algo-kwargs NAME=VALUE ...``:
-    what tyro should parse, and the settings (for ``Config.replace``, which folds them into
+    what tyro should parse, and the settings by name (for ``Config.merged``, which puts them into
     ``algo_kwargs`` over the preset's and the file's, entry by entry)."""
     import dataclasses
     import typing
@@ -221,7 +221,7 @@ def _layered_config(preset: str | None, config_file: str | None, argv: list[str]
     ``zospi: note:`` line; given explicitly (a flag, or the file of the same algorithm), they are
     an error (``Config``)."""
     from zospi_jax.algos import DEFAULT_ALGORITHM
-    from zospi_jax.config import Config, layer_for, preset_values, read_config_file
+    from zospi_jax.config import Config, layer_for, merge_layers, preset_values, read_config_file
 
     preset_layer = preset_values(preset) if preset else {}
     file_layer = read_config_file(config_file) if config_file else {}
@@ -238,7 +238,7 @@ def _layered_config(preset: str | None, config_file: str | None, argv: list[str]
         preset_layer = without_foreign(preset_layer, f"preset {preset}")
     if file_layer and flag_algo and file_layer.get("algo", DEFAULT_ALGORITHM) != flag_algo:
         file_layer = without_foreign(file_layer, f"config file {config_file}")
-    return Config.from_dict({**preset_layer, **file_layer, **({"algo": flag_algo} if flag_algo else {})})
+    return Config.from_dict(merge_layers(preset_layer, file_layer, {"algo": flag_algo} if flag_algo else {}))
 
 
 def _train(argv: list[str]) -> int:
@@ -277,7 +277,7 @@ def _train(argv: list[str]) -> int:
             base = _layered_config(opts.preset, opts.config_file, rest)  # preset < config file < flags
         rest, settings = _setting_flags(rest)
         config = parse_config(rest, base, "zospi train", f"Train one agent.\n\n{RUN_OPTIONS}")
-        config = config.replace(**settings) if settings else config
+        config = config.merged(settings) if settings else config
         check_budget(config)
         check_env(config)
     except (ConfigError, CheckpointError, ImportError) as err:
@@ -375,7 +375,7 @@ def _bench(argv: list[str]) -> int:
         rest, settings = _setting_flags(rest)
         config = parse_config(rest, base, "zospi bench",
                               f"Measure what training a config costs on this machine.\n\n{BENCH_OPTIONS}")
-        config = config.replace(**settings) if settings else config
+        config = config.merged(settings) if settings else config
         check_env(config)
         for algo in opts.against:  # every variant checked before anything compiles
             config.replace(algo=algo)

@@ -7,13 +7,16 @@ networks, exploration, target smoothing), the env's settings, and performance (h
 computation is run: scoring dtype, reset pool, matmul precision).
 
 The algorithm's own settings (ZOSPI's candidate counts, say) are not fields here: they are its
-module's settings dataclass (``zospi_jax.algos``; ``zospi algos`` lists them), held as
-``algo_kwargs``. Every spelling of older versions still works: ``Config(n_global=10)``,
-``config.replace(n_global=10)``, a YAML key ``n_global: 10``, ``--n-global 10`` on the command
-line and the config.json of an older run folder all set the chosen algorithm's setting, and
-``config.n_global`` reads it. A setting that only another algorithm declares is an error that
-names whose it is; a preset written for one algorithm may still run another (its other
-settings are dropped with one warning), and so may an older run folder's config.json.
+module's settings dataclass (``zospi_jax.algos``; ``zospi algos`` lists them), given as
+``algo_kwargs`` (``Config(algo="zospi", algo_kwargs={"n_global": 10})``) and read as
+``config.algo_settings.n_global``; ``config.with_settings(n_global=20)`` changes one. The older
+flat spellings of the settings (``n_global: 10`` in a YAML file, a sweep file or a saved
+config.json, ``--n-global 10`` on the command line) are translated in one place,
+``coerce_values``, through which every file, preset, sweep and flag passes; in Python,
+``Config(n_global=10)`` is a ``TypeError`` and ``config.replace(n_global=10)`` a ``ConfigError``
+naming ``with_settings``. A setting that only another algorithm declares is an error that names
+whose it is; a preset written for one algorithm may still run another (its other settings are
+dropped with one warning), and so may an older run folder's config.json.
 
 Fields split in two kinds (after rejax's ``algorithm.py``):
 
@@ -30,6 +33,7 @@ All values are checked by ``validate`` before anything compiles; a bad one raise
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import typing
@@ -41,7 +45,7 @@ import flax.struct
 import jax.numpy as jnp
 
 from zospi_jax.envs import BRAX_BACKENDS, DEFAULT_ENV, EnvError, EnvInfo, check_env_kwargs, get_spec, make_env, wrap_env
-from zospi_jax.algos import (DEFAULT_ALGORITHM, AlgorithmError, algorithms_declaring, all_older_setting_names,
+from zospi_jax.algos import (DEFAULT_ALGORITHM, Algorithm, AlgorithmError, algorithms_declaring, all_older_setting_names,
                              all_setting_names, get_algorithm)
 from zospi_jax.presets import PresetError, load_preset
 
@@ -69,21 +73,8 @@ class ConfigError(ValueError):
     """A configuration value is invalid; the message names the field and what is allowed."""
 
 
-class _TakesSettingsByName(type):
-    """``Config(n_global=10)``: the chosen algorithm's settings by name are folded into
-    ``algo_kwargs`` (``fold_algorithm_settings``) before the dataclass's own ``__init__``; an
-    unknown keyword raises ``ConfigError`` listing the allowed ones."""
-
-    def __call__(cls, *args, **kwargs):
-        kwargs = fold_algorithm_settings(kwargs)
-        if set(kwargs) - set(_fields()):
-            read_algo_settings(kwargs.get("algo", DEFAULT_ALGORITHM), ())  # a bad algo is the error to report
-            _check_keys(kwargs)
-        return super().__call__(*args, **kwargs)
-
-
 @dataclass(frozen=True)
-class Config(metaclass=_TakesSettingsByName):
+class Config:
     """Everything a run needs. Defaults: ZOSPI on the Four-Solution-Maze, sized for a CPU."""
 
     # --- what to run ------------------------------------------------------------------------
@@ -103,9 +94,10 @@ class Config(metaclass=_TakesSettingsByName):
     algo_kwargs: tuple[str, ...] = ()
     """The algorithm's own settings as key=value pairs (``zospi algos`` lists them), e.g.
     ``--algo NAME --algo-kwargs key=value other=value``; read like env_kwargs (a mapping in
-    Python and YAML). Each may also be given by name, like a field (``--n-global 10``). Stored
-    as sorted key=value text of the settings that differ from their defaults. Static, except
-    the settings the algorithm declares traced."""
+    Python and YAML). On the command line and in files each may also be given by name
+    (``--n-global 10``). Stored as sorted key=value text of the settings that differ from their
+    defaults; ``algo_settings`` is the checked object. Static, except the settings the algorithm
+    declares traced."""
     seed: int = 0
     """Random seed; the same seed gives the same run."""
 
@@ -205,30 +197,25 @@ class Config(metaclass=_TakesSettingsByName):
 
     def __post_init__(self):
         object.__setattr__(self, "env_kwargs", canonical_env_kwargs(self.env_kwargs))
-        settings = read_algo_settings(self.algo, canonical_env_kwargs(self.algo_kwargs))
-        object.__setattr__(self, "algo_kwargs", non_default_settings(settings))
-        object.__setattr__(self, "_algo_settings", settings)
+        object.__setattr__(self, "algo_kwargs", non_default_settings(read_algo_settings(self.algo, self.algo_kwargs)))
         validate(self)
 
-    def __getattr__(self, name: str) -> Any:
-        """The algorithm's own settings read like fields (``config.n_global``)."""
-        settings = self.__dict__.get("_algo_settings")
-        if not name.startswith("_") and settings is not None and hasattr(settings, name):
-            return getattr(settings, name)
-        raise AttributeError(f"Config has no field {name!r}, and algo {self.__dict__.get('algo')!r} no setting of "
-                             "that name")
-
     # --- derived ---------------------------------------------------------------------------
+    @functools.cached_property
+    def algorithm(self) -> Algorithm:
+        """The registered algorithm ``algo`` names (``zospi_jax.algos.get_algorithm``), looked up once."""
+        return get_algorithm(self.algo)
+
+    @functools.cached_property
+    def algo_settings(self) -> Any:
+        """The algorithm's settings object (its module's dataclass, ``algo_kwargs`` over its
+        defaults), or None for an algorithm that declares none."""
+        return self.algorithm.read_settings(settings_mapping(self.algo_kwargs))
+
     @property
     def env_settings(self) -> dict[str, Any]:
         """``env_kwargs`` as the keyword arguments of the env's factory."""
         return dict(_parse_setting(item) for item in self.env_kwargs)
-
-    @property
-    def algo_settings(self) -> Any:
-        """The algorithm's settings object (its module's dataclass, ``algo_kwargs`` over its
-        defaults), or None for an algorithm that declares none."""
-        return self.__dict__["_algo_settings"]
 
     @property
     def replay_capacity(self) -> int:
@@ -250,9 +237,16 @@ class Config(metaclass=_TakesSettingsByName):
         return {f.name: _jsonable(getattr(self, f.name)) for f in dataclasses.fields(self)}
 
     def replace(self, **changes) -> "Config":
-        """A copy with ``changes``: fields, or settings of the algorithm by name. A change of
-        ``algo`` keeps this config's settings that the new algorithm also declares and drops the
-        others; a setting in ``changes`` that the (new) algorithm does not declare is an error."""
+        """A copy with ``changes`` to fields (``algo_kwargs`` replaced whole; ``with_settings``
+        changes single settings). A change of ``algo`` without ``algo_kwargs`` keeps this
+        config's settings that the new algorithm also declares and drops the others."""
+        unknown = sorted(set(changes) - set(_fields()))
+        if unknown:
+            named = [n for n in unknown if n in all_setting_names()]
+            if named:
+                raise ConfigError(f"{', '.join(named)}: not a Config field but an algorithm's setting; "
+                                  f"use config.with_settings({named[0]}=...)")
+            _check_keys(changes)
         if "algo" in changes and changes["algo"] != self.algo and "algo_kwargs" not in changes:
             try:
                 own = set(get_algorithm(changes["algo"]).setting_names)
@@ -260,7 +254,19 @@ class Config(metaclass=_TakesSettingsByName):
                 own = set()  # the bad name is the error Config(...) reports
             kept = [item for item in self.algo_kwargs if item.partition("=")[0] in own]
             return dataclasses.replace(self, **{**changes, "algo_kwargs": tuple(kept)})
-        return dataclasses.replace(self, **changes)  # Config(...) folds and checks the keys
+        return dataclasses.replace(self, **changes)
+
+    def with_settings(self, **settings) -> "Config":
+        """A copy with the algorithm's ``settings`` changed by name, the others kept
+        (``config.with_settings(n_global=20)``); a name the algorithm does not declare is an error."""
+        return dataclasses.replace(self, algo_kwargs={**settings_mapping(self.algo_kwargs), **settings})
+
+    def merged(self, changes: dict[str, Any]) -> "Config":
+        """A copy with ``changes`` as a file or sweep gives them: fields and the algorithm's
+        settings by name or in ``algo_kwargs`` (merged key by key), through ``coerce_values``."""
+        if "algo" in changes and changes["algo"] != self.algo:
+            return self.replace(algo=changes["algo"]).merged({k: v for k, v in changes.items() if k != "algo"})
+        return Config.from_dict(merge_layers(coerce_values(self.to_dict()), coerce_values({"algo": self.algo, **changes})))
 
     @classmethod
     def from_dict(cls, values: dict[str, Any], *, drop_foreign: bool = False) -> "Config":
@@ -292,7 +298,8 @@ class Config(metaclass=_TakesSettingsByName):
         kept, note = layer_for(preset, overrides.get("algo", preset.get("algo", DEFAULT_ALGORITHM)), f"preset {name}")
         if note:
             warnings.warn(note, UserWarning, stacklevel=2)
-        return cls.from_dict({**kept, **overrides})
+        return cls.from_dict(merge_layers(kept, coerce_values({"algo": kept.get("algo", DEFAULT_ALGORITHM),
+                                                               **overrides})))
 
 
 def preset_values(name: str) -> dict[str, Any]:
@@ -305,16 +312,52 @@ def preset_values(name: str) -> dict[str, Any]:
 
 
 def coerce_values(values: Any) -> dict[str, Any]:
-    """Checks a mapping of Config fields and algorithm settings (keys and types; ints are
-    accepted for floats, lists for tuples) and returns it with the fields coerced to their
-    types and every algorithm setting by name (``spread_algorithm_settings``), so that layers
-    (a preset, a file, flags) merge key by key; ``Config`` checks the settings themselves."""
+    """The one translation of plain values (a parsed YAML/JSON file, a preset, a sweep's changes,
+    flags, a saved config.json) into Config's spelling: older fields upgraded, the algorithms'
+    settings given by name (``n_global: 10``, the flat spelling of files, flags and older run
+    folders) moved into ``algo_kwargs`` (a mapping, where a setting by name wins over an entry of
+    the same name), an older name an algorithm reads (TD3's ``policy_delay``) turned into the
+    settings it stands for, keys and types checked (ints are accepted for floats, lists for
+    tuples). ``Config`` checks the settings themselves; layers in this form merge with
+    ``merge_layers``."""
     if not isinstance(values, dict):
         raise ConfigError(f"a config must be a mapping of field names to values, got {type(values).__name__}")
-    values = spread_algorithm_settings(_upgrade(values))
+    values = _upgrade(values)
+    fields = _fields()
+    by_name = {k: v for k, v in values.items() if k not in fields}
     _check_keys(values)
+    values = {k: v for k, v in values.items() if k in fields}
+    if "algo_kwargs" in values or by_name:
+        try:
+            kwargs = settings_mapping(values.get("algo_kwargs", ()))
+        except (TypeError, ValueError) as err:
+            raise ConfigError(f"algo_kwargs: {err}" if not isinstance(err, ConfigError) else str(err)) from None
+        older = {k: by_name.pop(k) for k in sorted(all_older_setting_names() & set(by_name))}
+        if older:
+            try:
+                algorithm = get_algorithm(values.get("algo", DEFAULT_ALGORITHM))
+            except (AlgorithmError, TypeError):
+                algorithm = None  # the bad name is the error Config reports
+            for old, value in older.items():  # policy_delay=3: TD3's actor_every and target_every
+                for name in (algorithm.older_settings.get(old, ()) if algorithm else ()):
+                    if name not in by_name and name not in kwargs:  # the setting's own name wins
+                        by_name[name] = value
+        values["algo_kwargs"] = {**kwargs, **by_name}
     hints = typing.get_type_hints(Config)
-    return {k: _coerce(k, v, hints[k]) if k in hints else v for k, v in values.items()}
+    return {k: _coerce(k, v, hints[k]) if k != "algo_kwargs" else v for k, v in values.items()}
+
+
+def merge_layers(*layers: dict[str, Any]) -> dict[str, Any]:
+    """Layers of values in ``coerce_values``' form, later over earlier: fields replaced,
+    ``algo_kwargs`` merged key by key (a preset's candidate counts stay when a flag sets one more)."""
+    merged: dict[str, Any] = {}
+    for layer in layers:
+        for key, value in layer.items():
+            if key == "algo_kwargs":
+                merged[key] = {**settings_mapping(merged.get(key, {})), **settings_mapping(value)}
+            else:
+                merged[key] = value
+    return merged
 
 
 def read_config_file(path: str | Path) -> dict[str, Any]:
@@ -350,7 +393,7 @@ class HyperParams:
 
     @classmethod
     def from_config(cls, config: Config) -> "HyperParams":
-        traced = get_algorithm(config.algo).traced
+        traced = config.algorithm.traced
         return cls(**{n: jnp.asarray(getattr(config, n), jnp.float32) for n in cls.field_names()},
                    algo={n: jnp.asarray(getattr(config.algo_settings, n), jnp.float32) for n in traced})
 
@@ -366,6 +409,8 @@ def _fields() -> dict[str, dataclasses.Field]:
 
 
 def _check_keys(values: dict) -> None:
+    """Refuses keys that are neither a field nor any registered algorithm's setting (by its own or
+    an older name)."""
     unknown = sorted(set(values) - set(_fields()) - all_setting_names() - all_older_setting_names())
     if unknown:
         try:
@@ -380,60 +425,12 @@ def _check_keys(values: dict) -> None:
 
 
 def settings_mapping(value: Any) -> dict[str, Any]:
-    """``algo_kwargs`` in any accepted form as a mapping (``canonical_env_kwargs`` reports bad ones)."""
+    """``algo_kwargs`` in any accepted form (a mapping, ``key=value`` text, pairs) as a mapping."""
     if isinstance(value, dict):
         return dict(value)
-    return dict(_parse_setting(v) if isinstance(v, str) else tuple(v) for v in value)
-
-
-def spread_algorithm_settings(values: dict[str, Any]) -> dict[str, Any]:
-    """``values`` with the ``algo_kwargs`` entries that a registered algorithm declares given by
-    name instead (``{"algo_kwargs": {"n_global": 10}}`` -> ``{"n_global": 10}``); entries no
-    algorithm declares stay in ``algo_kwargs`` for the algorithm's own check to name."""
-    if not values.get("algo_kwargs"):
-        return {k: v for k, v in values.items() if k != "algo_kwargs"}
-    try:
-        kwargs = settings_mapping(values["algo_kwargs"])
-    except (TypeError, ValueError):
-        return values  # malformed: the field's check says so
-    known = all_setting_names() - set(_fields())
-    rest = {k: v for k, v in kwargs.items() if k not in known}
-    out = {k: v for k, v in values.items() if k != "algo_kwargs"}
-    for k, v in kwargs.items():
-        if k in known:
-            out.setdefault(k, v)  # a setting given by name beside algo_kwargs wins, as in Config(...)
-    return {**out, "algo_kwargs": rest} if rest else out
-
-
-def fold_algorithm_settings(values: dict[str, Any]) -> dict[str, Any]:
-    """Config values with every setting of the chosen algorithm given by name (``n_global=10``)
-    moved into ``algo_kwargs`` (where it wins over an entry of the same name). A setting that
-    only other algorithms declare, by name or in ``algo_kwargs``, is an error naming whose it is
-    (``drop_foreign_settings`` is for presets and saved configs). Other unknown keys are left for
-    ``_check_keys``, unknown ``algo_kwargs`` for the algorithm's check."""
-    fields = _fields()
-    flat = {k: v for k, v in values.items() if k not in fields}
-    if not flat and not values.get("algo_kwargs"):
-        return values
-    try:
-        algorithm = get_algorithm(values.get("algo", DEFAULT_ALGORITHM))
-        own = set(algorithm.setting_names)
-        kwargs = settings_mapping(values.get("algo_kwargs", ()))
-    except (AlgorithmError, TypeError, ValueError):
-        return values  # the algorithm or algo_kwargs is bad: validation says so
-    for old in sorted(all_older_setting_names() & set(flat)):  # policy_delay=3: TD3's actor_every, target_every
-        value = flat.pop(old)
-        values = {k: v for k, v in values.items() if k != old}
-        for name in algorithm.older_settings.get(old, ()):
-            if name not in flat and name not in kwargs:  # the setting's own name wins
-                flat[name] = value
-    others = all_setting_names() - own
-    foreign = sorted((set(flat) | set(kwargs)) & others)
-    if foreign:
-        raise ConfigError(foreign_settings_message(algorithm.name, foreign))
-    kept = {k: v for k, v in values.items() if k in fields or k not in own}
-    kwargs = {k: v for k, v in {**kwargs, **flat}.items() if k in own or k in kwargs}
-    return {**kept, "algo_kwargs": kwargs}
+    if not isinstance(value, (list, tuple)):
+        raise ConfigError(f"algo_kwargs must be key=value pairs or a mapping, got {value!r}")
+    return dict(_parse_setting(v, "algo_kwargs") if isinstance(v, str) else tuple(v) for v in value)
 
 
 def foreign_settings_message(algo: str, names: list[str]) -> str:
@@ -448,33 +445,26 @@ def foreign_settings_message(algo: str, names: list[str]) -> str:
 
 
 def drop_foreign_settings(values: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
-    """Config values (``coerce_values``' form: settings by name) without the settings that only
-    algorithms other than ``values["algo"]`` declare, and the names dropped: a preset written
-    for another algorithm, or the config.json of an older version. An unknown algorithm is left
-    for ``Config`` to report."""
+    """Values in ``coerce_values``' form without the ``algo_kwargs`` entries that only algorithms
+    other than ``values["algo"]`` declare, and the names dropped: a preset written for another
+    algorithm, or the config.json of an older version. An unknown algorithm is left for
+    ``Config`` to report."""
     try:
         own = set(get_algorithm(values.get("algo", DEFAULT_ALGORITHM)).setting_names)
     except (AlgorithmError, TypeError):
         return values, []
+    if not values.get("algo_kwargs"):
+        return values, []
+    mapping = settings_mapping(values["algo_kwargs"])
     others = all_setting_names() - own
-    fields = _fields()
-    dropped = sorted(k for k in values if k not in fields and k in others)
-    kwargs = values.get("algo_kwargs")
-    out = {k: v for k, v in values.items() if k not in dropped}
-    if kwargs:
-        try:
-            mapping = settings_mapping(kwargs)
-        except (TypeError, ValueError, ConfigError):
-            return out, dropped
-        dropped += sorted(k for k in mapping if k in others)
-        out["algo_kwargs"] = {k: v for k, v in mapping.items() if k not in others}
-    return out, dropped
+    dropped = sorted(k for k in mapping if k in others)
+    return {**values, "algo_kwargs": {k: v for k, v in mapping.items() if k not in others}}, dropped
 
 
 def layer_for(layer: dict[str, Any], algo: str, name: str) -> tuple[dict[str, Any], str | None]:
-    """A layer of values written for any algorithm (a preset, a config file) as ``algo`` runs it:
-    without the settings ``algo`` does not declare, and the one line that names them (None when
-    nothing is dropped). The layer's own ``algo``, if any, is kept."""
+    """A layer of values written for any algorithm (a preset, a config file; ``coerce_values``'
+    form) as ``algo`` runs it: without the settings ``algo`` does not declare, and the one line
+    that names them (None when nothing is dropped). The layer's own ``algo``, if any, is kept."""
     kept, dropped = drop_foreign_settings({**layer, "algo": algo})
     kept = {k: v for k, v in kept.items() if k != "algo" or "algo" in layer}
     return kept, f"{name}: {dropped_line(algo, dropped)}" if dropped else None
@@ -486,12 +476,21 @@ def dropped_line(algo: str, dropped: list[str]) -> str:
             f"which algo {algo} does not declare")
 
 
-def read_algo_settings(algo: Any, algo_kwargs: tuple[str, ...]) -> Any:
-    """``algo``'s settings object from canonical ``algo_kwargs``; raises ``ConfigError``."""
+def read_algo_settings(algo: Any, algo_kwargs: Any) -> Any:
+    """``algo``'s checked settings object from ``algo_kwargs`` (any accepted form); raises
+    ``ConfigError``, naming whose a setting is when only other algorithms declare it."""
     try:
-        return get_algorithm(algo).read_settings(dict(_parse_setting(item) for item in algo_kwargs))
+        algorithm = get_algorithm(algo)
     except (AlgorithmError, TypeError) as err:
         raise ConfigError(str(err) if isinstance(err, AlgorithmError) else f"algo must be a name, got {algo!r}") from None
+    mapping = settings_mapping(algo_kwargs)
+    foreign = sorted(set(mapping) & (all_setting_names() - set(algorithm.setting_names)))
+    if foreign:
+        raise ConfigError(foreign_settings_message(algorithm.name, foreign))
+    try:
+        return algorithm.read_settings(mapping)
+    except AlgorithmError as err:
+        raise ConfigError(str(err)) from None
 
 
 def non_default_settings(settings: Any) -> tuple[str, ...]:
@@ -575,7 +574,7 @@ def validate(config: Config) -> None:
     c = config
     if not c.env:
         raise ConfigError("env must be a registered name (`zospi envs`) or a label, got ''")
-    algorithm = get_algorithm(c.algo)  # known: __post_init__ read its settings
+    algorithm = c.algorithm  # known: __post_init__ read its settings
     if c.backend not in BRAX_BACKENDS:
         raise ConfigError(f"backend must be one of {', '.join(BRAX_BACKENDS)}; got {c.backend!r}")
     positive = ("total_steps", "num_envs", "eval_every", "eval_episodes", "batch_size",
@@ -642,10 +641,10 @@ def _render_value(value: Any) -> str:
     raise ConfigError(f"an env setting must be a number, true/false or text, got {value!r}")
 
 
-def _parse_setting(item: str) -> tuple[str, Any]:
+def _parse_setting(item: str, field: str = "env_kwargs") -> tuple[str, Any]:
     key, sep, text = item.partition("=")
     if not sep or not key.isidentifier():
-        raise ConfigError(f"env_kwargs entries must read key=value with a Python name as key, got {item!r}")
+        raise ConfigError(f"{field} entries must read key=value with a Python name as key, got {item!r}")
     return key, parse_setting_value(text)
 
 

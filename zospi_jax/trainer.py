@@ -37,7 +37,7 @@ from brax.envs.base import Env
 from zospi_jax.envs import EnvInfo
 from zospi_jax.envs.mjx_options import apply_mjx_options
 from zospi_jax.core import guards
-from zospi_jax.algos import Algorithm, LearnerView, Networks, Schedule, Transition, get_algorithm
+from zospi_jax.algos import Algorithm, LearnerView, Networks, Schedule, Transition
 from zospi_jax.core.bootstrap import draw_masks
 from zospi_jax.core.normalization import RunningStats, init_stats, normalize, update_stats
 from zospi_jax.config import Config, HyperParams, resolve_env
@@ -255,7 +255,7 @@ def make_parts(config: Config, env: Env | EnvInfo | None = None) -> Parts:
         apply_mjx_options(env_info.raw, config.mjx_solver, config.mjx_iterations, config.mjx_ls_iterations,
                           config.mjx_jacobian)
     low, high = env_info.action_low, env_info.action_high
-    algorithm = get_algorithm(config.algo)
+    algorithm = config.algorithm
     nets = Networks(
         actor=algorithm.make_actor(config, env_info.env.action_size, low, high),
         critic=algorithm.make_critic(config),

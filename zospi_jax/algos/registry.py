@@ -89,9 +89,10 @@ class Algorithm:
     settings: type | None = None
     """A frozen dataclass of the algorithm's own settings, each field documented and checked in
     its ``__post_init__`` (raise ``ValueError`` naming the setting); fields are bool, int, float,
-    str or a ``Literal`` of those. A run sets them as ``Config.algo_kwargs`` (``--algo-kwargs
-    name=value``), or by name like a Config field (``Config(n_global=10)``, ``--n-global 10``,
-    a YAML key). They are static (changing one recompiles) except those named in ``traced``."""
+    str or a ``Literal`` of those. A run sets them as ``Config.algo_kwargs``
+    (``Config(algo_kwargs={"n_global": 10})``, ``--algo-kwargs name=value``), or by name on the
+    command line and in files (``--n-global 10``, a YAML key); ``config.algo_settings`` is the
+    checked object. They are static (changing one recompiles) except those named in ``traced``."""
     older_settings: dict[str, tuple[str, ...]] = dataclasses.field(default_factory=dict, hash=False)
     """Names of older versions that stand for some of these settings: ``{old name: (settings it
     sets)}``. TD3's ``{"policy_delay": ("actor_every", "target_every")}`` reads the shared field

@@ -41,7 +41,8 @@ PERTURB_HIDDEN = "400x300"
 @dataclass(frozen=True)
 class ZerothOrderSettings:
     """The zeroth-order search's settings, shared by ZOSPI and ZOSPI-UCB (``--algo-kwargs
-    name=value``, or by name: ``--n-global 10``, ``Config(n_global=10)``, a YAML key).
+    name=value``, or by name: ``--n-global 10``, a YAML key; in Python
+    ``Config(algo_kwargs={"n_global": 10})``).
     ``local_std`` is traced; the others are static."""
 
     n_local: int = 50

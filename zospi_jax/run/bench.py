@@ -175,9 +175,7 @@ def _variant(config: Config, algo: str) -> Config:
 
 def default_parts(config: Config) -> tuple[str, ...]:
     """``step``, ``collect``, ``learn``, and ``scoring`` for an algorithm with a zeroth-order step."""
-    from zospi_jax.algos import get_algorithm
-
-    return PARTS if get_algorithm(config.algo).scored_actions(config) > 1 else PARTS[:3]
+    return PARTS if config.algorithm.scored_actions(config) > 1 else PARTS[:3]
 
 
 def time_parts(config: Config, *, env: Any = None, population: int = 1, iterations: int = 20, repeats: int = 2,

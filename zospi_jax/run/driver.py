@@ -47,7 +47,6 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from zospi_jax.core import guards
 from zospi_jax.storage import checkpointing, policy, tb_logger
-from zospi_jax.algos import get_algorithm
 from zospi_jax.config import Config, ConfigError, check_budget
 from zospi_jax.envs import describe_env
 from zospi_jax.run.members import check_static, stack_inputs
@@ -60,7 +59,7 @@ METRIC_FIELDS = tuple(f.name for f in dataclasses.fields(ChunkMetrics) if f.name
 
 def diagnostic_names(config: Config) -> tuple[str, ...]:
     """The diagnostics columns of ``config``'s runs (``Algorithm.diagnostics``; none when off)."""
-    return get_algorithm(config.algo).diagnostics if config.diagnostics else ()
+    return config.algorithm.diagnostics if config.diagnostics else ()
 POPULATION_AXIS = "population"
 
 
@@ -190,7 +189,7 @@ def check_program(program: Program) -> None:
 def _check_policy_params(config: Config, state) -> None:
     """What a saved policy will keep (the algorithm's ``policy_params`` of the actor's parameters)
     is traced too, so that a run whose policy could not be saved stops before it trains."""
-    algorithm = get_algorithm(config.algo)
+    algorithm = config.algorithm
     try:
         kept = jax.eval_shape(algorithm.policy_params, state.actor_params)
     except Exception as err:

@@ -10,7 +10,6 @@ from typing import Sequence
 import jax
 import jax.numpy as jnp
 
-from zospi_jax.algos import get_algorithm
 from zospi_jax.config import Config, ConfigError, HyperParams
 
 TRACED_FIELDS: tuple[str, ...] = HyperParams.field_names()
@@ -25,13 +24,13 @@ are trained in separate calls (``algo_kwargs`` without the algorithm's traced se
 def traced_names(config: Config) -> tuple[str, ...]:
     """What may differ between the members of one compiled call of ``config``'s algorithm,
     besides the seed: the shared traced fields and the algorithm's traced settings."""
-    return TRACED_FIELDS + get_algorithm(config.algo).traced
+    return TRACED_FIELDS + config.algorithm.traced
 
 
 def static_key(config: Config) -> tuple:
     """The static fields of ``config`` and its algorithm's static settings, as (name, value)
     pairs: members with equal keys share one compiled call."""
-    traced = set(get_algorithm(config.algo).traced)
+    traced = set(config.algorithm.traced)
     settings = config.algo_settings
     own = [(f.name, getattr(settings, f.name)) for f in dataclasses.fields(settings) if f.name not in traced] \
         if settings is not None else []

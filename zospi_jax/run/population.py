@@ -72,7 +72,7 @@ def expand_members(config: Config, seeds: Iterable[int] | None = None,
         if isinstance(values, (str, bytes)) or not isinstance(values, Sequence) or not values:
             raise ConfigError(f"sweep values of {name!r} must be a non-empty list, got {values!r}")
     names = list(sweep)
-    return [config.replace(seed=seed, **dict(zip(names, values)))
+    return [config.merged({"seed": seed, **dict(zip(names, values))})
             for values in itertools.product(*sweep.values()) for seed in seeds]
 
 

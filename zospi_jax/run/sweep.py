@@ -130,12 +130,10 @@ def _cell(value) -> str:
 
 
 def _changed(base: Config, changes: dict[str, Any]) -> Config:
-    """``base`` with a sweep file's ``changes`` (plain values): a change of ``algo`` keeps the
-    base's settings that the new algorithm declares (``Config.replace``); a setting the member's
+    """``base`` with a sweep file's ``changes`` (plain values; ``Config.merged``): a change of
+    ``algo`` keeps the base's settings that the new algorithm declares; a setting the member's
     algorithm does not declare, given in ``changes``, is an error."""
-    if isinstance(changes.get("algo"), str):
-        base = base.replace(algo=changes["algo"])
-    return Config.from_dict({**base.to_dict(), **changes})
+    return base.merged(changes)
 
 
 def load_sweep(path: str | Path) -> Sweep:

@@ -29,7 +29,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from zospi_jax.storage import files, legacy
-from zospi_jax.algos import get_algorithm
 from zospi_jax.config import Config, ConfigError
 from zospi_jax.core.networks import Params
 from zospi_jax.core.normalization import RunningStats, normalize
@@ -68,7 +67,7 @@ class SavedPolicy:
         if self.members is not None:
             raise PolicyError(f"{str(self.path)!r} holds a population of {self.members} members: "
                               f"pick one with member=0..{self.members - 1} (--member)")
-        actor = get_algorithm(self.config.algo).make_actor(self.config, self.action_size, self.action_low,
+        actor = self.config.algorithm.make_actor(self.config, self.action_size, self.action_low,
                                                            self.action_high)
         params = jax.tree.map(jnp.asarray, self.actor_params)
         stats = jax.tree.map(jnp.asarray, self.obs_stats) if self.config.normalize_obs else None
@@ -111,7 +110,7 @@ def save_policy(path: str | Path, actor_params: Params, obs_stats: RunningStats,
     import orbax.checkpoint as ocp
 
     path = Path(path).resolve()
-    actor_params = get_algorithm(config.algo).policy_params(actor_params)
+    actor_params = config.algorithm.policy_params(actor_params)
     actor_params, obs_stats = jax.device_get((actor_params, obs_stats))
     observation_size, action_size = int(observation_size), int(action_size)
     meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "config": config.to_dict(), "versions": versions,
@@ -290,7 +289,7 @@ def _read_checkpoint(run_dir: Path, step: int) -> SavedPolicy:
     except checkpointing.CheckpointError as err:
         raise PolicyError(str(err)) from None
     config = _config(meta.get("config"), run_dir / "checkpoints" / str(step))
-    return _checked(get_algorithm(config.algo).policy_params(state.actor_params), _stats_dict(state.obs_stats), config,
+    return _checked(config.algorithm.policy_params(state.actor_params), _stats_dict(state.obs_stats), config,
                     run_dir / "checkpoints" / str(step), "checkpoint", int(state.env_steps), None,
                     trainer.env_info.action_low, trainer.env_info.action_high, trainer.env_info.observation_size,
                     trainer.env_info.action_size)
@@ -312,7 +311,7 @@ def _checked(actor, stats, config: Config, path: Path, layout: str, env_steps, m
     if not actor or not isinstance(observation_size, int) or not isinstance(action_size, int):
         raise PolicyError(f"{str(path)!r} holds no actor parameters of a zospi actor, or not its sizes")
     lead = () if members is None else (int(members),)
-    algorithm = get_algorithm(config.algo)
+    algorithm = config.algorithm
     model = algorithm.make_actor(config, action_size, low, high)
     expected = jax.eval_shape(lambda: algorithm.policy_params(model.init(jax.random.PRNGKey(0),
                                                                          jnp.zeros((observation_size,)))))
