@@ -47,7 +47,7 @@ def job_config(name: str, **changes) -> Config:
     spec = dict(JOBS[name])
     preset = spec.pop("preset", None)
     base = Config.from_preset(preset, **spec) if preset else Config(**spec)
-    return base.replace(**changes) if changes else base
+    return base.merged(changes) if changes else base
 
 
 def write(out: Path, name: str, record: dict) -> None:

@@ -47,7 +47,7 @@ def test_the_plugins_critics_are_its_own_and_its_target_takes_a_random_pair():
                        for k in range(redq_critic.N_CRITICS)])
     chosen = set()
     for seed in range(12):
-        value = next_value(view, obs, jax.random.PRNGKey(seed), hp.replace(target_noise=jnp.float32(0.0)))
+        value = next_value(view, obs, jax.random.PRNGKey(seed), hp.replace(algo={**hp.algo, "target_noise": jnp.float32(0.0)}))
         nearest = int(np.argmin(np.abs(np.asarray(all_q[:, 0]) - float(value[0]))))
         assert nearest < redq_critic.N_CRITICS - 1  # never the largest: the min of two distinct critics
         chosen.add(nearest)

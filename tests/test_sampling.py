@@ -101,7 +101,8 @@ def test_bfloat16_scoring_keeps_float32_output_layer_and_picks_near_best():
     from zospi_jax.core.networks import low_precision_hidden, score_candidates
     from zospi_jax.trainer import make_trainer
 
-    config = Config(batch_size=64, actor_hidden=(32, 32), critic_hidden=(32, 32), score_dtype="bfloat16", algo_kwargs=dict(n_local=20, n_global=20))
+    config = Config(batch_size=64, actor_hidden=(32, 32), critic_hidden=(32, 32),
+                    algo_kwargs=dict(n_local=20, n_global=20, score_dtype="bfloat16"))
     trainer = make_trainer(config)
     hp = config.hyperparams()
     state = trainer.init(jax.random.PRNGKey(0), hp)
@@ -113,7 +114,7 @@ def test_bfloat16_scoring_keeps_float32_output_layer_and_picks_near_best():
     key = jax.random.PRNGKey(2)
     losses = {}
     for dtype in ("float32", "bfloat16"):
-        cfg = Config.from_dict(dict(**{**config.to_dict(), "score_dtype": dtype}))
+        cfg = config.with_settings(score_dtype=dtype)
         actor_loss = trainer.algorithm.make_actor_loss(trainer.nets, cfg)
         (loss, aux), grads = jax.value_and_grad(actor_loss, has_aux=True)(
             state.actor_params, state.view(), obs, key, hp)

@@ -3,8 +3,8 @@
 Every field is documented where it is declared (tyro turns these docstrings into ``--help``).
 The fields come in five groups, in this order: what to run (env, algo, seed), the run length
 (steps, evaluations, checkpoints), the learner every algorithm shares (replay, updates,
-networks, exploration, target smoothing), the env's settings, and performance (how the same
-computation is run: scoring dtype, reset pool, matmul precision).
+networks, exploration), the env's settings, and performance (how the same
+computation is run: reset pool, matmul precision).
 
 The algorithm's own settings (ZOSPI's candidate counts, say) are not fields here: they are its
 module's settings dataclass (``zospi_jax.algos``; ``zospi algos`` lists them), given as
@@ -141,16 +141,11 @@ class Config:
     tau: float = 0.005
     """Polyak factor of the target networks (traced)."""
 
-    # --- exploration and target smoothing ----------------------------------------------------
+    # --- exploration ----------------------------------------------------------------------------
     expl_noise: float = 0.1
     """Std of Gaussian exploration noise, as a fraction of the action half-range (traced)."""
     eps_uniform: float = 0.0
     """Probability of a uniform random behaviour action per step (authors' code: 0.1; traced)."""
-    target_noise: float = 0.2
-    """Std of target policy smoothing noise, fraction of the half-range, for the algorithms
-    that smooth their critic target (``zospi algos``; traced)."""
-    target_noise_clip: float = 0.5
-    """Clip of the target smoothing noise, fraction of the half-range (traced)."""
 
     # --- env: the task's own settings ------------------------------------------------------------
     backend: str = "mjx"
@@ -172,13 +167,6 @@ class Config:
     (the MJX docs' choice on TPU; static)."""
 
     # --- performance: how the same computation is run ---------------------------------------
-    score_dtype: Literal["float32", "bfloat16"] = "float32"
-    """Number format of the candidate scoring pass of algorithms that score sampled actions
-    (static). bfloat16 runs the
-    critic's hidden layers on the batch x candidates rows in bfloat16 (half the memory traffic
-    of that pass on a GPU) and keeps its output layer in float32; only the choice of a+ sees
-    it: a+ itself, the actor's loss and every critic update stay float32."""
-
     reset_refresh: int = 16
     """Vectorised steps between redraws of the pool of reset states that finished envs restart
     from (static). One batched reset per this many steps instead of one on nearly every step;
@@ -386,10 +374,9 @@ class HyperParams:
     tau: jnp.ndarray
     expl_noise: jnp.ndarray
     eps_uniform: jnp.ndarray
-    target_noise: jnp.ndarray
-    target_noise_clip: jnp.ndarray
     algo: dict[str, jnp.ndarray]
-    """The algorithm's traced settings by name (``Algorithm.traced``: ZOSPI's ``local_std``, ...)."""
+    """The algorithm's traced settings by name (``Algorithm.traced``: ZOSPI's ``local_std``, TD3's
+    ``target_noise``, ...)."""
 
     @classmethod
     def from_config(cls, config: Config) -> "HyperParams":
@@ -612,7 +599,7 @@ def validate(config: Config) -> None:
     for name in ("actor_lr", "critic_lr"):
         if not (math.isfinite(getattr(c, name)) and getattr(c, name) > 0.0):
             raise ConfigError(f"{name} must be a positive finite number, got {getattr(c, name)}")
-    for name in ("expl_noise", "target_noise", "target_noise_clip"):
+    for name in ("expl_noise",):
         if not (math.isfinite(getattr(c, name)) and getattr(c, name) >= 0.0):
             raise ConfigError(f"{name} must be a finite number >= 0, got {getattr(c, name)}")
     if algorithm.validate is not None:

@@ -30,8 +30,8 @@ def random_pair_next_value(nets, config):
     def next_value(view, next_obs, key, hp):
         k_noise, k_pair = jax.random.split(key)
         action = nets.actor.apply(view.actor_target, next_obs)
-        clip = hp.target_noise_clip * nets.half_range
-        noise = jnp.clip(hp.target_noise * nets.half_range * jax.random.normal(k_noise, action.shape), -clip, clip)
+        clip = hp.algo["target_noise_clip"] * nets.half_range                      # TD3's traced settings
+        noise = jnp.clip(hp.algo["target_noise"] * nets.half_range * jax.random.normal(k_noise, action.shape), -clip, clip)
         action = jnp.clip(action + noise, nets.action_low, nets.action_high)
         q = apply_critics(nets.critic, view.critic_target, next_obs, action)           # [N, B]
         pair = jax.random.choice(k_pair, N_CRITICS, (2,), replace=False)

@@ -8,8 +8,9 @@ that a new built-in is one new file.
 import importlib
 import pkgutil
 
-from zospi_jax.algos.base import (LearnerView, Networks, Schedule, Transition, default_critic, default_optimizers,
-                                  deterministic_actor, make_critic_loss, make_noisy_behaviour, make_policy_next_value)
+from zospi_jax.algos.base import (SMOOTHING_TRACED, LearnerView, Networks, Schedule, TargetSmoothing, Transition,
+                                  default_critic, default_optimizers, deterministic_actor, make_critic_loss,
+                                  make_noisy_behaviour, make_policy_next_value)
 from zospi_jax.algos.registry import (Algorithm, AlgorithmError, ExtraState, algorithm_names, algorithms_declaring,
                                       all_older_setting_names, all_setting_names, get_algorithm, register_algorithm)
 
@@ -23,5 +24,5 @@ DEFAULT_ALGORITHM = "zospi"
 """The algorithm a ``Config`` runs unless it names another."""
 
 __all__ = ["Algorithm", "AlgorithmError", "BUILT_INS", "DEFAULT_ALGORITHM", "ExtraState", "LearnerView", "Networks", "Schedule",
-           "Transition", "algorithm_names", "algorithms_declaring", "all_older_setting_names", "all_setting_names", "default_critic", "default_optimizers", "deterministic_actor", "get_algorithm", "make_critic_loss",
+           "SMOOTHING_TRACED", "TargetSmoothing", "Transition", "algorithm_names", "algorithms_declaring", "all_older_setting_names", "all_setting_names", "default_critic", "default_optimizers", "deterministic_actor", "get_algorithm", "make_critic_loss",
            "make_noisy_behaviour", "make_policy_next_value", "register_algorithm"]

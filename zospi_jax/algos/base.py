@@ -16,6 +16,7 @@ through the registry without an import cycle.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Callable, NamedTuple
 
@@ -97,6 +98,34 @@ class Schedule:
         return self.bootstrap_keep is not None
 
 
+@dataclass(frozen=True)
+class TargetSmoothing:
+    """TD3's target policy smoothing (Fujimoto et al. 2018): clipped Gaussian noise on pi'(s') in
+    the critic target. The settings of the algorithms whose target smooths (``make_policy_next_value``
+    with ``smoothing=True`` reads them as ``hp.algo[...]``: declare both ``traced``); a subclass
+    calls ``check_target_smoothing`` in its ``__post_init__``."""
+
+    target_noise: float = 0.2
+    """Std of the target smoothing noise, as a fraction of the action half-range (traced)."""
+    target_noise_clip: float = 0.5
+    """Clip of the target smoothing noise, as a fraction of the action half-range (traced)."""
+
+    def __post_init__(self):
+        check_target_smoothing(self)
+
+
+SMOOTHING_TRACED = ("target_noise", "target_noise_clip")
+"""The traced settings of ``TargetSmoothing``."""
+
+
+def check_target_smoothing(settings: Any) -> None:
+    """Raises ``ValueError`` unless the settings' target noise and its clip are finite and >= 0."""
+    for name in SMOOTHING_TRACED:
+        value = getattr(settings, name)
+        if not (math.isfinite(value) and value >= 0.0):
+            raise ValueError(f"{name} must be a finite number >= 0, got {value}")
+
+
 def check_update_schedule(settings: Any) -> None:
     """Raises ``ValueError`` unless the settings' ``actor_every`` and ``target_every`` (how often,
     in critic updates, the actor steps and the target networks are Polyak-averaged) are positive
@@ -132,15 +161,20 @@ def make_critic_loss(nets: Networks, next_value: NextValue):
 
 
 def make_policy_next_value(nets: Networks, smoothing: bool, act: Callable | None = None) -> NextValue:
-    """min_k Q'_k(s', pi'(s')), with TD3's clipped smoothing noise when ``smoothing``; ``act(params,
-    obs)`` gives pi'(s') (default: the target actor's ``apply``)."""
+    """min_k Q'_k(s', pi'(s')), with TD3's clipped smoothing noise when ``smoothing`` (the noise
+    and its clip are the algorithm's traced settings ``target_noise`` and ``target_noise_clip``:
+    ``TargetSmoothing``); ``act(params, obs)`` gives pi'(s') (default: the target actor's ``apply``)."""
     act = act or nets.actor.apply
 
     def policy_next_value(view: LearnerView, next_obs, key, hp):
         next_action = act(view.actor_target, next_obs)
         if smoothing:
-            clip = hp.target_noise_clip * nets.half_range
-            noise = hp.target_noise * nets.half_range * jax.random.normal(key, next_action.shape)
+            missing = [n for n in SMOOTHING_TRACED if n not in hp.algo]
+            if missing:
+                raise ValueError(f"a smoothed target reads the traced settings {', '.join(missing)}: the "
+                                 "algorithm's settings extend algos.TargetSmoothing, and its traced names them")
+            clip = hp.algo["target_noise_clip"] * nets.half_range
+            noise = hp.algo["target_noise"] * nets.half_range * jax.random.normal(key, next_action.shape)
             next_action = jnp.clip(next_action + jnp.clip(noise, -clip, clip), nets.action_low, nets.action_high)
         return jnp.min(apply_critics(nets.critic, view.critic_target, next_obs, next_action), axis=0)
 

@@ -17,7 +17,8 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 
-from zospi_jax.algos.base import (ActorLoss, LearnerView, Networks, RunConfig, Schedule, check_update_schedule,
+from zospi_jax.algos.base import (SMOOTHING_TRACED, ActorLoss, LearnerView, Networks, RunConfig, Schedule,
+                                  TargetSmoothing, check_target_smoothing, check_update_schedule,
                                   make_policy_next_value)
 from zospi_jax.algos.registry import Algorithm, register_algorithm
 
@@ -40,8 +41,9 @@ def make_dpg_actor_loss(nets: Networks, config: RunConfig) -> ActorLoss:
 
 
 @dataclass(frozen=True)
-class Td3Settings:
-    """TD3's schedule: its delayed policy updates (Fujimoto et al.'s d = 2)."""
+class Td3Settings(TargetSmoothing):
+    """TD3's target smoothing (traced) and its schedule: its delayed policy updates (Fujimoto et
+    al.'s d = 2)."""
 
     actor_every: int = 2
     """The actor steps on every ``actor_every``-th critic update."""
@@ -49,6 +51,7 @@ class Td3Settings:
     """The target networks are Polyak-averaged on every ``target_every``-th critic update."""
 
     def __post_init__(self):
+        check_target_smoothing(self)
         check_update_schedule(self)
 
 
@@ -82,6 +85,7 @@ TD3 = register_algorithm(Algorithm(
     make_next_value=lambda nets, config: make_policy_next_value(nets, smoothing=True),
     settings=Td3Settings,
     older_settings={"policy_delay": ("actor_every", "target_every")},
+    traced=SMOOTHING_TRACED,
     diagnostics=("actor_q", "q_gap"),
 ))
 

@@ -28,7 +28,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from zospi_jax.algos.base import (ActorLoss, LearnerView, Networks, RunConfig, Schedule, check_update_schedule,
+from zospi_jax.algos.base import (SMOOTHING_TRACED, ActorLoss, LearnerView, Networks, RunConfig, Schedule,
+                                  TargetSmoothing, check_target_smoothing, check_update_schedule,
                                   deterministic_actor, make_policy_next_value)
 from zospi_jax.algos.registry import Algorithm, register_algorithm
 from zospi_jax.core.networks import MLP, as_box, score_candidates
@@ -89,6 +90,11 @@ class ZerothOrderSettings:
     refine_step: float = 1.0
     """h in (0, 1], the fraction of the way to the best refinement sample taken per step
     (zo_search=refine)."""
+    score_dtype: Literal["float32", "bfloat16"] = "float32"
+    """Number format of the candidate scoring pass. bfloat16 runs the critic's hidden layers on
+    the batch x candidates rows in bfloat16 (half the memory traffic of that pass on a GPU) and
+    keeps its output layer in float32; only the choice of a+ sees it: a+ itself, the actor's
+    loss and every critic update stay float32."""
 
     def __post_init__(self):
         for name in ("n_local", "n_global"):
@@ -118,9 +124,9 @@ class ZerothOrderSettings:
 
 
 @dataclass(frozen=True)
-class ZospiSettings(ZerothOrderSettings):
-    """ZOSPI's own settings: the search's, how the candidates are ranked, and the authors'
-    perturbation network."""
+class ZospiSettings(TargetSmoothing, ZerothOrderSettings):
+    """ZOSPI's own settings: the search's, how the candidates are ranked, TD3's target smoothing
+    (traced), and the authors' perturbation network."""
 
     zo_score: Literal["first", "min", "mean"] = "first"
     """Which critic value ranks the candidates: the first critic, min or mean over critics."""
@@ -145,7 +151,8 @@ class ZospiSettings(ZerothOrderSettings):
         return tuple(int(w) for w in str(self.perturb_hidden).split("x"))
 
     def __post_init__(self):
-        super().__post_init__()
+        ZerothOrderSettings.__post_init__(self)
+        check_target_smoothing(self)
         check_update_schedule(self)
         widths = str(self.perturb_hidden).split("x")
         if not all(w.isdigit() and int(w) > 0 for w in widths):
@@ -268,7 +275,7 @@ def make_zeroth_order_actor_loss(nets: Networks, config: RunConfig, reduce: Call
         scoring_params = jax.tree.map(lambda p: p[:1], critic_params) if first_member_only else critic_params
 
         def score(o, candidates):
-            return reduce(score_candidates(config.score_dtype, scoring_params, o, candidates), hp)
+            return reduce(score_candidates(settings.score_dtype, scoring_params, o, candidates), hp)
 
         refine = dict(steps=settings.refine_steps, n_samples=settings.n_refine, scale=settings.refine_scale,
                       step_size=settings.refine_step)
@@ -289,7 +296,7 @@ def make_zeroth_order_actor_loss(nets: Networks, config: RunConfig, reduce: Call
             loss = jnp.mean(errors)
         aux = {"q": jnp.mean(found.score), **search_diagnostics(found, jax.lax.stop_gradient(current), config)}
         if at_best is not None:
-            q_best = score_candidates(config.score_dtype, critic_params, obs, found.action[:, None])[..., 0]
+            q_best = score_candidates(settings.score_dtype, critic_params, obs, found.action[:, None])[..., 0]
             aux.update(at_best(q_best, hp))
         if perturbed:
             perturb_loss = perturbation_loss(nets, config, actor_params, view, obs, jax.random.fold_in(key, 1))
@@ -349,7 +356,7 @@ ZOSPI = register_algorithm(Algorithm(
     make_actor=make_actor,
     settings=ZospiSettings,
     older_settings={"policy_delay": ("target_every",)},
-    traced=("local_std",),
+    traced=("local_std",) + SMOOTHING_TRACED,
     diagnostics=ZEROTH_ORDER_DIAGNOSTICS,
     scored_actions=scored_actions,
 ))
