@@ -18,7 +18,7 @@ BAD = [
     ("train --num-envs 0", "num_envs must be a positive integer, got 0"),
     ("train --gamma 1.5", "gamma must be in [0, 1), got 1.5"),
     ("train --actor-hidden 0", "actor_hidden and critic_hidden must be non-empty lists of positive widths"),
-    ("train --score-dtype float16", "invalid choice 'float16' for argument '--score-dtype'"),
+    ("train --score-dtype float16", "algo zospi: setting score_dtype must be one of float32, bfloat16; got 'float16'"),
     ("train --totl-steps 5", "unrecognized option(s) --totl-steps, 5 (did you mean --total-steps"),
     ("train --algo nosuch", "got 'nosuch'"),
     ("train --algo sax", "did you mean sac?"),
@@ -164,7 +164,7 @@ def test_a_shape_error_in_a_users_algorithm_is_one_error_before_anything_is_writ
 
     broken = Algorithm(name="broken_k", summary="a shape error", schedule=lambda c: Schedule(num_critics=2),
                        make_actor_loss=make_broken_loss,
-                       make_next_value=lambda nets, c: make_policy_next_value(nets, smoothing=True))
+                       make_next_value=lambda nets, c: make_policy_next_value(nets, smoothing=False))
     monkeypatch.setitem(registry._REGISTRY, "broken_k", broken)  # registered for this test only
     small = dict(algo="broken_k", env_kwargs={"size": 8}, total_steps=64, eval_every=32, num_envs=4, start_steps=16,
                  batch_size=8, eval_episodes=1, actor_hidden=(8,), critic_hidden=(8,))

@@ -77,7 +77,7 @@ def test_file_round_trip_and_hyperparams_are_traced_floats(tmp_path):
     hp = config.hyperparams()
     assert set(HyperParams.field_names()) >= {"actor_lr", "critic_lr", "gamma", "tau"}
     assert all(getattr(hp, n).dtype.name == "float32" for n in HyperParams.field_names())
-    assert hp.algo == {}  # td3 declares no traced settings
+    assert set(hp.algo) == {"target_noise", "target_noise_clip"}  # td3's traced settings: its target smoothing
     ucb = Config(algo="zospi_ucb", algo_kwargs=dict(local_std=0.2, phi=2.0)).hyperparams()
     assert set(ucb.algo) == {"local_std", "mask_prob", "phi"}
     assert float(ucb.algo["phi"]) == 2.0 and ucb.algo["local_std"].dtype.name == "float32"
@@ -154,5 +154,5 @@ def test_every_config_the_repository_stores_still_loads():
             flat += "n_global" in values
             assert config.algo == values["algo"] and config.total_steps == values["total_steps"], path
             if "n_global" in values and config.algo_settings is not None and hasattr(config.algo_settings, "n_global"):
-                assert config.n_global == values["n_global"], path
+                assert config.algo_settings.n_global == values["n_global"], path
     assert loaded >= 50 and flat >= 50, (loaded, flat)

@@ -14,7 +14,7 @@ SWEEPS = Path(__file__).parents[1] / "experiments" / "sweeps"
 def test_maze_ucb_sweeps_load(name, steps, seeds):
     sweep = load_sweep(SWEEPS / f"{name}.yaml")
     assert len(sweep.members) == 4 * 2 * 2 * seeds
-    settings = {(m.config.phi, m.config.ensemble_size, m.config.mask_prob) for m in sweep.members}
+    settings = {(m.config.algo_settings.phi, m.config.algo_settings.ensemble_size, m.config.algo_settings.mask_prob) for m in sweep.members}
     assert settings == {(p, k, q) for p in (0.5, 1.0, 2.0, 4.0) for k in (5, 10) for q in (0.5, 0.8)}
     for m in sweep.members:
         c = m.config

@@ -14,16 +14,17 @@ import pytest
 
 from zospi_jax import Config, train
 from zospi_jax import ConfigError
-from zospi_jax.algos import Algorithm, Schedule, make_policy_next_value, register_algorithm
+from zospi_jax.algos import SMOOTHING_TRACED, Algorithm, Schedule, TargetSmoothing, make_policy_next_value, register_algorithm
 from zospi_jax.algos import AlgorithmError, algorithm_names
-from zospi_jax.algos.zospi import ZerothOrderSettings, scored_candidates
+from zospi_jax.algos.zospi import CandidateSettings
 from zospi_jax.core.networks import score_candidates
 from zospi_jax.core.sampling import sample_candidates
 
 
 @dataclass(frozen=True)
-class TopKSettings(ZerothOrderSettings):
-    """ZOSPI's search settings (n_local, n_global, local_std, ...), and k."""
+class TopKSettings(TargetSmoothing, CandidateSettings):
+    """TD3's target smoothing, where ZOSPI's candidates come from (n_local, n_global, local_std, ...),
+    and k: every setting the loss and the target below read, and no other."""
 
     k: int = 4
     """How many of the best candidates pi(s) is regressed onto (their mean)."""
@@ -42,9 +43,8 @@ def make_top_k_actor_loss(nets, config):
         current = nets.actor.apply(actor_params, obs)
         keys = jax.random.split(key, obs.shape[0])
         candidates = jax.vmap(lambda kk, a: sample_candidates(
-            kk, a, n_local=settings.n_local, n_global=settings.n_global, local_std=hp.algo["local_std"],
-            local_dist=settings.local_dist, action_low=nets.action_low, action_high=nets.action_high))(
-            keys, jax.lax.stop_gradient(current))                                    # [B, C, A]
+            kk, a, local_std=hp.algo["local_std"], action_low=nets.action_low, action_high=nets.action_high,
+            **settings.candidate_kwargs(nets.actor.action_size)))(keys, jax.lax.stop_gradient(current))  # [B, C, A]
         q = score_candidates(jnp.float32, view.critic, obs, candidates)[0]            # first critic: [B, C]
         top_q, top = jax.lax.top_k(q, k)                                              # [B, k]
         target = jnp.mean(jnp.take_along_axis(candidates, top[..., None], axis=1), axis=1)
@@ -60,8 +60,8 @@ TOP_K = Algorithm(
     make_actor_loss=make_top_k_actor_loss,
     make_next_value=lambda nets, config: make_policy_next_value(nets, smoothing=True),
     settings=TopKSettings,
-    traced=("local_std",),  # swept inside one compiled call, like ZOSPI's
-    scored_actions=scored_candidates,
+    traced=("local_std",) + SMOOTHING_TRACED,  # swept inside one compiled call, like ZOSPI's
+    scored_actions=lambda config: config.algo_settings.num_candidates,
 )
 register_algorithm(TOP_K, replace=True)  # replace: a second import of this file registers it again
 
@@ -73,13 +73,20 @@ PROBE = dict(env="probe_quadratic", num_envs=8, total_steps=4000, eval_every=100
 def test_a_registered_algorithm_is_listed_validated_and_refuses_a_clash():
     assert "top_k_zospi" in algorithm_names()
     assert Config(algo="top_k_zospi", algo_kwargs={"k": 2}).algo_settings == TopKSettings(k=2)
-    assert Config(algo="top_k_zospi", k=2, algo_kwargs=dict(n_global=8)).algo_settings == TopKSettings(k=2, n_global=8)
+    assert Config(algo="top_k_zospi", algo_kwargs=dict(k=2, n_global=8)).algo_settings == TopKSettings(k=2, n_global=8)
     with pytest.raises(ConfigError, match="setting k must be >= 1"):
         Config(algo="top_k_zospi", algo_kwargs={"k": 0})
     with pytest.raises(ConfigError, match="did you mean top_k_zospi"):
         Config(algo="top_k_zosp")
     with pytest.raises(AlgorithmError, match="registered already"):
         register_algorithm(TOP_K)
+    # It takes the settings it reads and no more: the zeroth-order step's own switches are refused.
+    for name, value in (("zo_search", "refine"), ("zo_mask", True), ("score_dtype", "bfloat16")):
+        with pytest.raises(ConfigError, match=f"algo top_k_zospi does not declare {name}: a setting of zospi, zospi_ucb"):
+            Config(algo="top_k_zospi", algo_kwargs={name: value})
+    assert set(TopKSettings.__dataclass_fields__) == {"k", "target_noise", "target_noise_clip", "n_local", "n_global",
+                                                     "local_dist", "local_std", "global_range",
+                                                     "global_range_per_action_dim", "clip_candidates"}
 
 
 def test_a_users_algorithm_trains_on_a_probe_and_differs_from_zospi():

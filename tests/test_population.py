@@ -32,7 +32,7 @@ def _leaves(tree):
 def test_every_member_equals_its_single_run():
     config = Config.from_dict(SMALL)
     (group,) = train_population(config, seeds=[0, 1], sweep={"local_std": [0.1, 0.5]})
-    assert [(c.seed, c.local_std) for c in group.configs] == [(0, 0.1), (1, 0.1), (0, 0.5), (1, 0.5)]
+    assert [(c.seed, c.algo_settings.local_std) for c in group.configs] == [(0, 0.1), (1, 0.1), (0, 0.5), (1, 0.5)]
     assert group.metrics["eval_return"].shape == (4, config.num_chunks)
     # jit(make_train) is the plain runner's run (test_learning checks it against runner.train);
     # one compile serves every member, as seeds and local_std are traced inputs.
@@ -162,8 +162,8 @@ def test_fig3_sweep_files_group_into_one_call_per_static_setting():
     calls = plan_calls(sweep, list(range(len(sweep.members))))
     labels = [sorted({sweep.members[i].label for i in call}) for call in calls]
     assert labels == [["N(0.1)", "N(0.3)", "N(0.5)"], ["U(0.5)"], ["ZOSPI local+global"], ["TD3"]]
-    assert all(sweep.members[i].config.n_global == 0 for i in calls[0] + calls[1])
-    assert {sweep.members[i].config.local_std for i in calls[0]} == {0.1, 0.3, 0.5}
+    assert all(sweep.members[i].config.algo_settings.n_global == 0 for i in calls[0] + calls[1])
+    assert {sweep.members[i].config.algo_settings.local_std for i in calls[0]} == {0.1, 0.3, 0.5}
     walker = load_sweep(ROOT / "experiments/sweeps/fig3_local_range_walker2d.yaml")
     assert len(plan_calls(walker, list(range(len(walker.members))))) == 4
     assert {m.config.env for m in walker.members} == {"walker2d"}

@@ -23,17 +23,17 @@ def test_shipped_presets_load_and_maze_is_the_defaults():
 
 def test_authors_preset_holds_the_authors_values():
     c = Config.from_preset("authors")
-    assert (c.zo_critic, c.zo_center, c.zo_mask, c.zo_score) == ("target", "target", True, "first")
-    assert (c.local_dist, c.local_std, c.n_local, c.n_global) == ("uniform", 0.25, 50, 50)
-    assert (c.global_range, c.global_range_per_action_dim, c.clip_candidates) == (0.5, True, False)
-    assert c.global_half_width(6) == 3.0  # (U - 0.5) * action_dim * max_action
+    assert (c.algo_settings.zo_critic, c.algo_settings.zo_center, c.algo_settings.zo_mask, c.algo_settings.zo_score) == ("target", "target", True, "first")
+    assert (c.algo_settings.local_dist, c.algo_settings.local_std, c.algo_settings.n_local, c.algo_settings.n_global) == ("uniform", 0.25, 50, 50)
+    assert (c.algo_settings.global_range, c.algo_settings.global_range_per_action_dim, c.algo_settings.clip_candidates) == (0.5, True, False)
+    assert c.algo_settings.global_half_width(6) == 3.0  # (U - 0.5) * action_dim * max_action
     assert (c.eps_uniform, c.start_steps, c.batch_size, c.updates_per_step, c.num_envs) == (0.1, 25_000, 25, 10, 1)
     assert c.actor_hidden == c.critic_hidden == (256, 256) and c.actor_lr == c.critic_lr == 3e-4
 
 
 def test_from_preset_overrides_and_unknown_name():
     c = Config.from_preset("authors", env="probe_two_peak", batch_size=8, actor_hidden=[8])
-    assert (c.env, c.batch_size, c.actor_hidden, c.zo_mask) == ("probe_two_peak", 8, (8,), True)
+    assert (c.env, c.batch_size, c.actor_hidden, c.algo_settings.zo_mask) == ("probe_two_peak", 8, (8,), True)
     with pytest.raises(ConfigError, match=r"^unknown preset 'nope'; available presets: authors, locomotion, maze"):
         Config.from_preset("nope")
     with pytest.raises(ConfigError, match="unknown config key"):
@@ -81,13 +81,13 @@ def test_train_preset_then_config_file_then_flags(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "c.yaml").write_text("batch_size: 7\nlocal_std: 0.4\n")
     c = _cli_config(monkeypatch, ["--preset", "authors", "--no-progress", "--run-dir", "r1"])
-    assert (c.batch_size, c.local_std, c.zo_mask) == (25, 0.25, True)
+    assert (c.batch_size, c.algo_settings.local_std, c.algo_settings.zo_mask) == (25, 0.25, True)
     c = _cli_config(monkeypatch, ["--preset", "authors", "--config-file", "c.yaml", "--no-progress",
                                   "--run-dir", "r2"])
-    assert (c.batch_size, c.local_std, c.zo_mask) == (7, 0.4, True)  # the file beats the preset
+    assert (c.batch_size, c.algo_settings.local_std, c.algo_settings.zo_mask) == (7, 0.4, True)  # the file beats the preset
     c = _cli_config(monkeypatch, ["--preset", "authors", "--config-file", "c.yaml", "--batch-size", "9",
                                   "--no-zo-mask", "--no-progress", "--run-dir", "r3"])
-    assert (c.batch_size, c.local_std, c.zo_mask) == (9, 0.4, False)  # flags beat both
+    assert (c.batch_size, c.algo_settings.local_std, c.algo_settings.zo_mask) == (9, 0.4, False)  # flags beat both
 
 
 def test_cli_presets_lists_names_and_an_unknown_preset_is_one_error_line(tmp_path, capsys):

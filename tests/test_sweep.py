@@ -53,7 +53,7 @@ def test_an_interrupted_sweep_resumes_without_redoing_members(sweep_file, full_r
     def killed_at_second_call(configs, **kw):
         if calls:
             raise KeyboardInterrupt
-        calls.append([(c.n_local, c.seed) for c in configs])
+        calls.append([(c.algo_settings.n_local, c.seed) for c in configs])
         return real(configs, **kw)
 
     out = tmp_path / "out"
@@ -66,7 +66,7 @@ def test_an_interrupted_sweep_resumes_without_redoing_members(sweep_file, full_r
 
     resumed = []
     monkeypatch.setattr(population, "train_group",
-                        lambda configs, **kw: resumed.append([(c.n_local, c.seed) for c in configs]) or real(configs, **kw))
+                        lambda configs, **kw: resumed.append([(c.algo_settings.n_local, c.seed) for c in configs]) or real(configs, **kw))
     run_sweep(sweep_file, out, progress=False)
     assert resumed == [[(2, 0), (2, 1)]]  # only the missing group, as one call
     assert (out / "results.csv").read_bytes() == (full_run / "results.csv").read_bytes()
@@ -142,7 +142,7 @@ def test_sweep_random_draws_and_labels(tmp_path):
     assert len(sweep.members) == 6 and sweep.swept_fields == ["actor_lr", "n_local"]
     lrs = [m.config.actor_lr for m in sweep.members]
     assert all(1e-4 <= lr <= 1e-2 for lr in lrs) and len(set(lrs)) == 3
-    assert {m.config.n_local for m in sweep.members} <= {4, 8}
+    assert {m.config.algo_settings.n_local for m in sweep.members} <= {4, 8}
     assert load_sweep(path).members == sweep.members  # the draws are reproducible
 
 

@@ -38,7 +38,7 @@ def _loss(config, nets, actor, critic, actor_target, critic_target, key=0):
 
 def test_defaults_are_todays_zeroth_order_step():
     c = Config()
-    assert (c.zo_critic, c.zo_center, c.zo_mask, c.global_range, c.clip_candidates, c.zo_search) == (
+    assert (c.algo_settings.zo_critic, c.algo_settings.zo_center, c.algo_settings.zo_mask, c.algo_settings.global_range, c.algo_settings.clip_candidates, c.algo_settings.zo_search) == (
         "online", "online", False, 1.0, True, "sample")
 
 
@@ -144,8 +144,8 @@ def test_global_range_and_clip_candidates_shape_the_global_box():
     today = np.asarray(sample_candidates(key, jnp.zeros(2), **kwargs))
     np.testing.assert_array_equal(today, sample_candidates(key, jnp.zeros(2), global_range=1.0, clip_global=False,
                                                            **kwargs))
-    assert Config(algo_kwargs=dict(global_range=0.5, global_range_per_action_dim=True)).global_half_width(6) == 3.0
-    assert Config(algo_kwargs=dict(global_range=0.5)).global_half_width(6) == 0.5
+    assert Config(algo_kwargs=dict(global_range=0.5, global_range_per_action_dim=True)).algo_settings.global_half_width(6) == 3.0
+    assert Config(algo_kwargs=dict(global_range=0.5)).algo_settings.global_half_width(6) == 0.5
 
 
 def test_global_range_reaches_the_actor_loss():

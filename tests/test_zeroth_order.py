@@ -9,7 +9,7 @@ from experiments.zeroth_order import Args, cell_config, main, read_cells
 def test_cells_vary_only_n_global_and_the_algorithm():
     configs = {c: cell_config(c, Args()) for c in ("td3", "zospi-global0", "zospi-global200")}
     assert configs["zospi-global0"].n_global == 0 and configs["zospi-global200"].n_global == 200
-    assert {c.n_local for c in configs.values() if c.algo != "td3"} == {50} and configs["td3"].algo == "td3"
+    assert {c.algo_settings.n_local for c in configs.values() if c.algo != "td3"} == {50} and configs["td3"].algo == "td3"
     assert configs["td3"].algo_kwargs == ()  # the zospi settings of the base do not reach td3
     assert configs["td3"].updates_per_step == configs["td3"].num_envs  # one update per interaction
 
@@ -31,7 +31,7 @@ def test_maze_study_records_each_seeds_nearest_region_fraction(tmp_path):
     configs = {c: cell_config(c, Args(study="maze")) for c in ("td3", "zospi-global0", "zospi-global200", "zospi_ucb",
                                                              "zospi-actor2", "zospi-global50")}
     assert {c.total_steps for c in configs.values()} == {100_000}
-    assert {c.n_local for c in configs.values() if c.algo != "td3"} == {50}
+    assert {c.algo_settings.n_local for c in configs.values() if c.algo != "td3"} == {50}
     assert configs["zospi-global200"].n_global == 200 and configs["zospi_ucb"].algo == "zospi_ucb"
     assert configs["zospi-global0"].updates_per_step == 2 and configs["zospi-global0"].env == "four_solution_maze"
     schedule = {c: (configs[c].algo_settings.actor_every, configs[c].algo_settings.target_every) for c in configs}

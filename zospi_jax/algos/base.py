@@ -102,8 +102,7 @@ class Schedule:
 class TargetSmoothing:
     """TD3's target policy smoothing (Fujimoto et al. 2018): clipped Gaussian noise on pi'(s') in
     the critic target. The settings of the algorithms whose target smooths (``make_policy_next_value``
-    with ``smoothing=True`` reads them as ``hp.algo[...]``: declare both ``traced``); a subclass
-    calls ``check_target_smoothing`` in its ``__post_init__``."""
+    with ``smoothing=True`` reads them as ``hp.algo[...]``: declare both ``traced``)."""
 
     target_noise: float = 0.2
     """Std of the target smoothing noise, as a fraction of the action half-range (traced)."""
@@ -112,6 +111,16 @@ class TargetSmoothing:
 
     def __post_init__(self):
         check_target_smoothing(self)
+        next_post_init(super())
+
+
+def next_post_init(parent: Any) -> None:
+    """Runs the next ``__post_init__`` in the method order, if any (``next_post_init(super())``):
+    so that settings classes combine (``class Mine(TargetSmoothing, CandidateSettings)``) and each
+    one's checks run once."""
+    post_init = getattr(parent, "__post_init__", None)
+    if post_init is not None:
+        post_init()
 
 
 SMOOTHING_TRACED = ("target_noise", "target_noise_clip")

@@ -18,8 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from zospi_jax.algos.base import (SMOOTHING_TRACED, ActorLoss, LearnerView, Networks, RunConfig, Schedule,
-                                  TargetSmoothing, check_target_smoothing, check_update_schedule,
-                                  make_policy_next_value)
+                                  TargetSmoothing, check_update_schedule, make_policy_next_value)
 from zospi_jax.algos.registry import Algorithm, register_algorithm
 
 
@@ -51,7 +50,7 @@ class Td3Settings(TargetSmoothing):
     """The target networks are Polyak-averaged on every ``target_every``-th critic update."""
 
     def __post_init__(self):
-        check_target_smoothing(self)
+        super().__post_init__()
         check_update_schedule(self)
 
 

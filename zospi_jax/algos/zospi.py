@@ -29,8 +29,8 @@ import jax
 import jax.numpy as jnp
 
 from zospi_jax.algos.base import (SMOOTHING_TRACED, ActorLoss, LearnerView, Networks, RunConfig, Schedule,
-                                  TargetSmoothing, check_target_smoothing, check_update_schedule,
-                                  deterministic_actor, make_policy_next_value)
+                                  TargetSmoothing, check_update_schedule, deterministic_actor,
+                                  make_policy_next_value, next_post_init)
 from zospi_jax.algos.registry import Algorithm, register_algorithm
 from zospi_jax.core.networks import MLP, as_box, score_candidates
 from zospi_jax.core.sampling import global_samples, zeroth_order_search
@@ -40,11 +40,11 @@ PERTURB_HIDDEN = "400x300"
 
 
 @dataclass(frozen=True)
-class ZerothOrderSettings:
-    """The zeroth-order search's settings, shared by ZOSPI and ZOSPI-UCB (``--algo-kwargs
-    name=value``, or by name: ``--n-global 10``, a YAML key; in Python
-    ``Config(algo_kwargs={"n_global": 10})``).
-    ``local_std`` is traced; the others are static."""
+class CandidateSettings:
+    """Where the candidates come from: pi(s), ``n_local`` samples around it and ``n_global`` over
+    the box. ``sampling.sample_candidates`` reads every one of them (``candidate_kwargs``), so an
+    algorithm that samples candidates of its own extends this class and takes no setting it
+    ignores. ``local_std`` is traced; the others are static."""
 
     n_local: int = 50
     """Candidate actions sampled around pi(s)."""
@@ -55,16 +55,6 @@ class ZerothOrderSettings:
     (authors' code)."""
     local_std: float = 0.3
     """Scale of the local samples, as a fraction of the action half-range (traced)."""
-    zo_critic: Literal["online", "target"] = "online"
-    """Which critic parameters score the candidates: online (the critic just updated) or target
-    (its Polyak average; the authors' code scores with the target critic's Q1)."""
-    zo_center: Literal["online", "target"] = "online"
-    """Which actor's action is candidate 0 and the centre of the local samples: online pi(s),
-    or target pi'(s) (the authors' code). The online actor is regressed onto a+ either way."""
-    zo_mask: bool = False
-    """Regress only on the states where Q(s, a+) > Q(s, centre action) under the scoring critic
-    (the authors' code); the loss is averaged over those states, and is 0 when there is none.
-    Off: every state of the batch."""
     global_range: float = 1.0
     """Half-width of the box the global samples are drawn from, as a multiple of the action
     half-range, around the box's centre. 1.0: the action box itself."""
@@ -75,6 +65,52 @@ class ZerothOrderSettings:
     clip_candidates: bool = True
     """Clip the global samples (and refined points) into the action box. The current action and
     the local samples are always clipped; the authors' code leaves the global samples unclipped."""
+
+    def __post_init__(self):
+        for name in ("n_local", "n_global"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.n_local + self.n_global == 0:
+            raise ValueError("n_local + n_global must be >= 1 (zero candidates to search)")
+        for name in ("local_std", "global_range"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0.0):
+                raise ValueError(f"{name} must be a positive finite number, got {getattr(self, name)}")
+        next_post_init(super())
+
+    @property
+    def num_candidates(self) -> int:
+        """pi(s), the local and the global samples."""
+        return 1 + self.n_local + self.n_global
+
+    def global_half_width(self, action_size: int) -> float:
+        """The global box's half-width as a multiple of the action half-range."""
+        return self.global_range * (action_size if self.global_range_per_action_dim else 1)
+
+    def candidate_kwargs(self, action_size: int) -> dict:
+        """The static keywords of ``sampling.sample_candidates`` (and ``zeroth_order_search``) these
+        settings give; the call adds the key, pi(s), the traced ``local_std`` and the box."""
+        return dict(n_local=self.n_local, n_global=self.n_global, local_dist=self.local_dist,
+                    global_range=self.global_half_width(action_size), clip_global=self.clip_candidates)
+
+
+@dataclass(frozen=True)
+class ZerothOrderSettings(CandidateSettings):
+    """The zeroth-order step's settings, shared by ZOSPI and ZOSPI-UCB
+    (``make_zeroth_order_actor_loss`` reads every one): the candidates', which critic scores
+    them and around which actor, the improvement mask, the paper's Algorithm 3, and the scoring
+    pass's number format. Set as ``--algo-kwargs name=value``, by name on the command line and
+    in files (``--n-global 10``, a YAML key), or in Python as ``Config(algo_kwargs={"n_global": 10})``."""
+
+    zo_critic: Literal["online", "target"] = "online"
+    """Which critic parameters score the candidates: online (the critic just updated) or target
+    (its Polyak average; the authors' code scores with the target critic's Q1)."""
+    zo_center: Literal["online", "target"] = "online"
+    """Which actor's action is candidate 0 and the centre of the local samples: online pi(s),
+    or target pi'(s) (the authors' code). The online actor is regressed onto a+ either way."""
+    zo_mask: bool = False
+    """Regress only on the states where Q(s, a+) > Q(s, centre action) under the scoring critic
+    (the authors' code); the loss is averaged over those states, and is 0 when there is none.
+    Off: every state of the batch."""
     zo_search: Literal["sample", "refine"] = "sample"
     """How a+ is searched: sample (Algorithm 1: one argmax over the candidates) or refine (the
     paper's Algorithm 3, consistent iteration: each global sample is first moved by refine_steps
@@ -97,30 +133,16 @@ class ZerothOrderSettings:
     loss and every critic update stay float32."""
 
     def __post_init__(self):
-        for name in ("n_local", "n_global"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if self.n_local + self.n_global == 0:
-            raise ValueError("n_local + n_global must be >= 1 (zero candidates to search)")
+        super().__post_init__()
         if self.zo_search == "refine" and self.n_global == 0:
             raise ValueError("n_global must be >= 1 for zo_search=refine (no global samples to refine)")
-        for name in ("local_std", "global_range", "refine_scale"):
-            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0.0):
-                raise ValueError(f"{name} must be a positive finite number, got {getattr(self, name)}")
+        if not (math.isfinite(self.refine_scale) and self.refine_scale > 0.0):
+            raise ValueError(f"refine_scale must be a positive finite number, got {self.refine_scale}")
         if not 0.0 < self.refine_step <= 1.0:
             raise ValueError(f"refine_step must be in (0, 1], got {self.refine_step}")
         for name in ("refine_steps", "n_refine"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)}")
-
-    @property
-    def num_candidates(self) -> int:
-        """pi(s), the local and the global samples."""
-        return 1 + self.n_local + self.n_global
-
-    def global_half_width(self, action_size: int) -> float:
-        """The global box's half-width as a multiple of the action half-range."""
-        return self.global_range * (action_size if self.global_range_per_action_dim else 1)
 
 
 @dataclass(frozen=True)
@@ -151,8 +173,7 @@ class ZospiSettings(TargetSmoothing, ZerothOrderSettings):
         return tuple(int(w) for w in str(self.perturb_hidden).split("x"))
 
     def __post_init__(self):
-        ZerothOrderSettings.__post_init__(self)
-        check_target_smoothing(self)
+        super().__post_init__()  # the search's checks and the target smoothing's
         check_update_schedule(self)
         widths = str(self.perturb_hidden).split("x")
         if not all(w.isdigit() and int(w) > 0 for w in widths):
@@ -281,11 +302,9 @@ def make_zeroth_order_actor_loss(nets: Networks, config: RunConfig, reduce: Call
                       step_size=settings.refine_step)
         found = zeroth_order_search(
             key, obs, jax.lax.stop_gradient(centre), score,
-            search=settings.zo_search, refine=refine,
-            n_local=settings.n_local, n_global=settings.n_global, local_std=hp.algo["local_std"],
-            local_dist=settings.local_dist, action_low=nets.action_low, action_high=nets.action_high,
-            global_range=settings.global_half_width(nets.actor.action_size),
-            clip_global=settings.clip_candidates,
+            search=settings.zo_search, refine=refine, local_std=hp.algo["local_std"],
+            action_low=nets.action_low, action_high=nets.action_high,
+            **settings.candidate_kwargs(nets.actor.action_size),
             transform=(lambda o, c: _perturb(nets, view.actor_target, o, c)) if perturbed else None,
         )
         errors = jnp.sum((current - found.action) ** 2, axis=-1)
