@@ -69,8 +69,8 @@ def test_members_are_grouped_by_static_fields():
     groups = group_members(members)
     assert [len(g) for g in groups] == [8, 8]
     for g in groups:
-        assert len({members[i].n_local for i in g}) == 1
-        assert len({(members[i].seed, members[i].local_std, members[i].actor_lr) for i in g}) == 8
+        assert len({members[i].algo_settings.n_local for i in g}) == 1
+        assert len({(members[i].seed, members[i].algo_settings.local_std, members[i].actor_lr) for i in g}) == 8
     with pytest.raises(ConfigError, match="differ in n_local"):
         train_group([members[groups[0][0]], members[groups[1][0]]])
     with pytest.raises(ConfigError, match="seeds"):

@@ -130,9 +130,9 @@ def test_fixed_temperature_stays_and_a_tuned_one_moves():
 def test_bad_sac_settings_are_refused_before_anything_compiles(kwargs, message):
     with pytest.raises(ConfigError, match=message):
         Config(algo="sac", algo_kwargs=kwargs)
-    with pytest.raises(ConfigError, match="algo td3 has no setting .not_a_setting.; its settings: actor_every, target_every"):
+    with pytest.raises(ConfigError, match="algo td3 has no setting .not_a_setting.; its settings: target_noise, target_noise_clip, actor_every, target_every"):
         Config(algo="td3", algo_kwargs={"not_a_setting": 0.1})
-    with pytest.raises(ConfigError, match=r"algo td3 does not declare alpha: a setting of sac \(td3's own: actor_every"):
+    with pytest.raises(ConfigError, match=r"algo td3 does not declare alpha: a setting of sac \(td3's own: target_noise, target_noise_clip, actor_every"):
         Config(algo="td3", algo_kwargs={"alpha": 0.1})  # sac's own: an error for td3, naming whose it is
 
 

@@ -139,4 +139,4 @@ def test_the_older_policy_delay_sets_each_algorithms_own_schedule():
     assert schedule(algo="zospi", policy_delay=3) == (1, 3)
     assert schedule(algo="ddpg", policy_delay=3) == (1, 1)  # it never changed DDPG
     assert schedule(algo="td3", policy_delay=3, algo_kwargs={"actor_every": 1}) == (1, 3)  # the new name wins
-    assert Config(algo="td3", algo_kwargs=dict(policy_delay=2)) == Config(algo="td3")
+    assert Config.from_dict(dict(algo="td3", policy_delay=2)) == Config(algo="td3")

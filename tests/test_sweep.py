@@ -80,7 +80,7 @@ def test_an_interrupted_sweep_resumes_without_redoing_members(sweep_file, full_r
     assert {r["seed"] for r in rows} == {"0", "1"}
     saved = json.loads((out / "configs" / "s001-seed1.json").read_text())
     assert saved["seed"] == 1 and {"n_local=2", "local_std=0.2"} <= set(saved["algo_kwargs"])
-    assert Config.from_dict(saved).n_local == 2
+    assert Config.from_dict(saved).algo_settings.n_local == 2
     for name in ("summary.png", "curves.png", "sweep.yaml", "plan.json", "calls.jsonl"):
         assert (out / name).stat().st_size > 0, name
 

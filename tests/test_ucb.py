@@ -99,7 +99,7 @@ def test_masks_drop_exactly_the_masked_transitions_from_each_critics_loss():
     # Each critic's loss is the plain mean squared error over the transitions it keeps.
     loss = jax.jit(loss_fn)(params, view, batch, key, hp)[0]
     q = apply_critics(nets.critic, params, batch.obs, batch.action)
-    actions = uniform_target_actions(key, K, B, config.target_samples, ACT, -1.0, 1.0)
+    actions = uniform_target_actions(key, K, B, config.algo_settings.target_samples, ACT, -1.0, 1.0)
     target = batch.reward + hp.gamma * sampled_max_next_value(params, batch.next_obs, actions)
     by_hand = sum(float(jnp.mean(((q[k] - target[k]) ** 2)[mask[:, k] > 0])) for k in range(K))
     assert float(loss) == pytest.approx(by_hand, rel=1e-5)
@@ -201,7 +201,8 @@ def test_bad_ucb_settings_are_refused(values, message):
 
 def test_ucb_fields_static_and_traced():
     config = Config(algo="zospi_ucb", algo_kwargs=dict(ensemble_size=3, n_global=7))
-    assert config.target_samples == 7 and config.with_settings(n_target_samples=11).target_samples == 11
+    assert config.algo_settings.target_samples == 7
+    assert config.with_settings(n_target_samples=11).algo_settings.target_samples == 11
     hp = config.hyperparams()
     assert hp.algo["phi"].dtype == jnp.float32 and hp.algo["mask_prob"].dtype == jnp.float32
     schedule = get_algorithm("zospi_ucb").schedule(config)

@@ -8,7 +8,7 @@ from experiments.zeroth_order import Args, cell_config, main, read_cells
 
 def test_cells_vary_only_n_global_and_the_algorithm():
     configs = {c: cell_config(c, Args()) for c in ("td3", "zospi-global0", "zospi-global200")}
-    assert configs["zospi-global0"].n_global == 0 and configs["zospi-global200"].n_global == 200
+    assert configs["zospi-global0"].algo_settings.n_global == 0 and configs["zospi-global200"].algo_settings.n_global == 200
     assert {c.algo_settings.n_local for c in configs.values() if c.algo != "td3"} == {50} and configs["td3"].algo == "td3"
     assert configs["td3"].algo_kwargs == ()  # the zospi settings of the base do not reach td3
     assert configs["td3"].updates_per_step == configs["td3"].num_envs  # one update per interaction
@@ -32,7 +32,7 @@ def test_maze_study_records_each_seeds_nearest_region_fraction(tmp_path):
                                                              "zospi-actor2", "zospi-global50")}
     assert {c.total_steps for c in configs.values()} == {100_000}
     assert {c.algo_settings.n_local for c in configs.values() if c.algo != "td3"} == {50}
-    assert configs["zospi-global200"].n_global == 200 and configs["zospi_ucb"].algo == "zospi_ucb"
+    assert configs["zospi-global200"].algo_settings.n_global == 200 and configs["zospi_ucb"].algo == "zospi_ucb"
     assert configs["zospi-global0"].updates_per_step == 2 and configs["zospi-global0"].env == "four_solution_maze"
     schedule = {c: (configs[c].algo_settings.actor_every, configs[c].algo_settings.target_every) for c in configs}
     assert schedule["zospi-actor2"] == schedule["td3"] == (2, 2)  # TD3's critic updates, actor steps and targets
@@ -59,8 +59,8 @@ def test_probe_study_trains_each_variant_from_its_preset_at_one_update_per_inter
     for config in configs.values():
         assert (config.updates_per_step, config.num_envs, config.batch_size, config.actor_hidden) == (20, 20, 32, (32, 32))
     assert configs["authors-two_peak"].algo_settings.perturb_hidden == "32x32"
-    assert configs["authors-two_peak"].algo_settings.perturb_phi == 0.05 and configs["authors-two_peak"].zo_mask
-    assert configs["refine-narrow_far"].zo_search == "refine" and configs["sac-two_peak"].algo == "sac"
+    assert configs["authors-two_peak"].algo_settings.perturb_phi == 0.05 and configs["authors-two_peak"].algo_settings.zo_mask
+    assert configs["refine-narrow_far"].algo_settings.zo_search == "refine" and configs["sac-two_peak"].algo == "sac"
     assert configs["zospi-narrow_far"].env == "probe_narrow_far"
     table = main(Args(out=tmp_path, study="probes", cells=("authors-narrow_far",), seeds=2, smoke=True))
     (cell,) = read_cells(tmp_path)
