@@ -23,12 +23,32 @@ class FakeClock:
         return self.now
 
 
-def test_report_arithmetic_on_a_fake_clock():
+def test_report_arithmetic_on_a_fake_clock(monkeypatch):
+    """The report's figures from the timings, on a fake clock. The programs stand in for the
+    compiled ones (those are the command's test below): the timing itself is the real
+    ``best_times``, reading the clock as it does for them."""
+    import numpy as np
+
+    from zospi_jax.run import bench as bench_module
+
     clock = FakeClock()
 
     def say(line):  # td3's calls last twice as long as zospi's
         clock.dt = 1.0 if line.startswith("td3") else 0.5
 
+    def compile_seconds(config, *, env=None, population=1, clock):
+        start = clock()
+        return clock() - start
+
+    def time_parts(config, *, env=None, population=1, iterations=20, repeats=2, parts=None, clock, say):
+        names = bench_module.default_parts(config)
+        say(f"{config.algo}: timing {', '.join(names)}")
+        best = bench_module.best_times({name: (lambda: np.zeros(()), ()) for name in names}, repeats=repeats,
+                                       clock=clock)
+        return {name: best[name] / iterations for name in names}
+
+    monkeypatch.setattr(bench_module, "compile_seconds", compile_seconds)
+    monkeypatch.setattr(bench_module, "time_parts", time_parts)
     report = bench(Config.from_dict(TINY), population=2, against=("td3",), iterations=4, repeats=2, clock=clock, say=say)
     zospi, td3 = report.rows
     assert (zospi.algo, td3.algo) == ("zospi", "td3")

@@ -77,11 +77,16 @@ PENDULUM_ALGOS = {"td3": {}, "zospi": dict(n_local=10, n_global=10), "sac": {}} 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", sorted(PENDULUM_ALGOS))
-def test_pendulum_is_solved_within_20k_steps(algo):
-    from zospi_jax import train
-
-    result = train(Config.from_dict(dict(algo=algo, **PENDULUM_RUN, **PENDULUM_ALGOS[algo])), progress=False)
-    assert result.summary["final_eval_return"] >= -250.0  # random actions: about -1200
+def test_pendulum_is_solved_within_20k_steps(algo, optimised):
+    # In a fresh process at XLA's default LLVM level (the `optimised` fixture): 20k steps of
+    # running, not compiling, as the maze learning tests.
+    result = optimised(f"""
+import json
+from zospi_jax import Config, train
+config = Config.from_dict(dict(algo={algo!r}, algo_kwargs={PENDULUM_ALGOS[algo]!r}, **{PENDULUM_RUN!r}))
+print(json.dumps({{"final": train(config, progress=False).summary["final_eval_return"]}}))
+""")
+    assert result["final"] >= -250.0  # random actions: about -1200
 
 
 @pytest.mark.slow

@@ -77,7 +77,7 @@ import json
 from zospi_jax.envs import make_env
 from zospi_jax import Config, train
 from zospi_jax.run.population import train_population
-result = train(Config(algo="zospi", **{MAZE!r}), progress=False)
+result = train(Config.from_dict(dict(algo="zospi", **{MAZE!r})), progress=False)
 print(json.dumps(dict(eval_return=result.metrics["eval_return"].tolist(),
                       optimal_return=float(result.summary["optimal_return"]))))
 """)

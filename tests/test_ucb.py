@@ -261,7 +261,7 @@ import json
 from zospi_jax import Config
 from zospi_jax.run.population import member_metrics, train_population
 from zospi_jax.trainer import make_trainer
-config = Config(**{settings!r})
+config = Config.from_dict({settings!r})
 metrics = member_metrics(train_population(config, seeds=[0, 1]))
 print(json.dumps(dict(returns=[m["eval_return"].tolist() for m in metrics.values()],
                       optimal_return=float(make_trainer(config).env_info.raw.optimal_return()))))

@@ -21,6 +21,7 @@ touching any existing run folder. A run stopped by the non-finite guard exits wi
 from __future__ import annotations
 
 import argparse
+import contextlib
 import shutil
 import sys
 from datetime import datetime
@@ -62,6 +63,22 @@ RUN_OPTIONS = """run options (besides the config fields below):
 the algorithm's own settings (zospi algos lists them): --algo-kwargs NAME=VALUE ..., or each
 by name like a field (--n-global 10, --zo-mask, --no-clip-candidates)
 """
+
+
+@contextlib.contextmanager
+def _notes():
+    """Library warnings (an env object rebuilt from its import path, a layer's dropped settings)
+    printed as ``zospi: note:`` lines."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", UserWarning)
+        try:
+            yield
+        finally:
+            for warning in caught:
+                if issubclass(warning.category, UserWarning):
+                    print(f"zospi: note: {warning.message}", file=sys.stderr)
 
 
 def _error(message: str) -> int:
@@ -435,8 +452,9 @@ def _eval(argv: list[str]) -> int:
 
     try:
         _load_recorded(opts.run_dir)
-        r = evaluate_saved(opts.run_dir, episodes=opts.episodes, seed=opts.seed, step=opts.checkpoint,
-                           member=opts.member, env=opts.env, out=opts.out)
+        with _notes():
+            r = evaluate_saved(opts.run_dir, episodes=opts.episodes, seed=opts.seed, step=opts.checkpoint,
+                               member=opts.member, env=opts.env, out=opts.out)
     except (PolicyError, ImportError) as err:
         return _error(str(err))
     at = f" at {r['env_steps']} steps" if r["env_steps"] is not None else ""
@@ -462,8 +480,10 @@ def _render(argv: list[str]) -> int:
 
     try:
         _load_recorded(opts.run_dir)
-        out = render_policy(opts.run_dir, opts.out, episodes=opts.episodes, steps=opts.steps, step=opts.checkpoint,
-                            member=opts.member, seed=opts.seed, width=opts.width, height=opts.height)
+        with _notes():
+            out = render_policy(opts.run_dir, opts.out, episodes=opts.episodes, steps=opts.steps,
+                                step=opts.checkpoint, member=opts.member, seed=opts.seed, width=opts.width,
+                                height=opts.height)
     except (PolicyError, RenderError, ImportError) as err:
         return _error(str(err))
     print(f"wrote {out}")

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 from typing import Any
 
 import jax
 import numpy as np
 
-from zospi_jax.envs import EnvError, EnvInfo, make_env
+from zospi_jax.envs import EnvError, EnvInfo, env_names, make_env, wrap_env
 from zospi_jax.storage.policy import PolicyError, SavedPolicy, read_policy
 
 
@@ -19,9 +20,16 @@ def env_for(saved: SavedPolicy, name: str | None = None) -> EnvInfo:
     config = saved.config
     name = name or config.env
     try:
-        info = make_env(name, env_kwargs=config.env_settings if name == config.env else {}, backend=config.backend,
-                        episode_length=config.episode_length)
+        if name == config.env and name not in env_names() and (saved.env or {}).get("import_path"):
+            info = _env_object(saved.env["import_path"], config)  # the run trained on an env object
+        else:
+            info = make_env(name, env_kwargs=config.env_settings if name == config.env else {},
+                            backend=config.backend, episode_length=config.episode_length)
     except EnvError as err:
+        if name == config.env and name not in env_names() and saved.env is not None:
+            raise PolicyError(f"{err}; the run trained on an env object of class {saved.env.get('class')} that has "
+                              "no import path (a class defined in __main__ or in a function): pass an env of "
+                              "the same sizes with --env, or register it (envs.register_env)") from None
         raise PolicyError(str(err)) from None
     sizes = (info.observation_size, info.env.action_size)
     if sizes != (saved.observation_size, saved.action_size):
@@ -29,6 +37,31 @@ def env_for(saved: SavedPolicy, name: str | None = None) -> EnvInfo:
             f"env {name!r} has observations of size {sizes[0]} and actions of size {sizes[1]}, but the policy in "
             f"{str(saved.path)!r} takes {saved.observation_size} and gives {saved.action_size}")
     return info
+
+
+def _env_object(import_path: str, config) -> EnvInfo:
+    """The env object a run trained on, rebuilt from its class's import path (``module:QualName``)
+    with no arguments beyond the run's ``env_kwargs``; a class that cannot be so built is one
+    ``EnvError`` naming it."""
+    import importlib
+
+    module_name, _, qualname = import_path.partition(":")
+    try:
+        kind = importlib.import_module(module_name)
+        for part in qualname.split("."):
+            kind = getattr(kind, part)
+    except (ImportError, AttributeError) as err:
+        raise EnvError(f"the run's env object {import_path} cannot be imported ({err}); give --plugin with the "
+                       "module that defines it") from None
+    try:
+        raw = kind(**config.env_settings)
+    except TypeError as err:
+        raise EnvError(f"the run's env object {import_path} cannot be built from its env_kwargs ({err}); "
+                       "register it (envs.register_env) or pass an env of the same sizes with --env") from None
+    warnings.warn(f"the run trained on an env object: rebuilt as {import_path}({', '.join(config.env_kwargs)}), its "
+                  "defaults and the run's env_kwargs; one built with other arguments is evaluated as it was only "
+                  "once registered (envs.register_env)", UserWarning, stacklevel=3)
+    return wrap_env(raw, episode_length=config.episode_length or None)
 
 
 def evaluate_saved(path: str | Path, *, episodes: int = 64, seed: int = 0, step: int | None = None,

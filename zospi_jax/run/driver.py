@@ -628,7 +628,8 @@ def save_policy(run_dir: Path, program: Program, state) -> Path:
     steps = int(np.asarray(state.env_steps).reshape(-1)[0])
     path = Path(run_dir) / policy.POLICIES / str(steps)
     env_info = program.trainer.env_info
-    sizes = dict(observation_size=env_info.observation_size, action_size=env_info.action_size)
+    sizes = dict(observation_size=env_info.observation_size, action_size=env_info.action_size,
+                 extra={"env": describe_env(env_info.raw)})  # eval rebuilds an env object from its import path
     if program.population:
         return policy.save_population_policies(path, state, program.members[0], versions(),
                                                seeds=[m.seed for m in program.members], **sizes)

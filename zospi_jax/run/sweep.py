@@ -39,6 +39,7 @@ process 0 writes ``results.csv`` and the figures once all have finished.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import itertools
 import json
@@ -212,12 +213,20 @@ def _read_member(out: Path, member: Member) -> list[list[str]]:
     return list(csv.reader((out / "members" / f"{member.id}.csv").open()))[1:]
 
 
+def _swept_value(config: Config, name: str) -> Any:
+    """A swept name's value in ``config``: a field's, or the algorithm's setting of that name
+    ("" where the member's algorithm has no such setting)."""
+    if name in {f.name for f in dataclasses.fields(Config)}:
+        return getattr(config, name)
+    return getattr(config.algo_settings, name, "") if config.algo_settings is not None else ""
+
+
 def write_results(sweep: Sweep, out: Path) -> Path:
     """Rebuilds ``results.csv`` from the member files (plan order) and draws the figures."""
     header = ["member", "label", "seed", *sweep.swept_fields, *MEMBER_FIELDS]
     rows = []
     for m in sweep.members:
-        fixed = [m.id, m.label, m.seed, *[_cell(getattr(m.config, f, "")) for f in sweep.swept_fields]]
+        fixed = [m.id, m.label, m.seed, *[_cell(_swept_value(m.config, f)) for f in sweep.swept_fields]]
         rows.extend(fixed + row for row in _read_member(out, m))
     with (out / "results.csv").open("w", newline="") as f:
         writer = csv.writer(f, lineterminator="\n")

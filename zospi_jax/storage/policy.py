@@ -61,6 +61,10 @@ class SavedPolicy:
     path: Path
     layout: str
     """``policy``, ``params``, ``checkpoint`` or ``locomotion``: the layout it was read from."""
+    env: dict | None = None
+    """What the run's env object was (``envs.describe_env``: its class and import path), where
+    the policy file records it: ``zospi eval`` and ``render`` rebuild an env object that was
+    passed to ``train(env=...)`` from its import path."""
 
     def act_fn(self) -> Callable[[jax.Array], jax.Array]:
         """The jitted greedy ``act(obs [..., O]) -> action [..., A]`` for raw observations."""
@@ -126,20 +130,21 @@ def save_policy(path: str | Path, actor_params: Params, obs_stats: RunningStats,
 
 
 def save_run_policy(run_dir: str | Path, state, config: Config, versions: dict[str, str], *, observation_size: int,
-                    action_size: int) -> Path:
+                    action_size: int, extra: dict[str, Any] | None = None) -> Path:
     """Writes ``state``'s policy as ``run_dir/policies/<env_steps>/`` (``runner.train``'s saver)."""
     steps = int(state.env_steps)
     return save_policy(Path(run_dir) / POLICIES / str(steps), state.actor_params, state.obs_stats, config, versions,
-                       env_steps=steps, observation_size=observation_size, action_size=action_size)
+                       env_steps=steps, observation_size=observation_size, action_size=action_size, extra=extra)
 
 
 def save_population_policies(path: str | Path, states, config: Config, versions: dict[str, str], *,
-                             observation_size: int, action_size: int, seeds: list[int] | None = None) -> Path:
+                             observation_size: int, action_size: int, seeds: list[int] | None = None,
+                             extra: dict[str, Any] | None = None) -> Path:
     """Writes a vmapped population's policies (a leading member axis) as one policy folder."""
     members = int(jax.tree.leaves(states.actor_params)[0].shape[0])
     steps = np.asarray(states.env_steps).reshape(-1)[0]  # shared by all members (population_axes)
     return save_policy(path, states.actor_params, states.obs_stats, config, versions, env_steps=int(steps),
-                       members=members, extra={"seeds": seeds} if seeds is not None else None,
+                       members=members, extra={**(extra or {}), **({"seeds": seeds} if seeds is not None else {})},
                        observation_size=observation_size, action_size=action_size)
 
 
@@ -271,9 +276,11 @@ def _read_policy_folder(path: Path) -> SavedPolicy:
                           f"{FORMAT_VERSION} this zospi-jax reads; load it with the zospi-jax that wrote it")
     config = _config(meta.get("config"), path / POLICY_FILE)
     tree = _restore(path / "params", "policy parameters")
-    return _checked(tree.get("actor"), tree.get("obs_stats"), config, path, "policy", meta.get("env_steps"),
-                    meta.get("members"), meta["action_low"], meta["action_high"], meta.get("observation_size"),
-                    meta.get("action_size"))
+    saved = _checked(tree.get("actor"), tree.get("obs_stats"), config, path, "policy", meta.get("env_steps"),
+                     meta.get("members"), meta["action_low"], meta["action_high"], meta.get("observation_size"),
+                     meta.get("action_size"))
+    saved.env = meta.get("env") if isinstance(meta.get("env"), dict) else None
+    return saved
 
 
 def _read_checkpoint(run_dir: Path, step: int) -> SavedPolicy:
