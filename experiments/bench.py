@@ -63,9 +63,9 @@ def overhead(env_name: str, num_envs: int, iterations: int, backend: str, sizes:
     ``added_ms_per_step`` is the difference in milliseconds per vectorised step;
     ``env_state_arrays`` and ``env_state_bytes_per_env`` size the env state that every step's
     auto-reset selects over (leaf by leaf, from the reset pool)."""
-    config = Config(env=env_name, backend=backend, num_envs=num_envs, eval_every=num_envs, total_steps=num_envs,
+    config = Config.from_dict(dict(env=env_name, backend=backend, num_envs=num_envs, eval_every=num_envs, total_steps=num_envs,
                     start_steps=10**9, eval_episodes=1, buffer_size=max(num_envs * (iterations + 1), 256),
-                    **sizes)
+                    **sizes))
     trainer = make_trainer(config)
     hp = config.hyperparams()
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0), hp)
@@ -191,8 +191,8 @@ def profile(env_name: str, backend: str, algo: str, num_envs: int, updates_per_s
 
 
 def compile_time(env_name: str, backend: str, num_envs: int, sizes: dict = NETWORKS) -> dict:
-    config = Config(env=env_name, backend=backend, num_envs=num_envs, eval_every=num_envs * 10,
-                    total_steps=num_envs * 10, eval_episodes=8, buffer_size=100_000, **sizes)
+    config = Config.from_dict(dict(env=env_name, backend=backend, num_envs=num_envs, eval_every=num_envs * 10,
+                    total_steps=num_envs * 10, eval_episodes=8, buffer_size=100_000, **sizes))
     trainer = make_trainer(config)
     hp = config.hyperparams()
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0), hp)

@@ -46,7 +46,7 @@ SLICES = ("v5e:2x4", "v5e:4x4", "v4:2x2x2")
 def job_config(name: str, **changes) -> Config:
     spec = dict(JOBS[name])
     preset = spec.pop("preset", None)
-    base = Config.from_preset(preset, **spec) if preset else Config(**spec)
+    base = Config.from_preset(preset, **spec) if preset else Config.from_dict(spec)
     return base.merged(changes) if changes else base
 
 

@@ -279,7 +279,13 @@ def _in_the_old_form(values: dict) -> dict:
     """``values`` (a ``Config.to_dict``) spelled as the earlier version spelled its fields."""
     config = Config.from_dict(values)
     old_keys = json.loads(OLD_RUN_CONFIG.read_text())["config"]
-    return {key: values[key] if key in values else getattr(config, key, default) for key, default in old_keys.items()}
+
+    def value(key, default):
+        if key in values:
+            return values[key]
+        return getattr(config.algo_settings, key, default)  # the settings it stored as fields
+
+    return {key: value(key, default) for key, default in old_keys.items()}
 
 
 def test_a_run_folder_of_an_earlier_version_loads_resumes_and_evaluates(reference, tmp_path, capsys):
