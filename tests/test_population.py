@@ -101,7 +101,7 @@ from zospi_jax.run.driver import POPULATION_AXIS
 from zospi_jax.trainer import make_train
 config = Config.from_dict({small})
 assert jax.local_device_count() == 4
-members = [config.replace(seed=s, local_std=v) for v in (0.1, 0.5) for s in (0, 1, 2)]
+members = [config.replace(seed=s).with_settings(local_std=v) for v in (0.1, 0.5) for s in (0, 1, 2)]
 program = driver.prepare(members)         # what train_group runs: 6 members padded to 8 on 4 devices
 padded_state = program.init(program.keys, program.hp)
 leaf = jax.tree.leaves(padded_state.actor_params)[0]
