@@ -93,14 +93,27 @@ SLOW_TESTS = Path(__file__).with_name("slow_tests.txt")
 """The tests the quick tier leaves out (one ``file::function`` a line)."""
 
 
+def slow_test_seconds() -> dict[str, float]:
+    """``slow_tests.txt``: each test's name and the seconds it took in a full run (0 where none is given)."""
+    rows = [line.split() for line in SLOW_TESTS.read_text().splitlines() if line.strip() and not line.startswith("#")]
+    return {row[0]: float(row[1]) if len(row) > 1 else 0.0 for row in rows}
+
+
 def slow_test_names() -> set[str]:
-    lines = SLOW_TESTS.read_text().splitlines()
-    return {line.strip() for line in lines if line.strip() and not line.startswith("#")}
+    return set(slow_test_seconds())
 
 
 def pytest_collection_modifyitems(config, items):
-    """Marks the tests of ``slow_tests.txt`` slow (``pytest -m "not slow"``: the quick tier)."""
-    slow = slow_test_names()
+    """Marks the tests of ``slow_tests.txt`` slow (``pytest -m "not slow"``: the quick tier), and
+    orders the files by their slow tests' seconds, the longest first, each file's tests in their
+    own order: xdist hands out tests in this order, so that a long test does not start last and
+    keep one worker busy while the other idles (a file stays together, so its module fixtures are
+    built once per worker)."""
+    seconds = slow_test_seconds()
     for item in items:
-        if item.nodeid.split("[")[0] in slow:
+        if item.nodeid.split("[")[0] in seconds:
             item.add_marker(pytest.mark.slow)
+    weight: dict[str, float] = {}
+    for name, s in seconds.items():
+        weight[name.split("::")[0]] = max(weight.get(name.split("::")[0], 0.0), s)
+    items.sort(key=lambda item: -weight.get(item.nodeid.split("::")[0], 0.0))  # stable: each file in its order
