@@ -253,6 +253,9 @@ def final_terms(trainer, actor_params, obs_stats, seeds: int) -> dict[str, list[
         return {k: jnp.mean(v) for k, v in greedy_episode_terms(env, act, starts, info.episode_length).items()}
 
     keys = jax.random.split(jax.random.PRNGKey(10**6), seeds)  # not any training seed's key
+    # Host arrays, whether they come from the training state or from the saved policies: one
+    # program for both (a second call on this machine finds it in the compilation cache).
+    actor_params, obs_stats = jax.tree.map(np.asarray, (actor_params, obs_stats))
     out = jax.jit(jax.vmap(terms))(actor_params, obs_stats, keys)  # every leaf stacked over seeds
     return {k: np.asarray(v).tolist() for k, v in out.items()}
 
