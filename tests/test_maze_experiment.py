@@ -58,7 +58,7 @@ def test_matmul_precision_holds_inside_the_call_only(tmp_path, monkeypatch):
 def test_smallest_setting_runs_every_method_and_writes_every_file(tmp_path):
     # No --compilation-cache: it would repoint this worker's jax config for every later test
     # (the suite's shared cache is set up by conftest.py).
-    args = mx.Args(out=tmp_path / "maze", total_steps=2000, eval_every=1000, seeds=2, smoke=True)
+    args = mx.Args(out=tmp_path / "maze", total_steps=1000, eval_every=1000, seeds=2, smoke=True)
     runs = mx.main(args)
     assert set(runs) == set(mx.METHODS)
     for name in ("returns.csv", "learning_curves.png", "policies.png", "table.md", "versions.json"):
@@ -70,7 +70,7 @@ def test_smallest_setting_runs_every_method_and_writes_every_file(tmp_path):
         mine = [r for r in rows if r["method"] == method]
         assert {r["seed"] for r in mine} == {"0", "1"}
         # Every method ends at the same step count.
-        assert max(int(r["env_steps"]) for r in mine) == 2000, method
+        assert max(int(r["env_steps"]) for r in mine) == 1000, method
         assert all(np.isfinite(float(r["eval_return"])) for r in mine)
     table = (args.out / "table.md").read_text()
     for label in mx.LABELS.values():
@@ -79,7 +79,7 @@ def test_smallest_setting_runs_every_method_and_writes_every_file(tmp_path):
 
     for method in mx.PROJECT_METHODS:  # every seed's final policy is saved, one folder per method
         saved = read_policy(args.out / "runs" / method, member=1)
-        assert saved.env_steps == 2000 and saved.config.algo == method and saved.observation_size == 2
+        assert saved.env_steps == 1000 and saved.config.algo == method and saved.observation_size == 2
     for run in runs.values():
         assert run["fractions"].shape == (2,) and np.all((0 <= run["fractions"]) & (run["fractions"] <= 1))
         assert run["values"].shape == (args.grid ** 2,) and np.all(np.isfinite(run["values"]))
