@@ -18,11 +18,14 @@ MODULE = textwrap.dedent('''
 
 
     class ShiftedBandit(OneStepBandit):
-        """One step, reward 1 - (a - 0.3)^2."""
+        """One step in the box [-2, 2] (given per dimension), reward 1 - (a - 1.5)^2: its best
+        action lies outside [-1, 1]."""
+
+        action_low, action_high = (-2.0,), (2.0,)
 
         def __init__(self):
             super().__init__("quadratic")
-            self.reward_fn = lambda a: 1.0 - jnp.sum((a - 0.3) ** 2)
+            self.reward_fn = lambda a: 1.0 - jnp.sum((a - 1.5) ** 2)
 ''')
 RUN = dict(env="my_shifted_bandit", total_steps=64, eval_every=32, num_envs=4, start_steps=16, batch_size=8,
            eval_episodes=2, actor_hidden=(8,), critic_hidden=(8,), updates_per_step=1,
@@ -37,15 +40,17 @@ def test_a_run_on_an_importable_env_object_is_evaluated_from_the_cli(tmp_path, m
 
     run = tmp_path / "run"
     result = train(Config.from_dict(RUN), env=my_bandits.ShiftedBandit(), run_dir=run, progress=False)
-    policy_file = next((run / "policies").iterdir()) / "policy.json"
-    assert json.loads(policy_file.read_text())["env"]["import_path"] == "my_bandits:ShiftedBandit"
+    meta = json.loads((next((run / "policies").iterdir()) / "policy.json").read_text())
+    assert meta["env"]["import_path"] == "my_bandits:ShiftedBandit"
+    assert (meta["action_low"], meta["action_high"]) == (-2.0, 2.0)  # the env's box, which the actor squashes into
     capsys.readouterr()
     assert main(["eval", str(run), "--episodes", "4"]) == 0
     out, err = capsys.readouterr()
     assert out.startswith("my_shifted_bandit: return ")
     assert "zospi: note: the run trained on an env object: rebuilt as my_bandits:ShiftedBandit()" in err
     saved = json.loads((run / "eval.json").read_text())
-    # Greedy and one step: the rebuilt env gives the return the run's last evaluation measured.
+    # Greedy and one step: the rebuilt env, and the actor in the run's box, give the return the
+    # run's last evaluation measured.
     assert saved["return_mean"] == pytest.approx(result.summary["final_eval_return"], abs=1e-5)
 
 

@@ -629,6 +629,7 @@ def save_policy(run_dir: Path, program: Program, state) -> Path:
     path = Path(run_dir) / policy.POLICIES / str(steps)
     env_info = program.trainer.env_info
     sizes = dict(observation_size=env_info.observation_size, action_size=env_info.action_size,
+                 action_low=env_info.action_low, action_high=env_info.action_high,  # the box the actor squashes into
                  extra={"env": describe_env(env_info.raw)})  # eval rebuilds an env object from its import path
     if program.population:
         return policy.save_population_policies(path, state, program.members[0], versions(),

@@ -22,7 +22,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -56,8 +56,9 @@ class SavedPolicy:
     """Size of the member axis of ``actor_params`` (None: one agent, or one member selected)."""
     observation_size: int
     action_size: int
-    action_low: float
-    action_high: float
+    action_low: float | tuple[float, ...]
+    """The action box the actor squashes into: one float, or one per action dimension."""
+    action_high: float | tuple[float, ...]
     path: Path
     layout: str
     """``policy``, ``params``, ``checkpoint`` or ``locomotion``: the layout it was read from."""
@@ -86,8 +87,8 @@ class SavedPolicy:
 # --- writing -------------------------------------------------------------------------------------
 def save_policy(path: str | Path, actor_params: Params, obs_stats: RunningStats, config: Config,
                 versions: dict[str, str], *, observation_size: int, action_size: int, env_steps: int | None = None,
-                members: int | None = None, action_low: float = -1.0, action_high: float = 1.0,
-                extra: dict[str, Any] | None = None) -> Path:
+                members: int | None = None, action_low: float | Sequence[float] = -1.0,
+                action_high: float | Sequence[float] = 1.0, extra: dict[str, Any] | None = None) -> Path:
     """Writes one policy folder (replacing one already at ``path``).
 
     Args:
@@ -102,7 +103,8 @@ def save_policy(path: str | Path, actor_params: Params, obs_stats: RunningStats,
         versions: library versions (``runner.versions()``).
         env_steps: the env step the policy was taken at.
         members: the size of the member axis, or None for one agent.
-        action_low, action_high: the action box the actor squashes into.
+        action_low, action_high: the action box the actor squashes into (the env's: a float, or
+            one float per action dimension).
         extra: more JSON-serialisable facts to keep in ``policy.json`` (e.g. the members' seeds).
 
     Returns:
@@ -120,7 +122,7 @@ def save_policy(path: str | Path, actor_params: Params, obs_stats: RunningStats,
     meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "config": config.to_dict(), "versions": versions,
             "env_steps": None if env_steps is None else int(env_steps), "members": members,
             "observation_size": observation_size, "action_size": action_size,
-            "action_low": float(action_low), "action_high": float(action_high), **(extra or {})}
+            "action_low": _bound_json(action_low), "action_high": _bound_json(action_high), **(extra or {})}
     with files.written_dir(path) as tmp:
         tree = {"actor": actor_params, "obs_stats": _stats_dict(obs_stats)}
         with ocp.StandardCheckpointer() as checkpointer:
@@ -130,21 +132,23 @@ def save_policy(path: str | Path, actor_params: Params, obs_stats: RunningStats,
 
 
 def save_run_policy(run_dir: str | Path, state, config: Config, versions: dict[str, str], *, observation_size: int,
-                    action_size: int, extra: dict[str, Any] | None = None) -> Path:
-    """Writes ``state``'s policy as ``run_dir/policies/<env_steps>/`` (``runner.train``'s saver)."""
+                    action_size: int, extra: dict[str, Any] | None = None, **box) -> Path:
+    """Writes ``state``'s policy as ``run_dir/policies/<env_steps>/`` (``runner.train``'s saver);
+    ``box``: ``action_low`` and ``action_high``, as ``save_policy`` takes them."""
     steps = int(state.env_steps)
     return save_policy(Path(run_dir) / POLICIES / str(steps), state.actor_params, state.obs_stats, config, versions,
-                       env_steps=steps, observation_size=observation_size, action_size=action_size, extra=extra)
+                       env_steps=steps, observation_size=observation_size, action_size=action_size, extra=extra,
+                       **box)
 
 
 def save_population_policies(path: str | Path, states, config: Config, versions: dict[str, str], *,
                              observation_size: int, action_size: int, seeds: list[int] | None = None,
-                             extra: dict[str, Any] | None = None) -> Path:
+                             extra: dict[str, Any] | None = None, **box) -> Path:
     """Writes a vmapped population's policies (a leading member axis) as one policy folder."""
     members = int(jax.tree.leaves(states.actor_params)[0].shape[0])
     steps = np.asarray(states.env_steps).reshape(-1)[0]  # shared by all members (population_axes)
     return save_policy(path, states.actor_params, states.obs_stats, config, versions, env_steps=int(steps),
-                       members=members, extra={**(extra or {}), **({"seeds": seeds} if seeds is not None else {})},
+                       members=members, extra={**(extra or {}), **({"seeds": seeds} if seeds is not None else {})}, **box,
                        observation_size=observation_size, action_size=action_size)
 
 
@@ -310,6 +314,17 @@ def _stats_dict(stats) -> dict | None:
     return dict(stats)
 
 
+def _bound_json(bound) -> float | list[float]:
+    """An end of the action box as policy.json keeps it: a number, or a list per dimension."""
+    values = np.asarray(bound, np.float64)
+    return float(values) if values.ndim == 0 else [float(v) for v in values]
+
+
+def _bound_read(bound) -> float | tuple[float, ...]:
+    """An end of the action box as the actor takes it (``networks.Actor``: a float or a tuple)."""
+    return float(bound) if np.ndim(bound) == 0 else tuple(float(v) for v in bound)
+
+
 def _checked(actor, stats, config: Config, path: Path, layout: str, env_steps, members, low, high,
              observation_size, action_size) -> SavedPolicy:
     """Checks the arrays against the policy parameters of the actor that ``config``'s algorithm
@@ -337,5 +352,5 @@ def _checked(actor, stats, config: Config, path: Path, layout: str, env_steps, m
         stats = RunningStats(**{k: np.asarray(v) for k, v in stats.items()})
     return SavedPolicy(actor_params=jax.tree.map(np.asarray, actor), obs_stats=stats, config=config,
                        env_steps=None if env_steps is None else int(env_steps), members=members,
-                       observation_size=observation_size, action_size=action_size, action_low=float(low),
-                       action_high=float(high), path=path, layout=layout)
+                       observation_size=observation_size, action_size=action_size, action_low=_bound_read(low),
+                       action_high=_bound_read(high), path=path, layout=layout)
