@@ -17,6 +17,7 @@ relatively.
 
 from __future__ import annotations
 
+import importlib
 import importlib.util
 import inspect
 
@@ -24,11 +25,9 @@ from . import quiet
 
 quiet.install()  # before brax and MuJoCo are first imported: their known import and deprecation messages
 
-from .maze import FourSolutionMaze  # noqa: E402
-from .probes import ConstantReward, NanReward, OneStepBandit  # noqa: E402
 from .registry import (  # noqa: E402
-    DEFAULT_EPISODE_LENGTH, EnvError, EnvFacts, EnvInfo, EnvSpec, check_env_kwargs, describe, describe_env, env_names,
-    get_spec, make_env, register_env, wrap_env,
+    DEFAULT_EPISODE_LENGTH, DeferredFactory, EnvError, EnvFacts, EnvInfo, EnvSpec, check_env_kwargs, describe,
+    describe_env, env_names, get_spec, make_env, register_env, wrap_env,
 )
 
 MAZE = "four_solution_maze"
@@ -44,8 +43,8 @@ BRAX_SIZES = {"hopper": (11, 3), "walker2d": (17, 6), "halfcheetah": (17, 6), "a
 (``EnvFacts``; tests/test_registry.py checks them against a traced reset)."""
 
 __all__ = [
-    "BRAX_BACKENDS", "BRAX_ENVS", "DEFAULT_ENV", "DEFAULT_EPISODE_LENGTH", "EnvError", "EnvFacts", "EnvInfo", "EnvSpec",
-    "MAZE", "PROBE_ENVS",
+    "BRAX_BACKENDS", "BRAX_ENVS", "DEFAULT_ENV", "DEFAULT_EPISODE_LENGTH", "DeferredFactory", "EnvError", "EnvFacts",
+    "EnvInfo", "EnvSpec", "MAZE", "PROBE_ENVS",
     "check_env_kwargs", "describe", "describe_env", "env_names", "get_spec", "make_env", "register_env", "wrap_env",
 ]
 
@@ -82,20 +81,24 @@ def _brax_settings(name: str):
     return settings
 
 
-register_env(MAZE, FourSolutionMaze, episode_length=None, source="zospi_jax",
+# The built-ins register by import path with declared facts: listing them (``zospi envs``) imports
+# neither jax nor brax; building one imports its module. A probe's time limit is its class's
+# ``episode_length``.
+register_env(MAZE, "zospi_jax.envs.maze:FourSolutionMaze", episode_length=None, source="zospi_jax",
              facts=EnvFacts(2, 2, episode_length=2 * 32))  # 2N steps at the default size N = 32
-register_env("probe_two_peak", lambda: OneStepBandit("two_peak"), episode_length=OneStepBandit.episode_length,
-             source="zospi_jax", facts=EnvFacts(1, 1))
-register_env("probe_quadratic", lambda: OneStepBandit("quadratic"), episode_length=OneStepBandit.episode_length,
-             source="zospi_jax", facts=EnvFacts(1, 1))
-register_env("probe_narrow_far", lambda: OneStepBandit("narrow_far"), episode_length=OneStepBandit.episode_length,
-             source="zospi_jax", facts=EnvFacts(1, 1))
-register_env("probe_multi_peak_6d", lambda: OneStepBandit("multi_peak_6d"),
-             episode_length=OneStepBandit.episode_length, source="zospi_jax", facts=EnvFacts(1, 6))
-register_env("probe_constant", ConstantReward, episode_length=ConstantReward.episode_length, source="zospi_jax",
-             facts=EnvFacts(1, 1))
-register_env("probe_nan", NanReward, episode_length=NanReward.episode_length, source="zospi_jax",
-             facts=EnvFacts(1, 1))
+_PROBES = "zospi_jax.envs.probes"
+register_env("probe_two_peak", DeferredFactory(f"{_PROBES}:OneStepBandit", "two_peak"), episode_length=None,
+             source="zospi_jax", facts=EnvFacts(1, 1, episode_length=1))
+register_env("probe_quadratic", DeferredFactory(f"{_PROBES}:OneStepBandit", "quadratic"), episode_length=None,
+             source="zospi_jax", facts=EnvFacts(1, 1, episode_length=1))
+register_env("probe_narrow_far", DeferredFactory(f"{_PROBES}:OneStepBandit", "narrow_far"), episode_length=None,
+             source="zospi_jax", facts=EnvFacts(1, 1, episode_length=1))
+register_env("probe_multi_peak_6d", DeferredFactory(f"{_PROBES}:OneStepBandit", "multi_peak_6d"),
+             episode_length=None, source="zospi_jax", facts=EnvFacts(1, 6, episode_length=1))
+register_env("probe_constant", f"{_PROBES}:ConstantReward", episode_length=None, source="zospi_jax",
+             facts=EnvFacts(1, 1, episode_length=10))
+register_env("probe_nan", f"{_PROBES}:NanReward", episode_length=None, source="zospi_jax",
+             facts=EnvFacts(1, 1, episode_length=10))
 for _name in BRAX_ENVS:
     register_env(_name, _brax_factory(_name), episode_length=BRAX_EPISODE_LENGTH, source="brax",
                  facts=EnvFacts(*BRAX_SIZES[_name]), settings=_brax_settings(_name))
@@ -104,3 +107,15 @@ if importlib.util.find_spec("gymnax") is not None:
 
     for _name in GYMNAX_ENVS:
         register_gymnax(_name)
+
+
+_CLASSES = {"FourSolutionMaze": "maze", "OneStepBandit": "probes", "ConstantReward": "probes", "NanReward": "probes"}
+
+
+def __getattr__(name: str):
+    """The built-in env classes, imported on first use (PEP 562), like the envs themselves."""
+    if name in _CLASSES:
+        value = getattr(importlib.import_module(f"{__name__}.{_CLASSES[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -10,6 +10,11 @@ auto-reset so that it can keep the true final observation.
 A dict of specs rather than a library: brax's own registry (``brax.envs.register_environment``)
 takes only a class and keeps no time limit, action box or source, which the trainer and
 ``zospi envs`` need.
+
+A factory may be given as its import path (``"my_pkg.envs:MyEnv"``), imported when the env is
+first built or its settings checked; with declared ``EnvFacts`` the env is then listed without
+importing it (the built-ins register so: ``zospi envs`` imports neither jax nor brax). This
+module imports them only where an env is built or wrapped.
 """
 
 from __future__ import annotations
@@ -21,10 +26,9 @@ import numbers
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Mapping, Sequence, Union
 
-import jax
+import importlib
+
 import numpy as np
-from brax.envs.base import Env
-from brax.envs.wrappers.training import EpisodeWrapper
 
 Bound = Union[float, tuple[float, ...]]
 """One end of the action box: a float for every action dimension, or one float per dimension."""
@@ -56,6 +60,8 @@ class EnvInfo:
         """Length of an observation. Found by tracing ``reset`` (``jax.eval_shape``), not by
         brax's ``env.observation_size``, which runs a reset op by op: hundreds of small compiles,
         over a minute for MJX hopper on 2 CPU cores."""
+        import jax
+
         return jax.eval_shape(self.env.reset, jax.random.PRNGKey(0)).obs.shape[-1]
 
     @property
@@ -87,12 +93,47 @@ class EnvFacts:
     action_high: Bound | None = None
 
 
+class DeferredFactory:
+    """A factory named by its import path (``"module:QualName"``) and imported on first use, with
+    leading arguments bound (``DeferredFactory("pkg.mod:Bandit", "two_peak")`` builds
+    ``Bandit("two_peak", **env_kwargs)``). Its signature is the target's less those arguments, so
+    settings are checked as for the target itself."""
+
+    def __init__(self, path: str, *args: Any):
+        module, sep, qualname = path.partition(":")
+        if not sep or not module or not qualname:
+            raise EnvError(f"an env factory's import path is 'module:QualName', got {path!r}")
+        self.path, self.args = path, args
+
+    @functools.cached_property
+    def target(self) -> Callable[..., Any]:
+        module, _, qualname = self.path.partition(":")
+        try:
+            found: Any = importlib.import_module(module)
+            for part in qualname.split("."):
+                found = getattr(found, part)
+        except (ImportError, AttributeError) as err:
+            raise EnvError(f"env factory {self.path!r} cannot be imported: {err}") from None
+        return functools.partial(found, *self.args) if self.args else found
+
+    @property
+    def __signature__(self) -> inspect.Signature:
+        return inspect.signature(self.target)
+
+    def __call__(self, **env_kwargs: Any):
+        return self.target(**env_kwargs)
+
+    def __repr__(self) -> str:
+        return f"DeferredFactory({', '.join(map(repr, (self.path, *self.args)))})"
+
+
 @dataclass(frozen=True)
 class EnvSpec:
     """A registered env: how to build it and the facts ``wrap_env`` needs about it."""
 
     name: str
     factory: Callable[..., Env]
+    """Builds the env from its settings (a ``DeferredFactory`` where it was registered by import path)."""
     episode_length: int | None
     """Time limit in steps; None: the built env's own ``episode_length`` attribute."""
     action_low: Bound | None
@@ -110,7 +151,7 @@ class EnvSpec:
 _REGISTRY: dict[str, EnvSpec] = {}
 
 
-def register_env(name: str, factory: Callable[..., Env], *, episode_length: int | None,
+def register_env(name: str, factory: Callable[..., Env] | str, *, episode_length: int | None,
                  action_low: Bound | Sequence[float] | None = -1.0,
                  action_high: Bound | Sequence[float] | None = 1.0, source: str = "user",
                  facts: EnvFacts | None = None, settings: Callable[[], Mapping[str, Any] | None] | None = None,
@@ -122,7 +163,8 @@ def register_env(name: str, factory: Callable[..., Env], *, episode_length: int 
         factory: ``factory(**env_kwargs) -> brax Env`` whose observations are flat vectors;
             its keyword arguments are the env's settings (``Config.env_kwargs``), checked
             against its signature before anything is built: names it takes, and a value of
-            the type of the parameter's default (``check_env_kwargs``).
+            the type of the parameter's default (``check_env_kwargs``). Or its import path,
+            ``"module:QualName"``, imported when first needed (``DeferredFactory``).
         episode_length: time limit in steps (truncation, not termination); None reads the
             built env's ``episode_length`` attribute (for limits that depend on a setting).
         action_low, action_high: the action box, a float or one float per action dimension;
@@ -144,6 +186,8 @@ def register_env(name: str, factory: Callable[..., Env], *, episode_length: int 
         raise EnvError(f"env {name!r} is already registered (pass overwrite=True to replace it)")
     if episode_length is not None and (not isinstance(episode_length, int) or episode_length <= 0):
         raise EnvError(f"episode_length of env {name!r} must be a positive integer or None, got {episode_length!r}")
+    if isinstance(factory, str):
+        factory = DeferredFactory(factory)
     if facts is not None:
         facts = replace(facts, action_low=_bound(facts.action_low), action_high=_bound(facts.action_high))
     spec = EnvSpec(name, factory, episode_length, _bound(action_low), _bound(action_high), source, dict(meta), facts,
@@ -286,6 +330,9 @@ def wrap_env(env: Env, *, episode_length: int | None = None, action_low: Bound |
         The ``EnvInfo``; the training time limit is ``env.train_episode_length`` where the env
         sets one (a probe env's long training episodes), else ``episode_length``.
     """
+    from brax.envs.base import Env
+    from brax.envs.wrappers.training import EpisodeWrapper
+
     if not isinstance(env, Env):
         raise EnvError(f"env must be a brax.envs.base.Env instance, got {type(env).__name__}")
     length = episode_length or getattr(env, "episode_length", None) or DEFAULT_EPISODE_LENGTH
