@@ -156,3 +156,17 @@ def test_every_config_the_repository_stores_still_loads():
             if "n_global" in values and config.algo_settings is not None and hasattr(config.algo_settings, "n_global"):
                 assert config.algo_settings.n_global == values["n_global"], path
     assert loaded >= 50 and flat >= 50, (loaded, flat)
+
+
+def test_a_configs_settings_are_read_and_checked_once_and_equal_a_fresh_read(monkeypatch):
+    from zospi_jax.algos.registry import Algorithm
+    from zospi_jax.config import settings_mapping
+
+    reads = []
+    original = Algorithm.read_settings
+    monkeypatch.setattr(Algorithm, "read_settings", lambda self, values: reads.append(values) or original(self, values))
+    config = Config(algo="td3", algo_kwargs={"actor_every": 1, "target_noise": 0.3})
+    settings = config.algo_settings
+    assert len(reads) == 1 and config.algo_settings is settings and settings.actor_every == 1
+    assert settings == original(config.algorithm, settings_mapping(config.algo_kwargs))
+    assert config.replace(seed=3).algo_settings == settings and len(reads) == 2

@@ -185,7 +185,9 @@ class Config:
 
     def __post_init__(self):
         object.__setattr__(self, "env_kwargs", canonical_env_kwargs(self.env_kwargs))
-        object.__setattr__(self, "algo_kwargs", non_default_settings(read_algo_settings(self.algo, self.algo_kwargs)))
+        settings = read_algo_settings(self.algo, self.algo_kwargs)
+        object.__setattr__(self, "algo_kwargs", non_default_settings(settings))
+        self.__dict__["algo_settings"] = settings  # the cached_property below, read once here
         validate(self)
 
     # --- derived ---------------------------------------------------------------------------
@@ -197,7 +199,8 @@ class Config:
     @functools.cached_property
     def algo_settings(self) -> Any:
         """The algorithm's settings object (its module's dataclass, ``algo_kwargs`` over its
-        defaults), or None for an algorithm that declares none."""
+        defaults), or None for an algorithm that declares none; ``__post_init__`` fills it in as
+        it checks them."""
         return self.algorithm.read_settings(settings_mapping(self.algo_kwargs))
 
     @property
