@@ -189,9 +189,9 @@ def register_env(name: str, factory: Callable[..., Env] | str, *, episode_length
     if isinstance(factory, str):
         factory = DeferredFactory(factory)
     if facts is not None:
-        facts = replace(facts, action_low=_bound(facts.action_low), action_high=_bound(facts.action_high))
-    spec = EnvSpec(name, factory, episode_length, _bound(action_low), _bound(action_high), source, dict(meta), facts,
-                   settings)
+        facts = replace(facts, action_low=action_bound(facts.action_low), action_high=action_bound(facts.action_high))
+    spec = EnvSpec(name, factory, episode_length, action_bound(action_low), action_bound(action_high), source,
+                   dict(meta), facts, settings)
     if facts is not None and None in _listed(spec).values():
         raise EnvError(f"facts of env {name!r} must give the time limit and action box that the registration "
                        "leaves to the built env")
@@ -336,8 +336,8 @@ def wrap_env(env: Env, *, episode_length: int | None = None, action_low: Bound |
     if not isinstance(env, Env):
         raise EnvError(f"env must be a brax.envs.base.Env instance, got {type(env).__name__}")
     length = episode_length or getattr(env, "episode_length", None) or DEFAULT_EPISODE_LENGTH
-    low = _bound(action_low if action_low is not None else getattr(env, "action_low", -1.0))
-    high = _bound(action_high if action_high is not None else getattr(env, "action_high", 1.0))
+    low = action_bound(action_low if action_low is not None else getattr(env, "action_low", -1.0))
+    high = action_bound(action_high if action_high is not None else getattr(env, "action_high", 1.0))
     size = env.action_size
     for end, value in (("action_low", low), ("action_high", high)):
         if isinstance(value, tuple) and len(value) != size:
@@ -380,8 +380,10 @@ def _listed(spec: EnvSpec) -> dict[str, Any]:
             "action_high": pick(facts.action_high, spec.action_high)}
 
 
-def _bound(value) -> Bound | None:
-    """A float, or a tuple of floats for per-dimension bounds (hashable, for flax modules)."""
+def action_bound(value) -> Bound | None:
+    """One end of an action box as the trainer and the actor take it (``Bound``): a float, or a
+    tuple of floats for per-dimension bounds (hashable, for flax modules); a number, a list or an
+    array in, as given or as a policy.json keeps it."""
     if value is None:
         return None
     array = np.asarray(value, dtype=np.float64)

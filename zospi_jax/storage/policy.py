@@ -32,6 +32,7 @@ from zospi_jax.storage import files, legacy
 from zospi_jax.config import Config, ConfigError
 from zospi_jax.core.networks import Params
 from zospi_jax.core.normalization import RunningStats, normalize
+from zospi_jax.envs.registry import action_bound
 
 FORMAT = "zospi-policy"
 FORMAT_VERSION = 1
@@ -122,7 +123,7 @@ def save_policy(path: str | Path, actor_params: Params, obs_stats: RunningStats,
     meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "config": config.to_dict(), "versions": versions,
             "env_steps": None if env_steps is None else int(env_steps), "members": members,
             "observation_size": observation_size, "action_size": action_size,
-            "action_low": _bound_json(action_low), "action_high": _bound_json(action_high), **(extra or {})}
+            "action_low": action_bound(action_low), "action_high": action_bound(action_high), **(extra or {})}
     with files.written_dir(path) as tmp:
         tree = {"actor": actor_params, "obs_stats": _stats_dict(obs_stats)}
         with ocp.StandardCheckpointer() as checkpointer:
@@ -314,17 +315,6 @@ def _stats_dict(stats) -> dict | None:
     return dict(stats)
 
 
-def _bound_json(bound) -> float | list[float]:
-    """An end of the action box as policy.json keeps it: a number, or a list per dimension."""
-    values = np.asarray(bound, np.float64)
-    return float(values) if values.ndim == 0 else [float(v) for v in values]
-
-
-def _bound_read(bound) -> float | tuple[float, ...]:
-    """An end of the action box as the actor takes it (``networks.Actor``: a float or a tuple)."""
-    return float(bound) if np.ndim(bound) == 0 else tuple(float(v) for v in bound)
-
-
 def _checked(actor, stats, config: Config, path: Path, layout: str, env_steps, members, low, high,
              observation_size, action_size) -> SavedPolicy:
     """Checks the arrays against the policy parameters of the actor that ``config``'s algorithm
@@ -333,6 +323,7 @@ def _checked(actor, stats, config: Config, path: Path, layout: str, env_steps, m
     if not actor or not isinstance(observation_size, int) or not isinstance(action_size, int):
         raise PolicyError(f"{str(path)!r} holds no actor parameters of a zospi actor, or not its sizes")
     lead = () if members is None else (int(members),)
+    low, high = action_bound(low), action_bound(high)
     algorithm = config.algorithm
     model = algorithm.make_actor(config, action_size, low, high)
     expected = jax.eval_shape(lambda: algorithm.policy_params(model.init(jax.random.PRNGKey(0),
@@ -352,5 +343,5 @@ def _checked(actor, stats, config: Config, path: Path, layout: str, env_steps, m
         stats = RunningStats(**{k: np.asarray(v) for k, v in stats.items()})
     return SavedPolicy(actor_params=jax.tree.map(np.asarray, actor), obs_stats=stats, config=config,
                        env_steps=None if env_steps is None else int(env_steps), members=members,
-                       observation_size=observation_size, action_size=action_size, action_low=_bound_read(low),
-                       action_high=_bound_read(high), path=path, layout=layout)
+                       observation_size=observation_size, action_size=action_size, action_low=low,
+                       action_high=high, path=path, layout=layout)
