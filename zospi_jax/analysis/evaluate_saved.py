@@ -10,7 +10,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from zospi_jax.envs import EnvError, EnvInfo, env_names, make_env, wrap_env
+from zospi_jax.envs import DeferredFactory, EnvError, EnvInfo, env_names, make_env, wrap_env
 from zospi_jax.storage.policy import PolicyError, SavedPolicy, read_policy
 
 
@@ -19,14 +19,15 @@ def env_for(saved: SavedPolicy, name: str | None = None) -> EnvInfo:
     refused unless its observation and action sizes are the policy's."""
     config = saved.config
     name = name or config.env
+    env_object = name == config.env and name not in env_names() and saved.env is not None  # the run trained on one
     try:
-        if name == config.env and name not in env_names() and (saved.env or {}).get("import_path"):
-            info = _env_object(saved.env["import_path"], config)  # the run trained on an env object
+        if env_object and saved.env.get("import_path"):
+            info = _env_object(saved.env["import_path"], config)
         else:
             info = make_env(name, env_kwargs=config.env_settings if name == config.env else {},
                             backend=config.backend, episode_length=config.episode_length)
     except EnvError as err:
-        if name == config.env and name not in env_names() and saved.env is not None:
+        if env_object:
             raise PolicyError(f"{err}; the run trained on an env object of class {saved.env.get('class')} that has "
                               "no import path (a class defined in __main__ or in a function): pass an env of "
                               "the same sizes with --env, or register it (envs.register_env)") from None
@@ -43,16 +44,10 @@ def _env_object(import_path: str, config) -> EnvInfo:
     """The env object a run trained on, rebuilt from its class's import path (``module:QualName``)
     with no arguments beyond the run's ``env_kwargs``; a class that cannot be so built is one
     ``EnvError`` naming it."""
-    import importlib
-
-    module_name, _, qualname = import_path.partition(":")
     try:
-        kind = importlib.import_module(module_name)
-        for part in qualname.split("."):
-            kind = getattr(kind, part)
-    except (ImportError, AttributeError) as err:
-        raise EnvError(f"the run's env object {import_path} cannot be imported ({err}); give --plugin with the "
-                       "module that defines it") from None
+        kind = DeferredFactory(import_path).target
+    except EnvError as err:
+        raise EnvError(f"the run's env object: {err}; give --plugin with the module that defines it") from None
     try:
         raw = kind(**config.env_settings)
     except TypeError as err:

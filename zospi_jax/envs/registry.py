@@ -113,7 +113,7 @@ class DeferredFactory:
             for part in qualname.split("."):
                 found = getattr(found, part)
         except (ImportError, AttributeError) as err:
-            raise EnvError(f"env factory {self.path!r} cannot be imported: {err}") from None
+            raise EnvError(f"{self.path!r} cannot be imported: {err}") from None
         return functools.partial(found, *self.args) if self.args else found
 
     @property
