@@ -53,3 +53,16 @@ def test_an_env_registered_by_import_path_is_checked_by_its_targets_signature_an
         register_env("test_deferred_bad", "no_colon", episode_length=5)
     assert "test_deferred_bad" not in env_names()
     assert get_spec("test_deferred_maze").source == "user"
+
+
+def test_the_startup_benchmark_times_every_command_and_records_what_each_imported(tmp_path, capsys):
+    import json
+
+    from experiments import startup
+
+    assert startup.main(["--repeats", "1", "--out", str(tmp_path)]) == 0
+    record = json.loads((tmp_path / "startup.json").read_text())
+    assert set(record["results"]) == set(startup.COMMANDS) and record["provenance"]["command"]
+    assert record["results"]["zospi envs"]["imports"] == [] and record["results"]["import jax"]["imports"] == ["jax"]
+    assert all(len(r["seconds"]) == 1 and r["median"] > 0 for r in record["results"].values())
+    assert "| zospi envs |" in capsys.readouterr().out
