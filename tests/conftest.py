@@ -14,16 +14,23 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 # Most of the suite's time is compiling programs that then run a few steps, so XLA's CPU backend
-# runs LLVM at -O0 (--xla_backend_optimization_level=0): the same programs in less optimised
-# machine code (results may differ from -O2's in the last bits). On 2 cores the suite took 924 s
-# instead of 1,144 s, though the learning tests ran 1.2-2.5x slower; the two
-# maze learning tests therefore train at -O2 in a fresh process (the `optimised` fixture below).
-# Workers and the subprocesses tests start inherit it; an XLA_FLAGS of yours that sets the
-# level is kept.
-_O0 = "--xla_backend_optimization_level=0"
-if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_O0}".strip()
-    os.environ["ZOSPI_TESTS_SET_O0"] = "1"  # so that workers know the flag is the suite's, not yours
+# compiles for speed of compiling:
+# * LLVM at -O0 (--xla_backend_optimization_level=0): the same programs in less optimised machine
+#   code. On 2 cores the suite took 924 s instead of 1,144 s.
+# * the older LLVM IR emitters for fusions instead of the MLIR fusion emitters
+#   (--xla_cpu_use_fusion_emitters=false): at -O0 the maze chunk of tests/test_faults.py compiled
+#   in 1.9 s instead of 4.5 s, MJX hopper's locomotion chunk in 19 s instead of 33 s and its
+#   initial state in 5 s instead of 13 s (a compile each, one process per setting).
+# Results may differ from the default flags' in the last bits, and the learning tests ran 1.2-2.5x
+# slower, so those train at XLA's defaults in a fresh process (the `optimised` fixture below).
+# Workers and the subprocesses tests start inherit the flags; an XLA_FLAGS of yours that sets
+# either is kept as it is.
+_SUITE_FLAGS = {"xla_backend_optimization_level": "--xla_backend_optimization_level=0",
+                "xla_cpu_use_fusion_emitters": "--xla_cpu_use_fusion_emitters=false"}
+_ADDED = [flag for name, flag in _SUITE_FLAGS.items() if name not in os.environ.get("XLA_FLAGS", "")]
+if _ADDED:
+    os.environ["XLA_FLAGS"] = " ".join([os.environ.get("XLA_FLAGS", ""), *_ADDED]).strip()
+    os.environ["ZOSPI_TESTS_ADDED_FLAGS"] = " ".join(_ADDED)  # so that workers know which flags are the suite's
 
 # One persistent compilation cache for the whole run, shared by both xdist workers and by every
 # subprocess a test starts (they inherit the environment): many tests build the same programs
@@ -56,14 +63,14 @@ def pytest_unconfigure(config):
 
 @pytest.fixture
 def optimised():
-    """Runs a Python snippet in a fresh process at XLA's default LLVM level and returns the JSON it
-    prints last. For the learning tests, whose time is running, not compiling: at the suite's -O0
-    the ZOSPI one ran 2.3x slower alone (115 s against 49 s). An optimisation
-    level you set yourself is kept."""
+    """Runs a Python snippet in a fresh process with XLA's default CPU compiler flags (without the
+    suite's, above) and returns the JSON it prints last. For the learning tests, whose time is
+    running, not compiling: at the suite's -O0 the ZOSPI one ran 2.3x slower alone (115 s against
+    49 s). Flags you set yourself are kept."""
     def run(code: str):
         env = dict(os.environ)
-        if env.pop("ZOSPI_TESTS_SET_O0", None):
-            env["XLA_FLAGS"] = env.get("XLA_FLAGS", "").replace(_O0, "").strip()
+        added = env.pop("ZOSPI_TESTS_ADDED_FLAGS", "").split()
+        env["XLA_FLAGS"] = " ".join(f for f in env.get("XLA_FLAGS", "").split() if f not in added)
         done = subprocess.run([sys.executable, "-c", code], env=env, cwd=Path(__file__).parent.parent,
                               capture_output=True, text=True)
         assert done.returncode == 0, done.stderr[-4000:]
