@@ -69,8 +69,9 @@ def test_it_trains_on_a_probe_as_a_population_saves_evaluates_and_resumes(tmp_pa
     np.testing.assert_array_equal(np.asarray(resumed.metrics["eval_return"]), returns)  # bit for bit
     rows = member_metrics(train_population(Config.from_dict(dict(algo="redq_like", **{**PROBE, "total_steps": 2000})), seeds=[0, 1]))
     assert sorted(rows) == [0, 1] and all(np.all(np.isfinite(r["eval_return"])) for r in rows.values())
-    # Member 0 of the population is seed 0's run: the same evaluations as the first two of the straight run.
-    np.testing.assert_array_equal(rows[0]["eval_return"], returns[:2])
+    # Member 0 of the population is seed 0's run: the evaluations of the first two of the straight run,
+    # up to float rounding (the vmapped program may round otherwise, as tests/test_population.py allows).
+    np.testing.assert_allclose(rows[0]["eval_return"], returns[:2], rtol=1e-5, atol=1e-5)
 
 
 def test_targets_move_only_where_the_algorithm_reads_them():
