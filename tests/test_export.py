@@ -27,10 +27,12 @@ def test_training_chunk_lowers_for_tpu_and_cuda(case):
     trainer = make_trainer(config)
     hp = config.hyperparams()
     state = jax.eval_shape(trainer.init, jax.random.PRNGKey(0), hp)
-    for platform in ("tpu", "cuda"):
-        module = export.export(jax.jit(trainer.train_chunk), platforms=(platform,))(state, hp).mlir_module()
-        targets = set(re.findall(r'call_target_name = "([^"]+)"', module))
-        assert not {t for t in targets if "callback" in t.lower()}, targets  # no host round trips
-        assert not targets - {"Sharding", "SPMDFullToShardShape", "SPMDShardToFullShape"}, targets
-        assert "f64" not in module  # TPUs have no native float64
-        assert "stablehlo.while" in module  # the scan over iterations stayed a loop
+    # One export for both platforms (traced once): a module that runs on either.
+    exported = export.export(jax.jit(trainer.train_chunk), platforms=("tpu", "cuda"))(state, hp)
+    assert exported.platforms == ("tpu", "cuda")
+    module = exported.mlir_module()
+    targets = set(re.findall(r'call_target_name = "([^"]+)"', module))
+    assert not {t for t in targets if "callback" in t.lower()}, targets  # no host round trips
+    assert not targets - {"Sharding", "SPMDFullToShardShape", "SPMDShardToFullShape"}, targets
+    assert "f64" not in module  # TPUs have no native float64
+    assert "stablehlo.while" in module  # the scan over iterations stayed a loop
