@@ -28,7 +28,6 @@ from typing import Sequence
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
-import optax
 
 from zospi_jax.algos.base import LearnerView, Networks, RunConfig, Schedule
 from zospi_jax.algos.registry import Algorithm, ExtraState, register_algorithm
@@ -158,6 +157,8 @@ def make_actor_loss(nets: Networks, config: RunConfig):
 
 def make_temperature(nets: Networks, config: RunConfig) -> ExtraState:
     """log alpha and its Adam state; stepped after every actor step on that step's mean log pi."""
+    import optax  # here, as in base.default_optimizers: `zospi algos` imports the algorithms without it
+
     settings = config.algo_settings
     target_entropy = settings.target_entropy_per_dim * nets.actor.action_size
     optimizer = optax.adam(settings.alpha_lr)
