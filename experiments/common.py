@@ -67,6 +67,20 @@ write_json = files.write_json
 """Writes JSON atomically (``zospi_jax.storage.files``): a call cut short never leaves half a file."""
 
 
+def machine() -> dict[str, Any]:
+    """This machine's CPU (cores and model, from /proc/cpuinfo where there is one) and memory."""
+    import os
+
+    model, memory = None, None
+    with contextlib.suppress(OSError):
+        model = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                      if line.startswith("model name")), None)
+    with contextlib.suppress(OSError, StopIteration, ValueError):
+        memory = round(int(next(line.split()[1] for line in Path("/proc/meminfo").read_text().splitlines()
+                                if line.startswith("MemTotal:"))) / 2**20, 1)
+    return {"cpus": os.cpu_count(), "cpu_model": model, "memory_gib": memory}
+
+
 def write_versions(out: Path, args: Any, **extra: Any) -> Path:
     """``versions.json`` in ``out``: this process's provenance (command, date, commit, versions,
     device) and the script's arguments."""

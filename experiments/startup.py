@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from experiments.common import markdown_table, write_json
+from experiments.common import machine, markdown_table, write_json
 from zospi_jax.storage.provenance import provenance
 
 _REPORT = ("import sys, atexit; atexit.register(lambda: print('MODULES', json.dumps(sorted(m for m in "
@@ -31,6 +31,13 @@ COMMANDS = {
     "import ml_dtypes": "import ml_dtypes",
 }
 """Each command as the Python code a fresh interpreter runs (``zospi X`` is ``cli.main(['X'])``)."""
+
+
+def table(record: dict) -> str:
+    """docs/results/runtime.md's startup table, from a ``startup.json``."""
+    return markdown_table(["command", "median s", "range s", "imports"],
+                          [[name, f"{r['median']:.2f}", f"{r['min']:.2f}-{r['max']:.2f}", ", ".join(r["imports"]) or "-"]
+                           for name, r in record["results"].items()])
 
 
 def time_once(code: str) -> tuple[float, list[str]]:
@@ -63,11 +70,9 @@ def main(argv: list[str] | None = None) -> int:
     import ml_dtypes
 
     record = {"repeats": args.repeats, "commands": COMMANDS, "results": rows, "ml_dtypes": ml_dtypes.__version__,
-              "provenance": provenance()}
+              **machine(), "provenance": provenance()}
     write_json(args.out / "startup.json", record)
-    print(markdown_table(["command", "median s", "range s", "imports"],
-                         [[name, f"{r['median']:.2f}", f"{r['min']:.2f}-{r['max']:.2f}", ", ".join(r["imports"]) or "-"]
-                          for name, r in rows.items()]), end="")
+    print(table(record), end="")
     print(f"({args.repeats} fresh processes each; ml_dtypes {ml_dtypes.__version__}; wrote {args.out / 'startup.json'})")
     return 0
 
