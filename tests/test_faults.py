@@ -157,7 +157,8 @@ def _evaluations(result) -> list[float]:
     return [float(x) for x in result.metrics["eval_return"][0]]
 
 
-def test_a_failed_write_stops_the_run_with_one_error_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch):
+@pytest.mark.parametrize("code", [errno.ENOSPC, errno.EACCES], ids=["no-space-left", "permission-denied"])
+def test_a_failed_write_stops_the_run_with_one_error_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch, code):
     config = _config()
     reference = _evaluations(driver.run([config], progress=False))
     real_save, calls = checkpointing.Checkpointer.save, []
@@ -165,7 +166,7 @@ def test_a_failed_write_stops_the_run_with_one_error_and_keeps_the_last_good_che
     def failing_save(self, state, meta):
         calls.append(int(state.env_steps))
         if len(calls) == 3:
-            raise OSError(errno.ENOSPC, "No space left on device", str(self.directory / str(int(state.env_steps))))
+            raise OSError(code, os.strerror(code), str(self.directory / str(int(state.env_steps))))
         return real_save(self, state, meta)
 
     monkeypatch.setattr(checkpointing.Checkpointer, "save", failing_save)
@@ -173,7 +174,7 @@ def test_a_failed_write_stops_the_run_with_one_error_and_keeps_the_last_good_che
     with pytest.raises(driver.RunWriteError) as stopped:
         driver.run([config], run_dir=run_dir, progress=False, tensorboard=False)
     message = str(stopped.value)
-    assert "\n" not in message and "No space left on device" in message and "after 120 env steps" in message
+    assert "\n" not in message and os.strerror(code) in message and "after 120 env steps" in message
     good = run_dir / checkpointing.CHECKPOINTS / "80"
     assert str(good) in message
     # The last good checkpoint loads, and the run resumed from it ends as the uninterrupted one.
