@@ -18,9 +18,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 # * LLVM at -O0 (--xla_backend_optimization_level=0): the same programs in less optimised machine
 #   code. On 2 cores the suite took 924 s instead of 1,144 s.
 # * the older LLVM IR emitters for fusions instead of the MLIR fusion emitters
-#   (--xla_cpu_use_fusion_emitters=false): at -O0 the maze chunk of tests/test_faults.py compiled
-#   in 1.9 s instead of 4.5 s, MJX hopper's locomotion chunk in 19 s instead of 33 s and its
-#   initial state in 5 s instead of 13 s (a compile each, one process per setting).
+#   (--xla_cpu_use_fusion_emitters=false): the maze chunk of tests/test_faults.py and MJX hopper's
+#   locomotion chunk compile 1.4-2.4x faster at -O0 (python -m experiments.compile_time;
+#   docs/results/runtime.md).
 # Results may differ from the default flags' in the last bits, and the learning tests ran 1.2-2.5x
 # slower, so those train at XLA's defaults in a fresh process (the `optimised` fixture below).
 # Workers and the subprocesses tests start inherit the flags; an XLA_FLAGS of yours that sets

@@ -1,11 +1,12 @@
 """docs/results/runtime.md holds what the data files say: its start-up table is
 ``experiments.startup.table`` of docs/data/startup/startup.json and its suite table is
-``experiments.suite_time.table`` of docs/data/suite/*.json."""
+``experiments.suite_time.table`` of docs/data/suite/*.json, its compile table
+``experiments.compile_time.table`` of docs/data/compile/compile.json."""
 
 import json
 from pathlib import Path
 
-from experiments import startup, suite_time
+from experiments import compile_time, startup, suite_time
 
 ROOT = Path(__file__).parent.parent
 PAGE = ROOT / "docs/results/runtime.md"
@@ -22,3 +23,6 @@ def test_the_pages_tables_are_the_data_files():
     assert _between(text, "suite") == suite_time.table(records)
     assert all(r["counts"].get("failed", 0) == 0 and r["returncode"] == 0 for r in records)
     assert (ROOT / "docs/figures/suite/seconds-per-file.png").stat().st_size > 0
+    record = json.loads((ROOT / "docs/data/compile/compile.json").read_text())
+    assert _between(text, "compile") == compile_time.table(record)
+    assert set(record["flags"]) == set(compile_time.FLAGS) and record["provenance"]["commit"]
