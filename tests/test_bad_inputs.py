@@ -1,6 +1,7 @@
 """Bad input at the command line, as a new user types it: every case is one ``zospi: error: ...``
 line on standard error and exit status 2, before anything compiles, with nothing written (run in
-this process; tests/test_config.py runs a few as real subprocesses to check for tracebacks)."""
+this process; tests/test_config.py runs one of each kind as a real subprocess, to check for
+tracebacks)."""
 
 from __future__ import annotations
 
@@ -63,6 +64,19 @@ BAD = [
     ("bench --against nosuch", "--against: unknown algorithm 'nosuch'"),
     ("eval nosuchdir", "'nosuchdir' does not exist"),
     ("frobnicate", "unknown command 'frobnicate'"),
+    ("train --reset-redraw nope", "unrecognized option(s) --reset-redraw, nope"),
+    ("train --config-file unknown.yaml", "unknown config key(s) 'nonsense'"),
+    ("train --config-file bad.json", "config file 'bad.json' is not valid YAML/JSON"),
+    ("train --resume existing", "'existing' is not a zospi run folder (no config.json)"),
+    ("train --env gymnax/Pendulum", "unknown env 'gymnax/Pendulum'; did you mean gymnax/Pendulum-v1?"),
+    ("train --env-kwargs size=1", "env 'four_solution_maze' with env_kwargs {'size': 1}: maze size must be an integer >= 2"),
+    ("envs extra", "zospi envs: unrecognized arguments: extra (zospi envs --help)"),
+    ("eval", "zospi eval: the following arguments are required: RUN_DIR"),
+    ("eval existing --chekpoint 5", "unrecognized arguments: --chekpoint 5 (did you mean --checkpoint?)"),
+    ("compare", "zospi compare: the following arguments are required: RUN_DIR"),
+    ("sweep", "Missing from zospi sweep: FILE"),
+    ("sweep nosuch.yaml", "sweep file: 'nosuch.yaml' does not exist"),
+    ("sweep sweep.yaml --outt d", "unrecognized option(s) --outt, d (did you mean --out?)"),
 ]
 
 
@@ -85,6 +99,9 @@ def test_every_bad_input_is_one_error_line_and_exit_2(tmp_path, monkeypatch):
     (tmp_path / "existing").mkdir()
     (tmp_path / "existing" / "metrics.csv").write_text("env_steps,eval_return\n1,2\n")
     (tmp_path / "bad.yaml").write_text("total_steps: [unclosed\n")
+    (tmp_path / "unknown.yaml").write_text("nonsense: 1\n")
+    (tmp_path / "bad.json").write_text('{"seed": 1,}')
+    (tmp_path / "sweep.yaml").write_text("base: {}\n")
     (tmp_path / "td3.yaml").write_text("algo: td3\nn_global: 10\n")  # the file's own algorithm: explicit
     (tmp_path / "norun").mkdir()
     write_run_config(tmp_path / "norun", Config(), {}, [])  # a run folder whose checkpoints are gone

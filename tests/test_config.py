@@ -89,23 +89,13 @@ def _tree_hash(root: Path) -> dict:
 
 
 CLI_BAD = [
-    (["train", "--total-steps", "abc"], None),
-    (["train", "--no-such-flag", "1"], None),
-    (["train", "--algo", "sax"], "did you mean sac"),
-    (["train", "--reset-redraw", "nope"], None),
-    (["train", "--eps-uniform", "2"], "eps_uniform is a probability"),
-    (["train", "--config-file", "missing.yaml"], "does not exist"),
-    (["train", "--config-file", "bad.yaml"], "not valid YAML/JSON"),
-    (["train", "--config-file", "unknown.yaml"], "unknown config key"),
-    (["train", "--run-dir", "existing"], "already exists"),
-    (["train", "--config-file", "bad.json"], "not valid YAML/JSON"),
-    (["train", "--resume", "existing"], "is not a zospi run folder"),
+    (["train", "--total-steps", "abc"], None),  # a parser error
     (["frobnicate"], "unknown command"),
-    (["train", "--env", "gymnax/Pendulum"], "did you mean gymnax/Pendulum-v1"),
-    (["train", "--env-kwargs", "sise=8"], "takes no setting 'sise'; env_kwargs allowed: size, step_penalty"),
-    (["train", "--env-kwargs", "size=1", "--run-dir", "new"], "maze size must be an integer >= 2"),
-    (["envs", "extra"], "unrecognized arguments: extra"),
+    (["train", "--config-file", "bad.yaml"], "not valid YAML/JSON"),  # a file
+    (["train", "--env-kwargs", "size=1", "--run-dir", "new"], "maze size must be an integer >= 2"),  # an env's own check
 ]
+"""One of each kind, as real processes (each starts jax: 2-3 s); tests/test_bad_inputs.py runs every
+case in this process."""
 
 
 @pytest.mark.parametrize("args,message", CLI_BAD)

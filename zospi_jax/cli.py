@@ -21,6 +21,7 @@ touching any existing run folder. A run stopped by the non-finite guard exits wi
 from __future__ import annotations
 
 import argparse
+import difflib
 import contextlib
 import shutil
 import sys
@@ -132,17 +133,24 @@ def tyro_error_line(text: str) -> str:
 def parse_config(args: list[str], default, prog: str, description: str):
     """``tyro.cli(Config, ...)`` whose errors are one ``ConfigError`` line instead of tyro's box
     (``--help`` still prints its help and exits)."""
+    from zospi_jax.config import Config
+
+    return parse_one_line(Config, args, default=default, prog=prog, description=description)
+
+
+def parse_one_line(kind, args: list[str], **tyro_kwargs):
+    """``tyro.cli(kind, args=args, ...)``, its errors one ``ConfigError`` line (``tyro_error_line``)."""
     import contextlib
     import io
 
     import tyro
 
-    from zospi_jax.config import Config, ConfigError
+    from zospi_jax.config import ConfigError
 
     captured = io.StringIO()
     try:
         with contextlib.redirect_stderr(captured):
-            return tyro.cli(Config, args=args, default=default, prog=prog, description=description)
+            return tyro.cli(kind, args=args, **tyro_kwargs)
     except SystemExit as exit_:
         if exit_.code in (0, None):
             sys.stderr.write(captured.getvalue())
@@ -429,8 +437,23 @@ def _bench(argv: list[str]) -> int:
     return 0
 
 
+class _CommandParser(argparse.ArgumentParser):
+    """argparse for the smaller commands (eval, render, compare, envs), its errors one
+    ``zospi: error:`` line as every other error of the CLI (argparse's own are the usage, then the
+    error), with "did you mean" for an option it does not know."""
+
+    def error(self, message: str):
+        options = [o for action in self._actions for o in action.option_strings if o.startswith("--")]
+        unknown = ([a.split("=", 1)[0] for a in message.partition(": ")[2].split() if a.startswith("--")]
+                   if message.startswith("unrecognized arguments") else [])
+        close = difflib.get_close_matches(unknown[0], options, n=1) if unknown else []
+        hint = f" (did you mean {close[0]}?)" if close else ""
+        sys.stderr.write(f"zospi: error: {self.prog}: {message}{hint} ({self.prog} --help)\n")
+        sys.exit(2)
+
+
 def _policy_parser(prog: str, description: str) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=prog, description=description)
+    parser = _CommandParser(prog=prog, description=description)
     parser.add_argument("run_dir", metavar="RUN_DIR", help="a run folder or a saved policy folder")
     parser.add_argument("--checkpoint", type=int, default=None, metavar="STEP",
                         help="the policy saved at this env step (default: the newest)")
@@ -491,7 +514,7 @@ def _render(argv: list[str]) -> int:
 
 
 def _compare(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="zospi compare", description=(
+    parser = _CommandParser(prog="zospi compare", description=(
         "Learning curves of runs and sweep members in one figure (mean over seeds, shaded between the lowest "
         "and highest seed) and a markdown table of final and best returns, written beside it as .md."))
     parser.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run folders or sweep results folders")
@@ -552,7 +575,7 @@ def _envs(argv: list[str]) -> int:
     """Prints one row per registered env. Its sizes are the facts its registration declares
     (``envs.EnvFacts``: nothing is built); an env given with ``--env`` is built and its reset
     traced (``jax.eval_shape``, nothing compiled), as is a registered env that declares none."""
-    parser = argparse.ArgumentParser(prog="zospi envs", description=(
+    parser = _CommandParser(prog="zospi envs", description=(
         "Lists every registered env (envs.register_env adds your own): observation and action sizes, time "
         "limit and action box with its default settings, and its source."))
     parser.add_argument("--env", action="append", default=None, metavar="NAME",
@@ -634,9 +657,14 @@ def main(argv: list[str] | None = None) -> int:
     if command == "bench":
         return _bench(rest)
     if command == "sweep":
-        from zospi_jax.run.sweep import main as sweep_main
+        from zospi_jax.config import ConfigError
+        from zospi_jax.run import sweep
 
-        return sweep_main(rest)
+        try:
+            args = parse_one_line(sweep.SweepArgs, rest, prog="zospi sweep", description=sweep.__doc__)
+        except ConfigError as err:
+            return _error(str(err))
+        return sweep.main(args)
     commands = {"eval": _eval, "render": _render, "compare": _compare}
     if command in commands:
         return commands[command](rest)

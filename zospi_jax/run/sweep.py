@@ -417,9 +417,11 @@ def _check_args(args: SweepArgs) -> None:
                           f"--process-id {args.process_id} --num-processes {args.num_processes}")
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``zospi sweep FILE [--out DIR] [--no-progress] [multi-host options]``."""
-    args = tyro.cli(SweepArgs, args=argv, prog="zospi sweep", description=__doc__)
+def main(argv: list[str] | SweepArgs | None = None) -> int:
+    """``zospi sweep FILE [--out DIR] [--no-progress] [multi-host options]``: the arguments, or
+    the ``SweepArgs`` ``zospi sweep`` parsed (its parse errors one line, ``zospi_jax.cli``)."""
+    args = argv if isinstance(argv, SweepArgs) else tyro.cli(SweepArgs, args=argv, prog="zospi sweep",
+                                                             description=__doc__)
     try:
         _check_args(args)
         load_sweep(args.file)
