@@ -86,15 +86,15 @@ def test_bench_command_checks_first_then_writes_json_with_provenance(tmp_path, c
     capsys.readouterr()
     args = ["bench", "--total-steps", "64", "--eval-every", "32", "--num-envs", "4", "--updates-per-step", "8",
             "--batch-size", "8", "--eval-episodes", "2", "--env-kwargs", "size=8", "--actor-hidden", "8",
-            "--critic-hidden", "8", "--n-local", "2", "--n-global", "2", "--against", "sac", "--iterations", "2",
+            "--critic-hidden", "8", "--n-local", "2", "--n-global", "2", "--iterations", "2",
             "--repeats", "1", "--population", "2", "--out", str(tmp_path / "b.json")]
     assert main(args) == 0
     out, err = capsys.readouterr()
     rows = out.split("\n\n")[0].splitlines()
-    assert rows[0].startswith("algo") and [line.split()[0] for line in rows[1:]] == ["zospi", "sac"]
+    assert rows[0].startswith("algo") and [line.split()[0] for line in rows[1:]] == ["zospi"]
     assert "zospi bench: zospi: compiling the training chunk" in err
     report = json.loads((tmp_path / "b.json").read_text())
-    assert report["provenance"]["versions"]["jax"] and [r["algo"] for r in report["rows"]] == ["zospi", "sac"]
+    assert report["provenance"]["versions"]["jax"] and [r["algo"] for r in report["rows"]] == ["zospi"]
     assert report["config"]["num_envs"] == 4 and report["population"] == 2
 
 

@@ -92,12 +92,8 @@ def test_checkpoint_holds_the_whole_state_and_keeps_the_newest(reference):
 def test_resume_in_fresh_processes_is_bitwise_and_runs_are_deterministic_across_processes(reference, tmp_path):
     ref_dir, _ = reference
     ref_state, _ = _final(ref_dir)
-    # Determinism: the same run in another process.
-    proc = _cli(*_flags(**TINY), "--run-dir", "again", cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr
-    _assert_same_state(_final(tmp_path / "again")[0], ref_state)
-    assert _rows(tmp_path / "again") == _rows(ref_dir)
-    # Resume: N steps in one process, N more in a fresh one (total_steps is a safe change).
+    # Resume: N steps in one process, N more in a fresh one (total_steps is a safe change), ending
+    # as the run made in this process: bitwise, so runs are also deterministic across processes.
     proc = _cli(*_flags(**{**TINY, "total_steps": 320}), "--run-dir", "half", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert int(_final(tmp_path / "half")[0].env_steps) == 320

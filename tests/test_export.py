@@ -1,7 +1,8 @@
 """The whole training chunk lowers for TPU and CUDA on this CPU (``jax.export``), so nothing
 TPU- or GPU-hostile (host callbacks, float64, a backend's custom calls) slips into the jitted
-step: the maze with ZOSPI-UCB (the ensemble and the bootstrap masks), and MJX hopper with ZOSPI
-and the MJX solver settings recommended for TPU (CG, sparse Jacobian)."""
+step: the maze with ZOSPI-UCB (the ensemble and the bootstrap masks). MJX hopper with ZOSPI and the
+MJX solver settings recommended for TPU (CG, sparse Jacobian) is lowered and compiled for a TPU
+chip by tests/test_tpu.py."""
 
 import re
 
@@ -16,9 +17,9 @@ TINY = dict(total_steps=16, eval_every=8, num_envs=2, batch_size=4, buffer_size=
             actor_hidden=(8,), critic_hidden=(8,), n_local=2, n_global=2, ensemble_size=2, updates_per_step=1)
 CASES = {
     "maze-zospi_ucb": dict(env="four_solution_maze", algo="zospi_ucb", env_kwargs={"size": 4}),
-    "hopper-zospi-cg-sparse": dict(env="hopper", algo="zospi", backend="mjx", episode_length=4, mjx_solver="cg",
-                                   mjx_jacobian="sparse", mjx_iterations=4, mjx_ls_iterations=4),
 }
+"""MJX hopper's chunk is lowered for the TPU it compiles for, and checked the same way, by
+tests/test_tpu.py (tracing MJX's physics costs 15-25 s a program on 2 cores)."""
 
 
 @pytest.mark.parametrize("case", list(CASES))

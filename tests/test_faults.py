@@ -115,7 +115,10 @@ class Child:
 def test_ten_kills_at_random_moments_end_as_the_uninterrupted_run(tmp_path):
     script = tmp_path / "child.py"
     script.write_text(CHILD)
-    reference = Child(script, tmp_path / "reference", 0.0).finish()
+    # The uninterrupted run, in this process (the children inherit its XLA flags) and without
+    # checkpoints, which change nothing the run computes.
+    uninterrupted = driver.run([Config.from_dict(SMALL)], progress=False, tensorboard=False)
+    reference = {k: [float(x) for x in uninterrupted.metrics[k][0]] for k in ("env_steps", "eval_return", "q_mean")}
 
     run_dir, rng = tmp_path / "killed", random.Random(0)
     program = driver.prepare([Config.from_dict(SMALL)])

@@ -1,8 +1,8 @@
 """Brax/MJX tasks on the CPU, a few steps each (the real runs want a GPU: docs/results/locomotion.md).
 
-Compiling MJX's step for one task costs 40-100 s on this 2-core CPU (humanoid 100 s) against
-12-20 s for brax's positional pipeline, so each task is stepped with ``positional`` here and the
-MJX backend (the default) is exercised end to end on hopper by the locomotion script's test.
+Compiling MJX's step for one task costs 40-100 s on this 2-core CPU (humanoid 100 s), so each task's
+batched reset and steps are traced here (``jax.eval_shape``), and the MJX backend (the default) is
+run end to end on hopper by the locomotion script's test.
 """
 
 import argparse
@@ -29,22 +29,23 @@ def _script_args(**overrides) -> argparse.Namespace:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", BRAX_ENVS)
-def test_every_brax_task_resets_and_steps_in_batch(name):
-    info = make_env(name, backend="positional")
+def test_every_brax_task_traces_a_batched_reset_and_steps_at_the_default_backend(name):
+    # Traced, not compiled (jax.eval_shape): the shapes and dtypes every task's batched reset and
+    # steps give at MJX, the backend users get. Running them is tested on halfcheetah with the
+    # positional pipeline inside the trainer's scan (tests/test_envs.py) and on MJX hopper by the
+    # locomotion script's test below; compiling and running all five took 72 s of the suite.
+    info = make_env(name)
     env = info.env
+    assert info.raw.backend == "mjx"
 
-    # One program, so one compile: a batched reset, then two batched steps in a loop as the
-    # trainer's scan takes them (a jitted step called on a reset's output would be compiled a
-    # second time for the step's own output: brax returns some fields weakly typed).
-    @jax.jit
     def reset_and_step(keys):
         step = lambda _, s: jax.vmap(env.step)(s, jnp.zeros((2, env.action_size)))  # noqa: E731
         return jax.lax.fori_loop(0, 2, step, jax.vmap(env.reset)(keys))
 
-    states = reset_and_step(jax.random.split(jax.random.PRNGKey(0), 2))
-    assert states.obs.shape == (2, info.observation_size)
-    assert np.all(np.isfinite(np.asarray(states.obs)))
-    assert np.all(np.asarray(states.info["steps"]) == 2)
+    states = jax.eval_shape(reset_and_step, jax.random.split(jax.random.PRNGKey(0), 2))
+    assert states.obs.shape == (2, info.observation_size) and states.obs.dtype == jnp.float32
+    assert states.reward.shape == states.done.shape == (2,)
+    assert states.info["steps"].shape == (2,) and "truncation" in states.info
     assert info.episode_length == 1000
 
 

@@ -124,7 +124,10 @@ def test_phi_zero_is_todays_zospi_bit_for_bit():
 def test_a_run_with_the_perturbation_network_acts_and_saves_through_it(tmp_path):
     from zospi_jax.storage.policy import read_policy
 
-    config = Config.from_dict(dict(algo_kwargs={"perturb_phi": 0.05}, **SMALL))
+    # A small perturbation network (the authors' is 400x300 with 50 samples: 0.6 GFLOP an update);
+    # the widths are the setting's own test's.
+    config = Config.from_dict(dict(algo_kwargs={"perturb_phi": 0.05, "perturb_hidden": "8x8", "perturb_samples": 5},
+                                   **SMALL))
     result = train(config, run_dir=tmp_path / "run", progress=False)
     params = result.state.actor_params
     assert set(params["params"]) == {"MLP_0", "perturb"} and np.all(np.isfinite(result.metrics["eval_return"]))

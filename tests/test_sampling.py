@@ -71,9 +71,10 @@ def test_argmax_matches_numpy_brute_force_on_random_critics():
 
     # Brute force: regenerate the same candidates and score them one by one in numpy order.
     keys = jax.random.split(jax.random.PRNGKey(6), batch)
+    one = jax.jit(lambda o, a: apply_critics(critic, params, o, a)[0])  # one candidate a call
     for i in range(batch):
         cands = np.asarray(sample_candidates(keys[i], current[i], **kwargs))
-        q = [float(apply_critics(critic, params, obs[i], jnp.asarray(c))[0]) for c in cands]
+        q = [float(one(obs[i], jnp.asarray(c))) for c in cands]
         j = int(np.argmax(q))
         np.testing.assert_allclose(np.asarray(best[i]), cands[j], rtol=0, atol=0)
         np.testing.assert_allclose(float(best_q[i]), q[j], rtol=1e-5)

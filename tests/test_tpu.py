@@ -6,6 +6,7 @@ checked everywhere."""
 
 import importlib.util
 import math
+import re
 
 import jax
 import jax.numpy as jnp
@@ -90,14 +91,32 @@ def test_default_job_compiles_for_v5e_and_fits():
 
 
 @needs_libtpu
-@pytest.mark.parametrize("case", ["maze-zospi_ucb", "hopper-zospi_ucb"])
-def test_chunk_compiles_for_v5e_and_fits(case):
-    """ZOSPI-UCB's chunk on the maze and on MJX hopper (ZOSPI's own is the default job's, above;
-    ZOSPI-UCB runs the same zeroth-order search, over an ensemble)."""
-    env, algo = case.split("-")
-    config = Config(algo=algo) if env == "maze" else Config.from_dict(dict(**HOPPER, algo=algo))
+def test_ucb_chunk_on_the_maze_compiles_for_v5e_and_fits():
+    """ZOSPI-UCB's chunk (ZOSPI's own is the default job's, above): the same zeroth-order search,
+    over an ensemble, with a bootstrap mask per transition."""
     target = tpu.resolve("v5e")
-    chunk = tpu.compile_chunk([config], target)
+    chunk = tpu.compile_chunk([Config(algo="zospi_ucb")], target)
+    assert 0 < chunk.peak_bytes <= target.hbm_bytes
+    assert _finite_positive(chunk.estimated_s) and _finite_positive(chunk.flops)
+
+
+@needs_libtpu
+def test_mjx_hopper_chunk_lowers_with_nothing_tpu_hostile_compiles_for_v5e_and_fits():
+    """ZOSPI on MJX hopper with the MJX docs' TPU settings (CG solver, sparse Jacobian): the module
+    lowered for the chip holds no host callback, no float64 and no custom call but sharding
+    markers, its scan stayed a loop, and it compiles within the chip's HBM. (The maze's chunk is
+    lowered for TPU and CUDA by tests/test_export.py, also where libtpu is missing.)"""
+    from zospi_jax.run import driver
+
+    target = tpu.resolve("v5e")
+    config = Config.from_dict(dict(**HOPPER, algo="zospi"), drop_foreign=True)  # TINY serves ZOSPI-UCB too
+    program = driver.prepare([config], devices=target.devices, abstract=True)
+    state = tpu._abstract(program.abstract_state(), program.state_sharding)
+    module = program.chunk.lower(state, program.hp).as_text()
+    targets = set(re.findall(r'call_target_name = "([^"]+)"', module))
+    assert not targets - {"Sharding", "SPMDFullToShardShape", "SPMDShardToFullShape"}, targets
+    assert "f64" not in module and "stablehlo.while" in module
+    chunk = tpu.compile_for(program.chunk, state, program.hp)  # the trace above is reused
     assert 0 < chunk.peak_bytes <= target.hbm_bytes
     assert _finite_positive(chunk.estimated_s) and _finite_positive(chunk.flops)
 
