@@ -21,7 +21,8 @@ BAD = [
     ("train --actor-hidden 0", "actor_hidden and critic_hidden must be non-empty lists of positive widths"),
     ("train --score-dtype float16", "algo zospi: setting score_dtype must be one of float32, bfloat16; got 'float16'"),
     ("train --totl-steps 5", "unrecognized option(s) --totl-steps, 5 (did you mean --total-steps"),
-    ("train --algo nosuch", "got 'nosuch'"),
+    ("train --algo nosuch", "got 'nosuch' (an algorithm of your own: import its module first, or give zospi --plugin "
+                            "MODULE_OR_FILE)"),
     ("train --algo sax", "did you mean sac?"),
     ("train --total-steps 2000", "total_steps (2000) must be a multiple of eval_every (4000)"),
     ("train --total-steps 12000 --start-steps 12000", "start_steps (12000) must be below total_steps (12000)"),

@@ -84,9 +84,10 @@ def test_confounds_script_writes_its_cells_pairs_them_and_adds_seeds(tmp_path, c
     # A finished cell gains the seeds it lacks, and keeps the ones it has.
     path = tmp_path / "cells" / "maze16-td3-b25x10.json"
     before = json.loads(path.read_text())
-    add_missing_seeds(tmp_path, "maze16", "td3", "b25x10", Args(out=tmp_path, envs=("maze16",), seeds=3, smoke=True))
+    # (two more seeds: a population of two, the cell's own program, found in the compilation cache)
+    add_missing_seeds(tmp_path, "maze16", "td3", "b25x10", Args(out=tmp_path, envs=("maze16",), seeds=4, smoke=True))
     after = json.loads(path.read_text())
-    assert after["seeds"] == [0, 1, 2] and after["eval_return"][:2] == before["eval_return"] and len(after["wall_s"]) == 2
+    assert after["seeds"] == [0, 1, 2, 3] and after["eval_return"][:2] == before["eval_return"] and len(after["wall_s"]) == 2
     capsys.readouterr()
     main(args)
     assert capsys.readouterr().out.count("done already") == 4

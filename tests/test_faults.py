@@ -160,10 +160,16 @@ def _evaluations(result) -> list[float]:
     return [float(x) for x in result.metrics["eval_return"][0]]
 
 
+@pytest.fixture(scope="module")
+def uninterrupted():
+    """The evaluations of ``_config()``'s run without a fault (and without checkpoints)."""
+    return _evaluations(driver.run([_config()], progress=False))
+
+
 @pytest.mark.parametrize("code", [errno.ENOSPC, errno.EACCES], ids=["no-space-left", "permission-denied"])
-def test_a_failed_write_stops_the_run_with_one_error_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch, code):
-    config = _config()
-    reference = _evaluations(driver.run([config], progress=False))
+def test_a_failed_write_stops_the_run_with_one_error_and_keeps_the_last_good_checkpoint(tmp_path, monkeypatch, code,
+                                                                                      uninterrupted):
+    config, reference = _config(), uninterrupted
     real_save, calls = checkpointing.Checkpointer.save, []
 
     def failing_save(self, state, meta):
@@ -188,9 +194,8 @@ def test_a_failed_write_stops_the_run_with_one_error_and_keeps_the_last_good_che
     assert _evaluations(driver.run([config], run_dir=run_dir, resume=True, progress=False)) == reference
 
 
-def test_a_truncated_newest_checkpoint_is_skipped_for_the_one_before(tmp_path, capsys):
-    config = _config()
-    reference = _evaluations(driver.run([config], progress=False))
+def test_a_truncated_newest_checkpoint_is_skipped_for_the_one_before(tmp_path, capsys, uninterrupted):
+    config, reference = _config(), uninterrupted
     run_dir = tmp_path / "run"
     driver.run([config], run_dir=run_dir, progress=False, tensorboard=False, max_chunks=4)
     steps = checkpointing.all_steps(run_dir)

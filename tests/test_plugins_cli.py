@@ -38,8 +38,6 @@ def test_a_plugin_file_trains_and_its_run_folder_finds_it_again_for_eval_compare
     (tmp_path / "my_algo.py").write_text(PLUGIN.format(name="my_td3"))
     listed = zospi(["algos", "--plugin", "my_algo.py"], tmp_path)
     assert listed.returncode == 0 and "my_td3" in listed.stdout, listed.stderr
-    unknown = zospi(["train", "--algo", "my_td3", *TINY], tmp_path)
-    assert unknown.returncode == 2 and "--plugin MODULE_OR_FILE" in unknown.stderr  # what to do, in one line
     trained = zospi(["train", "--plugin", "./my_algo.py", "--algo", "my_td3", "--run-dir", "run", *TINY], tmp_path)
     assert trained.returncode == 0, trained.stderr[-3000:]
     record = json.loads((tmp_path / "run" / "config.json").read_text())

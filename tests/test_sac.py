@@ -113,13 +113,12 @@ def test_actor_loss_and_temperature_step_by_hand():
     assert direction == -np.sign(float(-jnp.mean(log_prob)) - (-1.0 * ACT))
 
 
-def test_fixed_temperature_stays_and_a_tuned_one_moves():
+def test_a_fixed_temperature_stays_where_it_was_set():
+    # A tuned one moves: tests/test_diagnostics.py follows its alpha column down from 1.
     base = dict(env="probe_constant", total_steps=1200, eval_every=400, start_steps=400, num_envs=4, batch_size=32,
                 eval_episodes=2, actor_hidden=(8,), critic_hidden=(8,))
-    tuned = train(Config.from_dict(dict(algo="sac", **base)), progress=False)
     fixed = train(Config.from_dict(dict(algo="sac", algo_kwargs={"autotune": False, "init_alpha": 0.7}, **base)), progress=False)
     assert float(fixed.state.extra["log_alpha"]) == pytest.approx(math.log(0.7))
-    assert abs(float(tuned.state.extra["log_alpha"])) > 1e-3  # moved from log(1.0) = 0
 
 
 @pytest.mark.parametrize("kwargs,message", [
