@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -79,6 +80,23 @@ def machine() -> dict[str, Any]:
         memory = round(int(next(line.split()[1] for line in Path("/proc/meminfo").read_text().splitlines()
                                 if line.startswith("MemTotal:"))) / 2**20, 1)
     return {"cpus": os.cpu_count(), "cpu_model": model, "memory_gib": memory}
+
+
+def fresh_python(label: str, code: str, *args: str, **run_kwargs: Any) -> subprocess.CompletedProcess:
+    """One fresh ``python -c code args...`` (``subprocess.run`` keywords such as ``env`` and ``cwd``
+    pass through), its output captured; a failure stops the script, naming ``label``."""
+    done = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, check=False, **run_kwargs)
+    if done.returncode != 0:
+        raise SystemExit(f"{label} failed: {done.stderr[-2000:]}")
+    return done
+
+
+def write_record(path: Path, record: dict[str, Any]) -> dict[str, Any]:
+    """A measurement's record with this machine (``machine``) and the provenance (command, commit,
+    versions), written to ``path`` as JSON; returns what was written."""
+    record = {**record, **machine(), "provenance": provenance()}
+    write_json(path, record)
+    return record
 
 
 def write_versions(out: Path, args: Any, **extra: Any) -> Path:

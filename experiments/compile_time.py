@@ -15,12 +15,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 from pathlib import Path
 
-from experiments.common import machine, markdown_table, write_json
-from zospi_jax.storage.provenance import provenance
+from experiments.common import fresh_python, markdown_table, write_record
 
 FLAGS = {
     "-O0": "--xla_backend_optimization_level=0",
@@ -57,10 +55,8 @@ def measure(case: str, flags: str) -> dict:
     """One fresh process's seconds for ``case`` under ``flags`` (no compilation cache)."""
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
     env.update(XLA_FLAGS=flags, JAX_PLATFORMS=env.get("JAX_PLATFORMS", "cpu"))
-    done = subprocess.run([sys.executable, "-c", _CHILD, case], cwd=Path(__file__).resolve().parents[1], env=env,
-                          capture_output=True, text=True)
-    if done.returncode != 0:
-        raise SystemExit(f"compile_time: {case} with {flags!r} failed: {done.stderr[-2000:]}")
+    done = fresh_python(f"compile_time: {case} with {flags!r}", _CHILD, case, cwd=Path(__file__).resolve().parents[1],
+                        env=env)
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
@@ -82,8 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("docs/data/compile"), help="folder of compile.json")
     args = parser.parse_args(argv)
     results = {case: {setting: measure(case, flags) for setting, flags in FLAGS.items()} for case in args.cases}
-    record = {"flags": FLAGS, "results": results, **machine(), "provenance": provenance()}
-    write_json(args.out / "compile.json", record)
+    record = write_record(args.out / "compile.json", {"flags": FLAGS, "results": results})
     print(table(record), end="")
     print(f"(one fresh process per row, no compilation cache; wrote {args.out / 'compile.json'})")
     return 0

@@ -13,13 +13,11 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
 
-from experiments.common import machine, markdown_table, write_json
-from zospi_jax.storage.provenance import provenance
+from experiments.common import fresh_python, markdown_table, write_record
 
 _REPORT = ("import sys, atexit; atexit.register(lambda: print('MODULES', json.dumps(sorted(m for m in "
            "('jax', 'brax', 'mujoco.mjx') if m in sys.modules)), file=sys.stderr)); import json; ")
@@ -43,10 +41,8 @@ def table(record: dict) -> str:
 def time_once(code: str) -> tuple[float, list[str]]:
     """Wall seconds of one fresh ``python -c code``, and the heavy modules it had imported."""
     start = time.perf_counter()
-    done = subprocess.run([sys.executable, "-c", _REPORT + code], capture_output=True, text=True)
+    done = fresh_python(f"startup: {code!r}", _REPORT + code)
     seconds = time.perf_counter() - start
-    if done.returncode != 0:
-        raise SystemExit(f"startup: {code!r} failed: {done.stderr[-2000:]}")
     line = [ln for ln in done.stderr.splitlines() if ln.startswith("MODULES ")][-1]
     return seconds, json.loads(line.partition(" ")[2])
 
@@ -69,9 +65,8 @@ def main(argv: list[str] | None = None) -> int:
                    "imports": imported[name]} for name, s in seconds.items()}
     import ml_dtypes
 
-    record = {"repeats": args.repeats, "commands": COMMANDS, "results": rows, "ml_dtypes": ml_dtypes.__version__,
-              **machine(), "provenance": provenance()}
-    write_json(args.out / "startup.json", record)
+    record = write_record(args.out / "startup.json", {"repeats": args.repeats, "commands": COMMANDS, "results": rows,
+                                                      "ml_dtypes": ml_dtypes.__version__})
     print(table(record), end="")
     print(f"({args.repeats} fresh processes each; ml_dtypes {ml_dtypes.__version__}; wrote {args.out / 'startup.json'})")
     return 0

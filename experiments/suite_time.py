@@ -24,8 +24,7 @@ import sys
 import time
 from pathlib import Path
 
-from experiments.common import machine, markdown_table, write_json
-from zospi_jax.storage.provenance import provenance
+from experiments.common import markdown_table, write_record
 
 ROOT = Path(__file__).resolve().parents[1]
 TIERS = {"full": [], "quick": ["-m", "not slow"]}
@@ -113,9 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     slowest = sorted(found["seconds"].items(), key=lambda kv: -kv[1])[:15]
     record = {"tier": args.tier, "pytest": command[1:], "returncode": done.returncode, "wall_s": round(wall, 1),
               "sum_of_tests_s": round(sum(found["seconds"].values()), 1), "counts": found["counts"],
-              "slowest": dict(slowest), "files": found["files"], "seconds": found["seconds"],
-              **machine(), "provenance": provenance()}
-    write_json(args.out / f"{args.tier}.json", record)
+              "slowest": dict(slowest), "files": found["files"], "seconds": found["seconds"]}
+    record = write_record(args.out / f"{args.tier}.json", record)
     print(table([record]), end="")
     print(markdown_table(["slowest tests", "s"], [[name, f"{s:.0f}"] for name, s in slowest]), end="")
     records = [json.loads(p.read_text()) for p in sorted(args.out.glob("*.json"))]
